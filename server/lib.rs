@@ -28,6 +28,7 @@
 
 pub mod calibration;
 pub mod control;
+pub mod drivers;
 pub mod evaluation;
 pub mod frames;
 pub mod sim;

@@ -1,0 +1,1 @@
+//! The Robotiq FT-150 force/torque sensor driver.

@@ -1,0 +1,9 @@
+//! Drivers for the station's devices, each on the device's own wire protocol: a pure
+//! codec (bytes ⇄ messages, no I/O) under a thin actor that owns the connection and is
+//! reached through a typed, cheaply cloned handle.
+//!
+//! * [`ft`] — the Robotiq FT-150: its serial stream (Modbus RTU) and the URCap TCP stream.
+//! * [`ur`] — the UR10: RTDE, the control script, the dashboard server.
+
+pub mod ft;
+pub mod ur;

@@ -1,0 +1,1 @@
+//! The Universal Robots UR10 driver.
