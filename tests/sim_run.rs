@@ -118,6 +118,12 @@ fn improved_mode_corrects_10_degrees_on_one_axis_and_3_degrees_of_yaw() {
     ] {
         let r = run(&s, &cfg, None).unwrap();
         assert!(r.success, "{s:?}: {r:?}");
+        let a = r.plug_in.final_angle_error_deg.unwrap();
+        assert!(
+            a.x.abs() < 0.5 && a.y.abs() < 0.5,
+            "{s:?}: final angles {a:?}"
+        );
+        assert!(r.plug_in.peak_force_n < 100.0, "{s:?}: {r:?}");
     }
 }
 

@@ -91,6 +91,16 @@
 //! the mouth slides away from its centre of pressure, towards the hole; a plug that has
 //! missed the chamfer altogether searches for it along a spiral ([`super::search`]).
 //!
+//! Seating is gentle and ends aligned. Over the last 5 mm the insertion speed limit falls
+//! to 15 mm/s, so the latch is not struck at 50 mm/s (that impact alone peaked above
+//! 100 N). Seated, the socket holds the plug as stiffly as the arm does (400 N·m/rad),
+//! and the tilt admittance `ω = τ/D_t` closed around that stiffness through the sensor's
+//! 10 ms sampling is a loop of gain `K/D_t` = 80 s⁻¹ — fast enough to ring (±1 N·m was
+//! measured at `D_t` = 5); within 1 mm of full depth it therefore yields at half the rate.
+//! And plug-in ends only once the tilt torque has fallen below 0.15 N·m
+//! ([`Termination::settled_tilt_torque_nm`]): without that the phase ended while the
+//! compliance was still turning, about 1° from aligned.
+//!
 //! # Limits and the end of a phase
 //!
 //! Every step first checks the inputs: a non-finite value, a bad `dt`, a force or torque
@@ -243,6 +253,9 @@ pub struct Termination {
     pub clear_margin_m: Positive,
     /// Plug-out: `|F_z|` at most this (N) once clear.
     pub free_force_n: Positive,
+    /// Plug-in, improved mode: the tilt torque `|τ_x,y|` at most this (N·m), so the
+    /// compliance has finished turning the plug before the phase ends.
+    pub settled_tilt_torque_nm: Positive,
     /// How long the condition must hold without a break (s).
     pub hold_s: Positive,
 }
@@ -257,6 +270,7 @@ impl Default for Termination {
             force_tolerance_fraction: p("force_tolerance_fraction", 0.15),
             clear_margin_m: p("clear_margin_m", 0.002),
             free_force_n: p("free_force_n", 5.0),
+            settled_tilt_torque_nm: p("settled_tilt_torque_nm", 0.15),
             hold_s: p("hold_s", 0.05),
         }
     }
@@ -311,6 +325,14 @@ const SEARCH_NOT_NEAR_SEATED_M: f64 = 0.005;
 /// Improved mode: how fast the tracked force returns to `F_ref` after a search (N/s).
 const FORCE_RAMP_N_S: f64 = 250.0;
 
+/// Improved mode: within this of full depth (m) the plug counts as seated for the tilt
+/// compliance, which then yields `SEATED_TILT_GAIN` times as fast.
+const SEATED_ZONE_M: f64 = 0.001;
+const SEATED_TILT_GAIN: f64 = 0.5;
+/// Improved mode, plug-in: over the last `.0` (m) before full depth the insertion speed
+/// limit falls linearly to `.1` (m/s). Without it the plug reaches the latch at up to
+/// 50 mm/s and the impact alone peaks above 100 N (measured in `sim batch`).
+const SEATING_ZONE: (f64, f64) = (0.005, 0.015);
 /// Improved mode: the tilt torque (N·m) above which insertion slows, and at which it stops.
 const WEDGE_TORQUE_NM: (f64, f64) = (2.0, 8.0);
 
@@ -628,9 +650,13 @@ impl PlugController {
                 0.0,
             ) + search.velocity_c_m_s
                 + cfg.search.towards_the_hole(&input.wrench_c);
+            // Seated, the socket holds the plug as stiffly as the arm does: the same tilt
+            // admittance would ring against it (module docs), so it yields more slowly.
+            let seated = input.depth_m >= cfg.params.depth_m.get() - SEATED_ZONE_M;
+            let tilt_gain = if seated { SEATED_TILT_GAIN } else { 1.0 };
             let omega = Vector3::new(
-                self.tilt[0].step(torque.x, dt_s),
-                self.tilt[1].step(torque.y, dt_s),
+                self.tilt[0].step(tilt_gain * torque.x, dt_s),
+                self.tilt[1].step(tilt_gain * torque.y, dt_s),
                 self.yaw.step(torque.z, dt_s),
             );
             (0.0, 0.0, omega, lateral)
@@ -651,7 +677,19 @@ impl PlugController {
         let v_z_wanted = if improved {
             let tilt = torque.xy().norm();
             let (lo, hi) = WEDGE_TORQUE_NM;
-            v_z * (1.0 - (tilt - lo) / (hi - lo)).clamp(0.0, 1.0)
+            let wedge = v_z * (1.0 - (tilt - lo) / (hi - lo)).clamp(0.0, 1.0);
+            // Arrive gently: the last SEATING_ZONE_M.0 of the way in, the speed limit
+            // falls to SEATING_ZONE_M.1, so the latch and the floor are not hit hard.
+            let (zone_m, slow_m_s) = SEATING_ZONE;
+            let fast_m_s = cfg.limits.max_linear_speed_m_s.get();
+            let to_go_m = cfg.params.depth_m.get() - input.depth_m;
+            let cap =
+                slow_m_s + (fast_m_s - slow_m_s).max(0.0) * (to_go_m / zone_m).clamp(0.0, 1.0);
+            if self.phase == Phase::PlugIn {
+                wedge.min(cap)
+            } else {
+                wedge
+            }
         } else {
             v_z
         };
@@ -851,6 +889,8 @@ impl PlugController {
                 input.depth_m >= p.depth_m.get() - t.depth_tolerance_m.get()
                     && (f_z - self.f_ref_z_n()).abs()
                         <= t.force_tolerance_fraction.get() * p.f_ref_n.get()
+                    && (self.config.mode != Mode::Improved
+                        || input.wrench_c.torque_nm.xy().norm() <= t.settled_tilt_torque_nm.get())
             }
             Phase::PlugOut => {
                 input.depth_m <= -t.clear_margin_m.get() && f_z.abs() <= t.free_force_n.get()
@@ -1192,6 +1232,52 @@ mod tests {
         assert!((omega.z - 0.1 / c.yaw.d.get()).abs() < 1e-9);
         // F_z at the reference: no insertion motion.
         assert!(v.z.abs() < 1e-9);
+    }
+
+    #[test]
+    fn improved_plug_in_ends_only_once_the_tilt_torque_has_settled() {
+        let cfg = ControllerConfig::paper(Mode::Improved);
+        let depth = cfg.params.depth_m.get();
+        let seated = |torque_nm: [f64; 3]| ControlInput {
+            wrench_c: wrench([0.0, 0.0, -75.6], torque_nm),
+            depth_m: depth,
+        };
+        let steps = |ctl: &mut PlugController, input: &ControlInput| {
+            (0..100).any(|_| ctl.step(input, 0.002).unwrap().status == PhaseStatus::Done)
+        };
+        // Seated at the reference force but still pressed over 0.5 N·m: keep turning.
+        let mut ctl = PlugController::new(cfg, Phase::PlugIn, depth).unwrap();
+        assert!(!steps(&mut ctl, &seated([0.5, 0.0, 0.0])));
+        // Below the threshold the phase ends after the hold time.
+        let settled = 0.5 * cfg.termination.settled_tilt_torque_nm.get();
+        assert!(steps(&mut ctl, &seated([settled, 0.0, 0.0])));
+        // The paper's mode has no tilt compliance and does not wait for it.
+        let mut paper =
+            PlugController::new(ControllerConfig::paper(Mode::Paper), Phase::PlugIn, depth)
+                .unwrap();
+        assert!(steps(&mut paper, &seated([0.5, 0.0, 0.0])));
+    }
+
+    #[test]
+    fn improved_plug_in_slows_down_over_the_last_millimetres() {
+        let cfg = ControllerConfig::paper(Mode::Improved);
+        let depth = cfg.params.depth_m.get();
+        let (zone_m, slow_m_s) = SEATING_ZONE;
+        // Free of contact the z law drives as fast as it may; the cap depends on the depth.
+        let top_speed = |depth_m: f64| {
+            let mut ctl = PlugController::new(cfg, Phase::PlugIn, depth_m).unwrap();
+            let input = ControlInput {
+                wrench_c: Wrench::zero(),
+                depth_m,
+            };
+            (0..200)
+                .map(|_| ctl.step(&input, 0.002).unwrap().twist_c.linear_m_s.z)
+                .fold(0.0, f64::max)
+        };
+        let fast = cfg.limits.max_linear_speed_m_s.get();
+        assert!((top_speed(0.0) - fast).abs() < 1e-9);
+        assert!((top_speed(depth - 0.5 * zone_m) - 0.5 * (fast + slow_m_s)).abs() < 1e-9);
+        assert!((top_speed(depth) - slow_m_s).abs() < 1e-9);
     }
 
     proptest! {

@@ -52,6 +52,11 @@ pub struct SearchParams {
 impl Default for SearchParams {
     /// Blocked for 0.15 s below 1 N·m starts it; 25 N, 1.5 mm pitch (half the chamfer),
     /// 25 mm/s, out to 8 mm (the corner of a ±5 mm square, with margin); found at +1.5 mm.
+    /// The centre-of-pressure slide starts 6 mm off the axis and reaches 10 mm/s at 14 mm:
+    /// a rim resting on the chamfer on the far side of a tilted plug puts it there too, and
+    /// sliding away lets the plug drop in before the tilt compliance, turning the face to
+    /// lie on the chamfer, makes the tilt worse. Measured in `sim batch` over
+    /// ±10° × ±5 mm × ±3°: 12/22 mm failed 11.6 % of 500 trials, 6/14 mm 5.6 %.
     fn default() -> Self {
         let p = |name, v| Positive::new(name, v).expect("positive constant");
         Self {
@@ -62,8 +67,8 @@ impl Default for SearchParams {
             speed_m_s: p("speed_m_s", 0.025),
             max_radius_m: p("max_radius_m", 0.008),
             found_depth_m: p("found_depth_m", 0.0015),
-            cop_start_m: p("cop_start_m", 0.012),
-            cop_full_m: p("cop_full_m", 0.022),
+            cop_start_m: p("cop_start_m", 0.006),
+            cop_full_m: p("cop_full_m", 0.014),
             cop_speed_m_s: p("cop_speed_m_s", 0.01),
         }
     }
@@ -212,17 +217,19 @@ mod tests {
     #[test]
     fn the_hole_is_away_from_an_off_centre_push() {
         let p = SearchParams::default();
-        // The car's body pushes the face back (F_z < 0) at its −x rim, 20 mm out:
-        // τ = r × F = (−0.02, 0, 0) × (0, 0, −75) = (0, −1.5, 0).
-        let w = Wrench::<Charger>::from_array([0.0, 0.0, -75.0, 0.0, -1.5, 0.0]);
+        // The car's body pushes the face back (F_z < 0) at its −x rim, 10 mm out:
+        // τ = r × F = (−0.01, 0, 0) × (0, 0, −75) = (0, −0.75, 0).
+        let w = Wrench::<Charger>::from_array([0.0, 0.0, -75.0, 0.0, -0.75, 0.0]);
         let v = p.towards_the_hole(&w);
         assert!(v.x > 0.0 && v.y.abs() < 1e-12, "{v:?}");
+        let (start, full) = (p.cop_start_m.get(), p.cop_full_m.get());
+        let expected = (0.01 - start) / (full - start) * p.cop_speed_m_s.get();
         assert!(
-            (v.x - 0.8 * 0.01).abs() < 1e-9,
-            "(20 − 12)/(22 − 12) of full speed: {v:?}"
+            (v.x - expected).abs() < 1e-9 && (0.0..p.cop_speed_m_s.get()).contains(&v.x),
+            "part of full speed between the start and full radii: {v:?}"
         );
         // Centred pressure, or no push to speak of: nothing to go on.
-        let centred = Wrench::<Charger>::from_array([0.0, 0.0, -75.0, 0.1, 0.2, 0.0]);
+        let centred = Wrench::<Charger>::from_array([0.0, 0.0, -75.0, 0.1, 0.2, 0.0]); // 3 mm
         assert_eq!(p.towards_the_hole(&centred), Vector3::zeros());
         let light = Wrench::<Charger>::from_array([0.0, 0.0, -5.0, 0.0, -1.5, 0.0]);
         assert_eq!(p.towards_the_hole(&light), Vector3::zeros());

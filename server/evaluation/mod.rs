@@ -10,10 +10,10 @@
 //! 1000 trials, seed 1, CB3 at 125 Hz (`teslacharge sim batch --trials 1000 --max-angle-deg
 //! 10 [--max-yaw-deg 3 --max-offset-mm 5] --mode paper,literal,improved --seed 1`):
 //!
-//! | envelope | paper | literal | improved |
-//! |---|---|---|---|
-//! | θx, θy each ±10° | 3.2 % | 0 % | 100 % |
-//! | ±10° × ±5 mm × ±3° yaw | 1.4 % | 0 % | 88.6 % |
+//! | envelope | paper | literal | improved | improved: peak \|F\| max | final angle max | contact→seated p95 |
+//! |---|---|---|---|---|---|---|
+//! | θx, θy each ±10° | 3.2 % | 0 % | 100 % | 96.6 N | 0.37° | 3.77 s |
+//! | ±10° × ±5 mm × ±3° yaw | 1.4 % | 0 % | 94.7 % | 99.8 N | 0.44° | 5.23 s |
 //!
 //! * **literal** never seats: its z spring balances the sleeves' resistance part-way in
 //!   (the control module derives why), so every trial times out.
@@ -27,9 +27,14 @@
 //! * **improved** turns with the torque about the face and slides with the lateral force
 //!   (a remote-centre compliance), slows insertion while wedged, slides away from an
 //!   off-centre push and spirals when it has missed the chamfer; a failed plug-in backs
-//!   off and tries again, twice; after a search it ramps back to the reference force.
-//!   Its failures at ±5 mm are mostly offsets beyond 3.5 mm
-//!   combined with large tilts.
+//!   off and tries again, twice; after a search it ramps back to the reference force;
+//!   it arrives slowly at the latch and ends only once the tilt torque has settled.
+//!   Its failures (all phase timeouts) are tilts above about 6° combined with offsets
+//!   beyond the chamfer's 3.5 mm: the rim rests on the chamfer on the plug's trailing
+//!   side, the torque about the face then turns the face to lie on the chamfer — tilt
+//!   grows to 12–15° — and the plug wedges about 7 mm in with too little torque left to
+//!   turn it back. Settling costs time: at 10° contact-to-seated is 1.9–3.0 s, against
+//!   1.0–1.3 s when the phase ended about 1° from aligned.
 
 pub mod batch;
 pub mod run;

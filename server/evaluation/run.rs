@@ -238,6 +238,12 @@ pub struct TraceRow {
     pub yaw_deg: f64,
     /// The plug face's true depth (mm).
     pub depth_mm: f64,
+    /// The plug face centre's true lateral position in the socket frame, `x_s` (mm).
+    pub x_mm: f64,
+    /// `y_s` (mm).
+    pub y_mm: f64,
+    /// How many contact points touched in the last physics step.
+    pub contacts: usize,
     /// The depth the controller measured (TCP against the estimated socket) (mm).
     pub depth_measured_mm: f64,
     /// The commanded twist in the charger frame: vx, vy, vz (m/s), wx, wy, wz (rad/s).
@@ -246,7 +252,7 @@ pub struct TraceRow {
 
 impl TraceRow {
     /// The CSV header matching [`TraceRow::csv_line`].
-    pub const CSV_HEADER: &'static str = "t_s,phase,fx_n,fy_n,fz_n,tx_nm,ty_nm,tz_nm,theta_x_deg,theta_y_deg,yaw_deg,depth_mm,depth_measured_mm,vx_m_s,vy_m_s,vz_m_s,wx_rad_s,wy_rad_s,wz_rad_s";
+    pub const CSV_HEADER: &'static str = "t_s,phase,fx_n,fy_n,fz_n,tx_nm,ty_nm,tz_nm,theta_x_deg,theta_y_deg,yaw_deg,depth_mm,x_mm,y_mm,contacts,depth_measured_mm,vx_m_s,vy_m_s,vz_m_s,wx_rad_s,wy_rad_s,wz_rad_s";
 
     /// One CSV line (no newline).
     #[must_use]
@@ -261,10 +267,12 @@ impl TraceRow {
             self.theta_y_deg,
             self.yaw_deg,
             self.depth_mm,
-            self.depth_measured_mm,
+            self.x_mm,
+            self.y_mm,
         ] {
             let _ = write!(s, ",{v:.4}");
         }
+        let _ = write!(s, ",{},{:.4}", self.contacts, self.depth_measured_mm);
         for v in self.twist_c {
             let _ = write!(s, ",{v:.6}");
         }
@@ -365,6 +373,7 @@ impl Station<'_> {
         let truth = self.world.truth();
         let (tx, ty, yaw) = angles_rad(&truth.socket_from_tcp);
         let depth_meas = self.measured_depth_m();
+        let plug_s = truth.socket_from_plug.isometry().translation.vector;
         let Some(trace) = self.trace.as_deref_mut() else {
             return;
         };
@@ -375,7 +384,10 @@ impl Station<'_> {
             theta_x_deg: tx.to_degrees(),
             theta_y_deg: ty.to_degrees(),
             yaw_deg: yaw.to_degrees(),
-            depth_mm: truth.socket_from_plug.isometry().translation.vector.z * 1e3,
+            depth_mm: plug_s.z * 1e3,
+            x_mm: plug_s.x * 1e3,
+            y_mm: plug_s.y * 1e3,
+            contacts: truth.contacts,
             depth_measured_mm: depth_meas * 1e3,
             twist_c: twist,
         });
