@@ -17,12 +17,14 @@
 //! | [`calibration`] | human recordings → Table I statistics → impedance parameters | yes (takes text; the CLI reads the files) |
 //! | [`sim`] | UR10 + FT-150 + Type 2 socket physics, seeded and deterministic | yes |
 //! | [`evaluation`] | the control core closed around [`sim`]: one simulated charge (`sim run`) | yes |
+//! | [`drivers`] | the devices' wire protocols: `drivers::ur::rtde` (codec pure; an actor owns the RTDE socket and hands out a cloneable handle) | codec yes, actor no |
+//! | [`simstation`] | the simulated controller behind the real protocols: `simstation::rtde_server` (a pure per-connection session plus `serve` on a given listener) | session yes, `serve` no |
 //!
 //! The binary (`server/main.rs`, `server/cli/`) parses arguments, reads and writes files,
 //! and maps errors to exit codes; it holds no logic of its own.
 //!
-//! Still to come (see the issues): `drivers` (RTDE, URScript, dashboard; FT-150 serial and URCap TCP, each an actor
-//! behind a typed handle), `simstation` (the simulator served over the real protocols),
+//! Still to come (see the issues): the rest of `drivers` (URScript, dashboard; FT-150 serial and URCap TCP, each an actor
+//! behind a typed handle), the rest of `simstation` (the physics loop, the other interfaces),
 //! `supervisor` (one task per station: it alone holds the robot handle and runs the
 //! control loop), `store` (SQLite telemetry) and `api` (REST, WebSocket, dashboard).
 
@@ -32,3 +34,4 @@ pub mod drivers;
 pub mod evaluation;
 pub mod frames;
 pub mod sim;
+pub mod simstation;

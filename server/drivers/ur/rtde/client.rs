@@ -631,7 +631,7 @@ fn log_message(m: &super::codec::TextMessage) {
             tracing::error!(source = %m.source, "RTDE controller: {}", m.message);
         }
         MessageLevel::Warning => {
-            tracing::warn!(source = %m.source, "RTDE controller: {}", m.message)
+            tracing::warn!(source = %m.source, "RTDE controller: {}", m.message);
         }
         MessageLevel::Info | MessageLevel::Other(_) => {
             tracing::info!(source = %m.source, "RTDE controller: {}", m.message);
