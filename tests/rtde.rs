@@ -545,3 +545,45 @@ async fn retry_waits_the_backoff_and_gives_up_after_its_attempts() {
     let r = connect_with_retry(addr, &config(), Backoff::default(), &cancel).await;
     assert!(matches!(r, Err(RtdeError::Cancelled)));
 }
+
+/// A fake controller that answers every request with `answer(request_type)`.
+async fn scripted_controller(answer: fn(u8) -> Vec<u8>) -> SocketAddr {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    tokio::spawn(async move {
+        let (mut s, _) = listener.accept().await.unwrap();
+        let mut buf = [0_u8; 1024];
+        while let Ok(n) = s.read(&mut buf).await {
+            // One request per read is enough for the handshake's first steps.
+            if n < 3 || s.write_all(&answer(buf[2])).await.is_err() {
+                break;
+            }
+        }
+    });
+    addr
+}
+
+#[tokio::test]
+async fn a_controller_refusing_both_protocol_versions_is_a_negotiation_error() {
+    let addr = scripted_controller(|_| vec![0x00, 0x04, b'V', 0x00]).await;
+    let r = timeout(WAIT, connect(addr, &config())).await.unwrap();
+    assert!(matches!(r, Err(RtdeError::NegotiationRefused)), "{r:?}");
+}
+
+#[tokio::test]
+async fn garbage_from_the_controller_is_a_typed_malformed_error() {
+    use teslacharge::drivers::ur::rtde::codec::{CodecError, Malformed};
+    // A header whose size (1) is below the 3-byte header.
+    let addr = scripted_controller(|_| vec![0x00, 0x01, b'V', 0x01]).await;
+    let r = timeout(WAIT, connect(addr, &config())).await.unwrap();
+    assert!(
+        matches!(
+            r,
+            Err(RtdeError::Codec(CodecError::Malformed(
+                Malformed::SizeTooSmall { size: 1 }
+            )))
+        ),
+        "{r:?}"
+    );
+}

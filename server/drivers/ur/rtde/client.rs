@@ -530,6 +530,8 @@ struct Link {
     stream: TcpStream,
     decoder: FrameDecoder,
     inbox: VecDeque<RawPackage>,
+    /// A framing error, reported once the packages before it are handled.
+    broken: Option<Malformed>,
     read_buf: Vec<u8>,
     write_buf: Vec<u8>,
     protocol: ProtocolVersion,
@@ -542,6 +544,7 @@ impl Link {
             stream,
             decoder: FrameDecoder::new(),
             inbox: VecDeque::new(),
+            broken: None,
             read_buf: vec![0; 8192],
             write_buf: Vec::with_capacity(256),
             // Both sides speak v1 until a version is agreed (module docs of `codec`).
@@ -568,6 +571,9 @@ impl Link {
             if let Some(p) = self.inbox.pop_front() {
                 return Ok(p);
             }
+            if let Some(e) = &self.broken {
+                return Err(e.clone().into());
+            }
             let n = self
                 .stream
                 .read(&mut self.read_buf)
@@ -580,9 +586,8 @@ impl Link {
             let decoded = self.decoder.decode(&self.read_buf[..n], &mut out);
             self.inbox.extend(out);
             if let Err(e) = decoded {
-                if self.inbox.is_empty() {
-                    return Err(e.into());
-                }
+                // The packages before the bad header go first; the error is final.
+                self.broken = Some(e);
             }
         }
     }
