@@ -354,14 +354,15 @@ struct InputCommand {
     accel_m_s2: f64,
 }
 
-type Reply1 = oneshot::Sender<Result<(), RtdeError>>;
+/// Where the task sends a caller's result.
+type Responder = oneshot::Sender<Result<(), RtdeError>>;
 
 #[derive(Debug)]
 enum Command {
-    Input(InputCommand, Reply1),
-    Start(Reply1),
-    Pause(Reply1),
-    Shutdown(Reply1),
+    Input(InputCommand, Responder),
+    Start(Responder),
+    Pause(Responder),
+    Shutdown(Responder),
 }
 
 /// A cheap, cloneable handle to the RTDE task.
@@ -500,7 +501,7 @@ impl RtdeHandle {
         self.call(|reply| Command::Input(cmd, reply)).await
     }
 
-    async fn call(&self, make: impl FnOnce(Reply1) -> Command) -> Result<(), RtdeError> {
+    async fn call(&self, make: impl FnOnce(Responder) -> Command) -> Result<(), RtdeError> {
         let (tx, rx) = oneshot::channel();
         if self.commands.send(make(tx)).await.is_err() {
             return Err(self.gone());
@@ -720,7 +721,8 @@ pub async fn connect(addr: SocketAddr, config: &RtdeConfig) -> Result<RtdeHandle
     }
     link.protocol = agreed.ok_or(RtdeError::NegotiationRefused)?;
 
-    // 2. Controller version and frequency.
+    // 2. Controller version and frequency. (`request` returns only answers of the
+    // request's own type, so the `else` branches here and below cannot be taken.)
     let Reply::UrcontrolVersion(version) = link
         .request(&Request::GetUrcontrolVersion, &counters)
         .await?
@@ -850,7 +852,7 @@ struct Actor {
     last_rx: Instant,
     last_timestamp_s: Option<f64>,
     /// Callers waiting for `S`/`P` answers, in the order sent, with their deadline.
-    pending: VecDeque<(PackageType, Reply1, Instant)>,
+    pending: VecDeque<(PackageType, Responder, Instant)>,
 }
 
 enum Event {

@@ -197,30 +197,6 @@ impl RegisterLayout {
             self.script_heartbeat(),
         ]
     }
-
-    /// Index of the command register in the controller's input int register array.
-    #[must_use]
-    pub const fn command_index(&self) -> usize {
-        self.base as usize
-    }
-
-    /// Index of the sequence register in the input int register array.
-    #[must_use]
-    pub const fn sequence_index(&self) -> usize {
-        self.base as usize + 1
-    }
-
-    /// Index of the first speed register in the input double register array.
-    #[must_use]
-    pub const fn speed_index(&self) -> usize {
-        self.base as usize
-    }
-
-    /// Index of the acceleration register in the input double register array.
-    #[must_use]
-    pub const fn acceleration_index(&self) -> usize {
-        self.base as usize + 6
-    }
 }
 
 #[cfg(test)]
