@@ -90,7 +90,11 @@ fn config() -> RtdeConfig {
 }
 
 async fn client(station: &Station) -> RtdeHandle {
-    timeout(WAIT, connect(station.addr, &config()))
+    client_with(station, &config()).await
+}
+
+async fn client_with(station: &Station, cfg: &RtdeConfig) -> RtdeHandle {
+    timeout(WAIT, connect(station.addr, cfg))
         .await
         .unwrap()
         .unwrap()
@@ -291,10 +295,7 @@ async fn a_second_client_on_the_same_input_registers_gets_in_use() {
         registers: RegisterLayout::new(32).unwrap(),
         ..config()
     };
-    let third = timeout(WAIT, connect(station.addr, &other_layout))
-        .await
-        .unwrap()
-        .unwrap();
+    let third = client_with(&station, &other_layout).await;
     // Once the first client leaves, its registers are free again.
     first.shutdown().await.unwrap();
     let again = timeout(
@@ -366,10 +367,7 @@ async fn an_unknown_output_is_a_typed_not_found_and_known_extras_stream() {
         extra_outputs: vec!["joint_temperatures".into(), "input_int_register_24".into()],
         ..config()
     };
-    let h = timeout(WAIT, connect(station.addr, &extras))
-        .await
-        .unwrap()
-        .unwrap();
+    let h = client_with(&station, &extras).await;
     let s = next_states(&h, 1).await.remove(0);
     assert_eq!(
         s.extra,
@@ -411,10 +409,7 @@ async fn no_package_within_the_receive_timeout_is_a_link_timeout() {
         receive_timeout: Some(Duration::from_millis(300)),
         ..config()
     };
-    let h = timeout(WAIT, connect(station.addr, &cfg))
-        .await
-        .unwrap()
-        .unwrap();
+    let h = client_with(&station, &cfg).await;
     next_states(&h, 2).await;
     station.clock_cancel.cancel(); // the controller stops producing cycles
     let status = timeout(WAIT, h.closed()).await.unwrap();
@@ -435,10 +430,7 @@ async fn pause_and_start_can_be_repeated() {
         receive_timeout: Some(Duration::from_millis(300)),
         ..config()
     };
-    let h = timeout(WAIT, connect(station.addr, &cfg))
-        .await
-        .unwrap()
-        .unwrap();
+    let h = client_with(&station, &cfg).await;
     for _ in 0..3 {
         timeout(WAIT, h.pause()).await.unwrap().unwrap();
         timeout(WAIT, h.pause()).await.unwrap().unwrap();
