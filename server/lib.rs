@@ -17,6 +17,7 @@
 //! | [`calibration`] | human recordings → Table I statistics → impedance parameters | yes (takes text; the CLI reads the files) |
 //! | [`sim`] | UR10 + FT-150 + Type 2 socket physics, seeded and deterministic | yes |
 //! | [`evaluation`] | the control core closed around [`sim`]: one simulated charge (`sim run`) | yes |
+//! | [`simstation`] | the simulator served over the real protocols: the simulated FT-150 on a pty and as Robotiq's URCap on TCP, for the real drivers to talk to | state machines yes; servers no (tokio) |
 //!
 //! The binary (`server/main.rs`, `server/cli/`) parses arguments, reads and writes files,
 //! and maps errors to exit codes; it holds no logic of its own.
@@ -32,3 +33,4 @@ pub mod drivers;
 pub mod evaluation;
 pub mod frames;
 pub mod sim;
+pub mod simstation;

@@ -1,0 +1,17 @@
+//! The simulator served over the real protocols: the devices the real drivers talk to in
+//! tests and in `serve --sim`, on the same wire formats as the station's hardware.
+//!
+//! Each device is split like the drivers: a pure state machine of the device's behaviour on
+//! its line (bytes from the host in, bytes to the host out; samples of [`crate::sim`] in,
+//! messages out), under a thin async server that moves the bytes over a pty or loopback TCP.
+//!
+//! * [`ft150`] — the Robotiq FT-150 on its serial line (Modbus RTU, the binary stream, the
+//!   jam signal), with fault knobs: silence, corrupt CRCs, left streaming, lost replies.
+//! * [`ft_serve`] — the FT-150 served on a pseudo-terminal, and Robotiq's URCap (TCP
+//!   63351/63350) on listeners the caller has bound.
+//!
+//! Samples come from the physics loop through a `tokio::sync::watch` of
+//! [`crate::sim::ft::FtSample`] published at 100 Hz.
+
+pub mod ft150;
+pub mod ft_serve;
