@@ -66,7 +66,6 @@ impl SerialSim {
 
     /// The simulated sensor, for fault injection and inspection. Do not hold the guard
     /// across an `.await`.
-    #[must_use]
     pub fn device(&self) -> MutexGuard<'_, Ft150> {
         lock(&self.device)
     }

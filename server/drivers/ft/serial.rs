@@ -231,7 +231,8 @@ impl<P: AsyncRead + AsyncWrite + Unpin> Line<P> {
     /// Stops a stream left running; true if there was one.
     async fn stop_stream(&mut self, stop: &StopStreamConfig) -> Result<bool, LinkError> {
         let deadline = Instant::now() + stop.give_up_after;
-        if let Listen::Quiet = self.listen(stop.quiet, deadline).await? {
+        // Any byte within `quiet` means a stream (or noise, which the jam signal does not harm).
+        if let Listen::Quiet = self.listen(stop.quiet, Instant::now()).await? {
             return Ok(false);
         }
         tracing::info!("FT sensor is streaming; sending the jam signal");
@@ -249,8 +250,13 @@ impl<P: AsyncRead + AsyncWrite + Unpin> Line<P> {
                     sleep(gap).await;
                 }
             }
-            match self.listen(stop.quiet, deadline).await? {
+            // Listen for about one jam signal's length; still talking then: jam again.
+            let round_end = (Instant::now() + stop.jam_spread.max(stop.quiet * 2)).min(deadline);
+            match self.listen(stop.quiet, round_end).await? {
                 Listen::Quiet => break,
+                Listen::StillTalking if Instant::now() < deadline => {
+                    tracing::debug!("FT sensor still streaming after the jam signal");
+                }
                 Listen::StillTalking => {
                     return Err(LinkError::Timeout {
                         waiting_for: "the stream to stop after the jam signal",
