@@ -23,8 +23,9 @@
 //!   (Fx = 82.08 N, Fy = 0.78 N is `10 20 4E 00`), so a header alone never starts a frame:
 //!   a 16-byte window is a frame only if its CRC checks, and on a mismatch the decoder slides
 //!   by one byte. Its buffer never holds more than [`StreamDecoder::MAX_BUFFERED`] bytes.
-//! * **Decoding never panics** on any input: every index is checked (`get`), and a length
-//!   field is bounded before it is used.
+//! * **Decoding never panics** on any input: an index into received bytes is checked
+//!   (`get`) unless it is into a fixed-size array or a `chunks_exact` piece, and a length
+//!   field is bounded before it is used. Proptests here and the `fuzz/` targets check it.
 
 use std::fmt;
 use std::str::FromStr;
