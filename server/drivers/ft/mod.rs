@@ -598,6 +598,12 @@ async fn run_actor<R, D>(
                         core.on_wrench(w, now);
                     }
                     publish_counts(&core, &decoder);
+                    // A line that never stops delivering bytes (garbage, corrupt frames)
+                    // keeps this branch ready, and `biased` would then never poll the
+                    // timer below: check the bound here too.
+                    if core.stale_deadline().is_some_and(|d| now >= d) {
+                        core.on_stale(now);
+                    }
                 }
                 Err(e) => break Some(LinkError::io("streaming", e).into()),
             },
