@@ -17,14 +17,15 @@
 //! | [`calibration`] | human recordings → Table I statistics → impedance parameters | yes (takes text; the CLI reads the files) |
 //! | [`sim`] | UR10 + FT-150 + Type 2 socket physics, seeded and deterministic | yes |
 //! | [`evaluation`] | the control core closed around [`sim`]: one simulated charge (`sim run`) | yes |
-//! | [`drivers`] | the devices' wire protocols: `drivers::ur::rtde` (codec pure; an actor owns the RTDE socket and hands out a cloneable handle) | codec yes, actor no |
-//! | [`simstation`] | the simulated controller behind the real protocols: `simstation::rtde_server` (a pure per-connection session plus `serve` on a given listener) | session yes, `serve` no |
+//! | [`drivers`] | the devices' wire protocols, each a pure codec under an actor that owns the connection and hands out a cloneable handle: `drivers::ur::rtde` (RTDE), `drivers::ft` (the FT-150's serial stream and the URCap's TCP stream) | codecs yes, actors no |
+//! | [`simstation`] | the simulator served over the real protocols: the simulated controller's RTDE, the FT-150 on a pty and as Robotiq's URCap on TCP, for the real drivers to talk to | state machines yes; servers no (tokio) |
 //!
 //! The binary (`server/main.rs`, `server/cli/`) parses arguments, reads and writes files,
 //! and maps errors to exit codes; it holds no logic of its own.
 //!
-//! Still to come (see the issues): the rest of `drivers` (URScript, dashboard; FT-150 serial and URCap TCP, each an actor
-//! behind a typed handle), the rest of `simstation` (the physics loop, the other interfaces),
+//! Still to come (see the issues): the rest of `drivers` (the URScript control script and
+//! its upload, the dashboard client), the rest of `simstation` (the physics loop, the
+//! primary and dashboard interfaces),
 //! `supervisor` (one task per station: it alone holds the robot handle and runs the
 //! control loop), `store` (SQLite telemetry) and `api` (REST, WebSocket, dashboard).
 
