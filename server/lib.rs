@@ -36,3 +36,4 @@ pub mod evaluation;
 pub mod frames;
 pub mod sim;
 pub mod simstation;
+pub mod supervisor;

@@ -314,6 +314,17 @@ pub fn estimated_socket() -> Pose<Base, Socket> {
     ))
 }
 
+/// Where plug-in starts, as in the paper: the charger aligned with the estimated socket,
+/// its face `standoff_m` in front of the estimated mouth.
+#[must_use]
+pub fn start_pose(estimate: &Pose<Base, Socket>, standoff_m: f64) -> Pose<Base, Charger> {
+    let est = estimate.isometry();
+    Pose::from_isometry(Isometry3::from_parts(
+        Translation3::from(est.translation.vector + est.rotation * Vector3::z() * -standoff_m),
+        est.rotation,
+    ))
+}
+
 /// The true socket pose for a scenario: the estimate, shifted by the offset and turned
 /// about its own mouth centre so the (estimate-aligned) charger has the scenario's angles.
 #[must_use]
@@ -639,11 +650,7 @@ pub fn run(
 ) -> Result<RunResult, WorldError> {
     let estimate = estimated_socket();
     let truth = true_socket(&estimate, scenario);
-    let est = estimate.isometry();
-    let start = Pose::<Base, Charger>::from_isometry(Isometry3::from_parts(
-        Translation3::from(est.translation.vector + est.rotation * Vector3::z() * -cfg.standoff_m),
-        est.rotation,
-    ));
+    let start = start_pose(&estimate, cfg.standoff_m);
     let world = World::new(cfg.world.clone(), truth, &start, scenario.seed)?;
     let dt_control_s = 1.0 / cfg.world.robot.control_rate_hz();
     let mut station = Station {

@@ -248,6 +248,7 @@ pub struct World {
     latest_ft: Option<FtSample>,
     t_s: f64,
     last_arm_force_b: Vector3<f64>,
+    last_arm_torque_b: Vector3<f64>,
     last_pins_engaged: usize,
     inertia_inv_c: Matrix3<f64>,
     /// The robot moves once per controller cycle (as its servo loop does); the physics
@@ -317,6 +318,7 @@ impl World {
             latest_ft: None,
             t_s: 0.0,
             last_arm_force_b: Vector3::zeros(),
+            last_arm_torque_b: Vector3::zeros(),
             last_pins_engaged: 0,
             inertia_inv_c: Matrix3::from_diagonal(&cfg.body.inertia_c_kg_m2.map(|i| 1.0 / i)),
             robot_cycle: RobotCycle {
@@ -496,6 +498,7 @@ impl World {
 
         self.t_s += dt_s;
         self.last_arm_force_b = arm_force;
+        self.last_arm_torque_b = arm_torque;
         if arm_force.norm_squared() > self.cfg.protective_stop_force_n.powi(2) {
             self.robot.protective_stop();
         }
@@ -678,5 +681,25 @@ impl World {
     #[must_use]
     pub fn twist_to_base(&self, twist_c: &Twist<Charger>) -> Twist<Base> {
         self.robot.tcp_pose().rotate_twist(twist_c)
+    }
+
+    /// The force and torque the arm's compliance puts on the charger in the last step
+    /// (N, N·m, base frame; the torque about the sensor point): what a controller's own
+    /// joint-torque estimate of the TCP wrench would show, without the sensor's noise.
+    #[must_use]
+    pub const fn arm_wrench_b(&self) -> (Vector3<f64>, Vector3<f64>) {
+        (self.last_arm_force_b, self.last_arm_torque_b)
+    }
+
+    /// Scales every friction coefficient from now on (fault injection: a jammed socket).
+    pub fn set_friction_scale(&mut self, scale: f64) {
+        if scale.is_finite() && scale >= 0.0 {
+            self.cfg.friction_scale = scale;
+        }
+    }
+
+    /// Whether the latch's detent acts (fault injection: a broken latch).
+    pub fn set_latch_present(&mut self, present: bool) {
+        self.cfg.latch_present = present;
     }
 }

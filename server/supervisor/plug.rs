@@ -1,0 +1,263 @@
+//! One plug-in or plug-out phase over the real drivers: the control loop at the robot's
+//! rate.
+//!
+//! The loop is clocked by the robot: every RTDE state package (125 Hz CB3, 500 Hz
+//! e-Series) is one control cycle, and `dt` is the difference of the controller's own
+//! timestamps, so a late package is a longer step, not a wrong one. Each cycle it reads
+//! the newest FT reading (held with the FT driver's staleness bound: at 100 Hz a reading
+//! serves several cycles of a 500 Hz loop), moves the zeroed wrench from the sensor frame
+//! to the charger frame, measures the depth (the TCP against the camera's estimate of the
+//! socket, along its axis), steps [`PlugController`], rotates the charger-frame twist into
+//! the base frame with the TCP's orientation and writes it to the control script with the
+//! next sequence number. It never awaits anything but the next robot state and the
+//! register write.
+//!
+//! Safety first: every fault — a stale FT stream, a lost RTDE link, a protective stop, a
+//! force or torque over the limit, a phase over its time budget — first asks the script
+//! to stop (best effort: with the link gone the script's own watchdog stops the arm) and
+//! only then returns the error.
+
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use thiserror::Error;
+
+use crate::calibration::stats::plateau_median;
+use crate::control::plug::{
+    ControlFault, ControlInput, ControllerConfig, Phase, PhaseStatus, PlugController,
+};
+use crate::drivers::ft::{FtError, FtHandle};
+use crate::drivers::ur::rtde::client::{RtdeError, RtdeHandle};
+use crate::drivers::ur::rtde::state::RobotState;
+use crate::frames::{Base, Charger, Pose, Sensor, Socket, Wrench};
+
+/// What the station knows about where things are.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StationGeometry {
+    /// The camera's estimate of the socket (the true socket differs by its errors).
+    pub estimated_socket: Pose<Base, Socket>,
+    /// Where the FT sensor sits relative to the plug face (a fixed calibration).
+    pub charger_from_sensor: Pose<Charger, Sensor>,
+}
+
+impl StationGeometry {
+    /// The measured depth: the TCP (the plug face) against the estimated mouth, along the
+    /// estimated socket axis (m; positive inside).
+    #[must_use]
+    pub fn depth_m(&self, tcp_base: &Pose<Base, Charger>) -> f64 {
+        let est = self.estimated_socket.isometry();
+        let tcp = tcp_base.isometry().translation.vector;
+        (tcp - est.translation.vector).dot(&(est.rotation * Vector3::z()))
+    }
+}
+
+/// How commands are sent.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LoopOptions {
+    /// The acceleration passed with each `speedl` (m/s²): above the controller's own
+    /// limits, so the robot follows the controller's ramps rather than adding its own.
+    pub speedl_accel_m_s2: f64,
+    /// The deceleration of a stop (m/s²).
+    pub stop_decel_m_s2: f64,
+}
+
+impl Default for LoopOptions {
+    /// 4 m/s² for both (as `sim run`).
+    fn default() -> Self {
+        Self {
+            speedl_accel_m_s2: 4.0,
+            stop_decel_m_s2: 4.0,
+        }
+    }
+}
+
+/// One control cycle, for telemetry.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CycleSample {
+    /// The controller's timestamp (s).
+    pub controller_time_s: f64,
+    /// The zeroed wrench in the charger frame.
+    pub wrench_c: Wrench<Charger>,
+    /// The measured depth (m).
+    pub depth_m: f64,
+    /// The commanded twist in the charger frame: vx, vy, vz (m/s), wx, wy, wz (rad/s).
+    pub twist_c: [f64; 6],
+}
+
+/// A phase that ended as the controller decided.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PhaseSummary {
+    /// From the first to the last cycle, on the controller's clock (s).
+    pub duration_s: f64,
+    /// The largest |F| seen (N).
+    pub peak_force_n: f64,
+    /// Median F_z over the steady part (the same definition as `sim run`'s).
+    pub fz_plateau_n: Option<f64>,
+    /// The measured depth at the end (m).
+    pub depth_m: f64,
+    /// Control cycles run.
+    pub cycles: u64,
+}
+
+/// Why a phase stopped the arm early.
+#[derive(Debug, Error)]
+pub enum PhaseError {
+    /// The FT stream is stale or its driver stopped.
+    #[error("force/torque sensor: {0}")]
+    Ft(#[from] FtError),
+    /// The RTDE link failed or refused a command.
+    #[error("robot link: {0}")]
+    Rtde(#[from] RtdeError),
+    /// The controller faulted (a limit, the time budget, bad input).
+    #[error("controller: {0}")]
+    Control(#[from] ControlFault),
+    /// The robot stopped or cannot execute motion (protective stop, no program, …).
+    #[error("robot stopped: {0}")]
+    RobotStopped(String),
+}
+
+/// The TCP pose of a robot state as a typed pose.
+#[must_use]
+pub fn tcp_pose(state: &RobotState) -> Pose<Base, Charger> {
+    let p = state.tcp_pose_base;
+    Pose::from_isometry(Isometry3::from_parts(
+        Translation3::new(p[0], p[1], p[2]),
+        UnitQuaternion::from_scaled_axis(Vector3::new(p[3], p[4], p[5])),
+    ))
+}
+
+/// Why the robot cannot move, if it cannot.
+fn why_stopped(state: &RobotState) -> Option<String> {
+    if state.is_protective_stopped() {
+        Some("protective stop".to_owned())
+    } else if state.is_emergency_stopped() {
+        Some("emergency stop".to_owned())
+    } else if !state.can_move() {
+        Some(format!(
+            "not able to move (robot mode {}, safety mode {}, program running: {})",
+            state.robot_mode_raw,
+            state.safety_mode_raw,
+            state.is_program_running()
+        ))
+    } else {
+        None
+    }
+}
+
+/// The drivers and the station's constants a phase runs with.
+#[derive(Debug, Clone, Copy)]
+pub struct PhaseLoop<'a> {
+    /// The robot.
+    pub rtde: &'a RtdeHandle,
+    /// The sensor.
+    pub ft: &'a FtHandle,
+    /// Where things are.
+    pub geometry: StationGeometry,
+    /// How commands are sent.
+    pub options: LoopOptions,
+}
+
+impl PhaseLoop<'_> {
+    /// Runs one phase until the controller is done, or until a fault — in which case the
+    /// arm has been asked to stop before this returns. `sequence` is the control script's
+    /// command counter, carried across phases; `on_cycle` sees every cycle (it must not
+    /// block).
+    ///
+    /// # Errors
+    /// [`PhaseError`]: what stopped the phase.
+    pub async fn run(
+        &self,
+        config: ControllerConfig,
+        phase: Phase,
+        sequence: &mut i32,
+        mut on_cycle: impl FnMut(&CycleSample),
+    ) -> Result<PhaseSummary, PhaseError> {
+        let result = self
+            .control_loop(config, phase, sequence, &mut on_cycle)
+            .await;
+        if result.is_err() {
+            // Stop first, explain second. A dead link cannot carry this; the script's
+            // watchdog then stops the arm within its own bound.
+            *sequence = sequence.wrapping_add(1);
+            let _ = self
+                .rtde
+                .send_stop(*sequence, self.options.stop_decel_m_s2)
+                .await;
+        }
+        result
+    }
+
+    async fn control_loop(
+        &self,
+        config: ControllerConfig,
+        phase: Phase,
+        sequence: &mut i32,
+        on_cycle: &mut impl FnMut(&CycleSample),
+    ) -> Result<PhaseSummary, PhaseError> {
+        let (rtde, ft, geometry, options) = (self.rtde, self.ft, &self.geometry, &self.options);
+        let mut states = rtde.state();
+        let first = states.borrow_and_update().clone();
+        if let Some(why) = why_stopped(&first) {
+            return Err(PhaseError::RobotStopped(why));
+        }
+        let mut ctl = PlugController::new(config, phase, geometry.depth_m(&tcp_pose(&first)))?;
+        let t0 = first.controller_time_s;
+        let mut last_t = t0;
+        let mut fz = Vec::new();
+        let mut peak_force_n = 0.0_f64;
+        let mut cycles = 0;
+        loop {
+            if states.changed().await.is_err() {
+                return Err(rtde.fault().map_or_else(
+                    || PhaseError::RobotStopped("the RTDE link closed".to_owned()),
+                    PhaseError::Rtde,
+                ));
+            }
+            let state = states.borrow_and_update().clone();
+            if let Some(why) = why_stopped(&state) {
+                return Err(PhaseError::RobotStopped(why));
+            }
+            let dt_s = state.controller_time_s - last_t;
+            if dt_s <= 0.0 {
+                continue; // a repeated package: nothing new to act on
+            }
+            last_t = state.controller_time_s;
+            let reading = ft.latest()?;
+            let wrench_c = geometry
+                .charger_from_sensor
+                .transform_wrench(&reading.zeroed);
+            let tcp = tcp_pose(&state);
+            let depth_m = geometry.depth_m(&tcp);
+            fz.push(wrench_c.force_n.z);
+            peak_force_n = peak_force_n.max(wrench_c.force_n.norm());
+            let out = ctl.step(&ControlInput { wrench_c, depth_m }, dt_s)?;
+            cycles += 1;
+            let t = out.twist_c;
+            on_cycle(&CycleSample {
+                controller_time_s: state.controller_time_s,
+                wrench_c,
+                depth_m,
+                twist_c: [
+                    t.linear_m_s.x,
+                    t.linear_m_s.y,
+                    t.linear_m_s.z,
+                    t.angular_rad_s.x,
+                    t.angular_rad_s.y,
+                    t.angular_rad_s.z,
+                ],
+            });
+            *sequence = sequence.wrapping_add(1);
+            if out.status == PhaseStatus::Done {
+                rtde.send_stop(*sequence, options.stop_decel_m_s2).await?;
+                return Ok(PhaseSummary {
+                    duration_s: state.controller_time_s - t0,
+                    peak_force_n,
+                    fz_plateau_n: plateau_median(&fz),
+                    depth_m,
+                    cycles,
+                });
+            }
+            let twist_b = tcp.rotate_twist(&out.twist_c);
+            rtde.send_speed(*sequence, &twist_b, options.speedl_accel_m_s2)
+                .await?;
+        }
+    }
+}
