@@ -11,6 +11,8 @@
 //! * [`RegisterStore`] — the controller-side input variables shared by all connections:
 //!   they keep their last value (also across connections), and each has at most one owner
 //!   ([`Owner`]); a fieldbus adapter can be made to own some ([`RegisterStore::reserve_for_adapter`]).
+//!   Each input counts its writes ([`RegisterStore::write_count`]) for the script's
+//!   `rtde_set_watchdog`.
 //! * [`serve`] — accepts clients on an already bound `TcpListener`, runs one [`Session`]
 //!   per connection and sends each the newest [`ControllerSnapshot`] at its frequency.
 //!
@@ -302,6 +304,16 @@ pub enum Owner {
 struct Bank {
     values: HashMap<&'static str, Value>,
     owners: HashMap<&'static str, Owner>,
+    /// Writes per input, whatever the value: a watchdog needs to know that a client
+    /// *updated* a register, and a client resending the same value is an update.
+    writes: HashMap<&'static str, u64>,
+}
+
+impl Bank {
+    fn set(&mut self, name: &'static str, value: Value) {
+        self.values.insert(name, value);
+        *self.writes.entry(name).or_insert(0) += 1;
+    }
 }
 
 /// The controller's input variables, shared by every connection and the physics loop.
@@ -347,8 +359,19 @@ impl RegisterStore {
         if table.input_type(name) != Some(value.value_type()) {
             return false;
         }
-        self.lock().values.insert(var.name, value);
+        self.lock().set(var.name, value);
         true
+    }
+
+    /// How many times input `name` has been written (by data packages or
+    /// [`Self::write`]), even with an unchanged value; `None` if `name` is not an input.
+    /// `rtde_set_watchdog` in the simulated controller (`simstation::controller`) watches
+    /// this counter: UR's watchdog trips when a variable is not *updated* in time.
+    #[must_use]
+    pub fn write_count(&self, name: &str) -> Option<u64> {
+        let var = VariableTable::get().lookup(name)?;
+        VariableTable::get().input_type(name)?;
+        Some(self.lock().writes.get(var.name).copied().unwrap_or(0))
     }
 
     /// `input_int_register_n`.
@@ -418,7 +441,7 @@ impl RegisterStore {
         let mut bank = self.lock();
         for (name, v) in recipe.names().iter().zip(values) {
             if let Some(var) = table.lookup(name) {
-                bank.values.insert(var.name, *v);
+                bank.set(var.name, *v);
             }
         }
     }
@@ -1110,6 +1133,19 @@ mod tests {
             regs.input_double(31).map(f64::to_bits),
             Some(0.25_f64.to_bits())
         );
+        // The same values again still count as an update (the watchdog's view).
+        assert_eq!(regs.write_count("input_int_register_30"), Some(1));
+        request(
+            &mut s,
+            &regs,
+            &Request::Data {
+                recipe_id: 1,
+                payload: payload.clone(),
+            },
+        );
+        assert_eq!(regs.write_count("input_int_register_30"), Some(2));
+        assert_eq!(regs.write_count("input_int_register_29"), Some(0));
+        assert_eq!(regs.write_count("actual_q"), None);
         // Unknown recipe or wrong length: a warning, nothing written.
         let r = request(
             &mut s,
