@@ -1,7 +1,7 @@
 //! The Universal Robots UR10 driver.
 //!
 //! * [`rtde`] — Real-Time Data Exchange: robot state in, input registers out.
-//!
-//! The control script, the primary interface and the dashboard server come next.
+//! * [`script`] — the control script that executes the registers' commands.
 
 pub mod rtde;
+pub mod script;
