@@ -2,6 +2,9 @@
 //!
 //! * [`rtde`] — Real-Time Data Exchange: robot state in, input registers out.
 //! * [`script`] — the control script that executes the registers' commands.
+//! * [`primary`] — uploading it over the primary/secondary interface.
 
+pub mod link;
+pub mod primary;
 pub mod rtde;
 pub mod script;
