@@ -591,7 +591,7 @@ impl ControllerSoftware {
     /// One dashboard command line; returns the reply line (module docs, "Dashboard").
     pub fn dashboard(&mut self, line: &str, robot: &mut Ur10, now_s: f64) -> String {
         let command = line.trim();
-        let reply = match command.to_ascii_lowercase().as_str() {
+        match command.to_ascii_lowercase().as_str() {
             "power on" => {
                 robot.power_on();
                 "Powering on".to_owned()
@@ -662,8 +662,7 @@ impl ControllerSoftware {
             }
             "quit" => "Disconnected".to_owned(),
             _ => format!("could not understand: '{command}'"),
-        };
-        reply
+        }
     }
 }
 
