@@ -17,14 +17,15 @@
 //! | [`calibration`] | human recordings → Table I statistics → impedance parameters | yes (takes text; the CLI reads the files) |
 //! | [`sim`] | UR10 + FT-150 + Type 2 socket physics, seeded and deterministic | yes |
 //! | [`evaluation`] | the control core closed around [`sim`]: one simulated charge (`sim run`) | yes |
-//! | [`drivers`] | the devices' wire protocols: `drivers::ur::rtde` (codec pure; an actor owns the RTDE socket and hands out a cloneable handle) | codec yes, actor no |
-//! | [`simstation`] | the simulated controller behind the real protocols: `simstation::rtde_server` (a pure per-connection session plus `serve` on a given listener) | session yes, `serve` no |
+//! | [`drivers`] | the devices' wire protocols: `drivers::ur::rtde` (codec pure; an actor owns the RTDE socket and hands out a cloneable handle), `drivers::ur::script` (the URScript control script, rendered from the register layout), `drivers::ur::primary` (uploading it; pure codec), `drivers::ur::dashboard` (dashboard client) | codecs and script yes, I/O no |
+//! | [`simstation`] | the simulated controller behind the real protocols: `simstation::rtde_server` (a pure per-connection session plus `serve` on a given listener), `simstation::controller` (the controller software and the script's semantics, handed the arm each call), `simstation::primary_server` and `simstation::dashboard_server` (forward programs and lines to whoever owns the arm) | sessions and controller yes, servers no |
 //!
 //! The binary (`server/main.rs`, `server/cli/`) parses arguments, reads and writes files,
 //! and maps errors to exit codes; it holds no logic of its own.
 //!
-//! Still to come (see the issues): the rest of `drivers` (URScript, dashboard; FT-150 serial and URCap TCP, each an actor
-//! behind a typed handle), the rest of `simstation` (the physics loop, the other interfaces),
+//! Still to come (see the issues): the rest of `drivers` (FT-150 serial and URCap TCP, each an actor
+//! behind a typed handle), the rest of `simstation` (the physics loop that owns the `World`
+//! and drains the controller requests, the FT-150 streams),
 //! `supervisor` (one task per station: it alone holds the robot handle and runs the
 //! control loop), `store` (SQLite telemetry) and `api` (REST, WebSocket, dashboard).
 
