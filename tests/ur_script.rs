@@ -282,6 +282,16 @@ async fn the_dashboard_brings_the_arm_up_and_answers_in_the_controllers_words() 
     );
     dash.quit().await.unwrap();
 
+    // Nobody listening: a link error, not a refusal.
+    let closed = {
+        let l = TcpListener::bind("127.0.0.1:0").await.unwrap();
+        l.local_addr().unwrap()
+    };
+    let e = DashboardClient::connect(closed, DashboardConfig::default())
+        .await
+        .unwrap_err();
+    assert!(e.is_link_failure() && !e.is_refusal(), "{e}");
+
     // A CB3 has no `is in remote control`: a typed refusal, not a link failure.
     let cb3 = Station::start(ControllerKind::Cb3).await;
     let mut dash = cb3.dashboard().await;
@@ -357,6 +367,15 @@ async fn the_generated_script_is_accepted_and_any_other_program_refused_with_the
         upload(&station, "textmsg(\"x\")").await,
         Err(UploadError::InvalidProgram(_))
     ));
+
+    // The wrong port: the dashboard's banner is no primary package — a link-side error.
+    let e = primary::upload(station.dashboard, &script, &upload_config())
+        .await
+        .unwrap_err();
+    assert!(
+        matches!(e, UploadError::Protocol { .. }) && e.is_link_failure(),
+        "{e}"
+    );
 
     // Local control: the controller ignores programs without a word.
     station

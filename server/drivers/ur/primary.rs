@@ -649,6 +649,8 @@ struct Connection {
     addr: SocketAddr,
     decoder: PrimaryDecoder,
     inbox: std::collections::VecDeque<RawPackage>,
+    /// A framing error, reported once the packages before it are handled.
+    broken: Option<FramingError>,
     buf: Vec<u8>,
 }
 
@@ -664,6 +666,12 @@ impl Connection {
                         source: e.into(),
                     });
             }
+            if let Some(e) = self.broken {
+                return Err(UploadError::Protocol {
+                    addr: self.addr,
+                    source: e.into(),
+                });
+            }
             let n = match timeout_at(deadline, self.stream.read(&mut self.buf)).await {
                 Err(_) => return Ok(None),
                 Ok(Err(e)) => return Err(LinkError::from_io(self.addr, e).into()),
@@ -674,12 +682,7 @@ impl Connection {
             let framed = self.decoder.decode(&self.buf[..n], &mut out);
             self.inbox.extend(out);
             if let Err(e) = framed {
-                if self.inbox.is_empty() {
-                    return Err(UploadError::Protocol {
-                        addr: self.addr,
-                        source: e.into(),
-                    });
-                }
+                self.broken = Some(e);
             }
         }
     }
@@ -704,6 +707,7 @@ pub async fn upload(
         addr,
         decoder: PrimaryDecoder::new(),
         inbox: std::collections::VecDeque::new(),
+        broken: None,
         buf: vec![0; 8192],
     };
 

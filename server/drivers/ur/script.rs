@@ -46,10 +46,13 @@
 //! 1, `\n` line ends (`ur.md`, "Programs"), numbers printed so they read back bit for bit.
 //!
 //! Sources: `ur.md` (URScript and program facts); UR's Script Manual (`speedl`, `stopl`,
-//! `sync`, `get_steptime`, `rtde_set_watchdog`, the register functions); the loop shape
-//! of `UniversalRobots/Universal_Robots_Client_Library` `resources/external_control.urscript`
-//! and of SDU's `ur_rtde` control script (a register-reading loop that re-issues `speedl`),
-//! read for facts, not copied.
+//! `sync`, `get_steptime`, `rtde_set_watchdog`, the register functions). The pattern —
+//! a script that reads its command from RTDE input registers in a loop and re-issues
+//! `speedl` — is the one of SDU Robotics' `ur_rtde` `rtde_control` script, read for the
+//! pattern, not copied. Assumptions the sources leave open, and which the simulated
+//! controller makes the same way: `stopl` returns once the arm is at rest and returns at
+//! once when it already is; the heartbeat is loop time (it lags wall time while `stopl`
+//! blocks).
 //!
 //! Pure: text in, text out.
 

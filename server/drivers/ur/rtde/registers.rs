@@ -1,7 +1,7 @@
 //! The register layout shared by the RTDE driver and the control script on the robot.
 //!
 //! The driver never moves the arm itself: it writes a command into RTDE input registers,
-//! and a URScript control script (uploaded by the script driver, not this module) reads
+//! and a URScript control script (`drivers::ur::script`, uploaded by `drivers::ur::primary`) reads
 //! them every cycle and calls `speedl`/`stopl`, acknowledging through output registers.
 //! This type is the one place both sides take the register numbers from.
 //!
@@ -27,8 +27,8 @@
 //! | register | offset | meaning |
 //! |---|---|---|
 //! | `output_int_register_` | +0 | last sequence number the script executed |
-//! | `output_int_register_` | +1 | script status (the script's own codes; 0 = not running) |
-//! | `output_double_register_` | +0 | script heartbeat: seconds since the script started |
+//! | `output_int_register_` | +1 | script status (`drivers::ur::script::ScriptStatus`; 0 = not running) |
+//! | `output_double_register_` | +0 | script heartbeat: seconds of loop time since the script started |
 //!
 //! # What the script is expected to do (for its author)
 //! * Arm `rtde_set_watchdog("input_int_register_<base+1>", min_hz, "stop")`: every input
