@@ -10,10 +10,20 @@
 //!   jam signal), with fault knobs: silence, corrupt CRCs, left streaming, lost replies.
 //! * [`ft_serve`] — the FT-150 served on a pseudo-terminal, and Robotiq's URCap (TCP
 //!   63351/63350) on listeners the caller has bound.
+//! * [`controller`] — the controller's software: programs, the control script's
+//!   semantics, the dashboard's replies. Pure; the physics loop hands it the
+//!   [`crate::sim::robot::Ur10`] and drains its [`controller::ControllerRequest`]s.
+//! * [`primary_server`] — the primary/secondary interface (30001/30002): programs in,
+//!   robot messages out, forwarded as requests.
+//! * [`dashboard_server`] — the dashboard server (29999): lines in, replies out,
+//!   forwarded as requests.
 //!
 //! Samples come from the physics loop through a `tokio::sync::watch` of
 //! [`crate::sim::ft::FtSample`] published at 100 Hz.
 
+pub mod controller;
+pub mod dashboard_server;
 pub mod ft150;
 pub mod ft_serve;
+pub mod primary_server;
 pub mod rtde_server;
