@@ -160,3 +160,101 @@ fn batch_rejects_an_envelope_out_of_range() {
             "--max-offset-mm must be in [0, 20]",
         ));
 }
+
+/// `sim serve` prints one JSON line with every address, then serves them: the dashboard
+/// answers with the controller's banner and a mode.
+#[test]
+fn sim_serve_prints_its_addresses_and_answers_on_them() {
+    use std::io::{BufRead, BufReader, Write};
+    let mut child = std::process::Command::new(assert_cmd::cargo::cargo_bin("teslacharge"))
+        .args([
+            "sim",
+            "serve",
+            "--host",
+            "127.0.0.1",
+            "--controller",
+            "e-series",
+            "--ft",
+            "tcp",
+        ])
+        .args([
+            "--rtde-port",
+            "0",
+            "--primary-port",
+            "0",
+            "--secondary-port",
+            "0",
+        ])
+        .args([
+            "--dashboard-port",
+            "0",
+            "--ft-stream-port",
+            "0",
+            "--ft-command-port",
+            "0",
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let addresses: serde_json::Value = serde_json::from_str(&line).unwrap();
+    let result = std::panic::catch_unwind(|| {
+        assert_eq!(addresses["controller"], "e_series");
+        assert!(addresses["ft_serial"].is_null(), "{addresses}");
+        for key in [
+            "rtde",
+            "primary",
+            "secondary",
+            "dashboard",
+            "ft_stream",
+            "ft_command",
+            "control",
+        ] {
+            let addr = addresses[key].as_str().unwrap();
+            assert!(
+                addr.starts_with("127.0.0.1:") && !addr.ends_with(":0"),
+                "{key}: {addr}"
+            );
+        }
+        let dashboard = addresses["dashboard"].as_str().unwrap();
+        let stream = std::net::TcpStream::connect(dashboard).unwrap();
+        stream
+            .set_read_timeout(Some(std::time::Duration::from_secs(10)))
+            .unwrap();
+        let mut reader = BufReader::new(stream.try_clone().unwrap());
+        let mut banner = String::new();
+        reader.read_line(&mut banner).unwrap();
+        assert_eq!(
+            banner.trim_end(),
+            "Connected: Universal Robots Dashboard Server"
+        );
+        (&stream).write_all(b"robotmode\n").unwrap();
+        let mut reply = String::new();
+        reader.read_line(&mut reply).unwrap();
+        assert!(reply.starts_with("Robotmode: "), "{reply}");
+        // The fault-injection port answers a bad command with the list of good ones.
+        let control = std::net::TcpStream::connect(addresses["control"].as_str().unwrap()).unwrap();
+        control
+            .set_read_timeout(Some(std::time::Duration::from_secs(10)))
+            .unwrap();
+        (&control).write_all(b"explode\nlatch off\n").unwrap();
+        let mut replies = BufReader::new(control);
+        let (mut bad, mut good) = (String::new(), String::new());
+        replies.read_line(&mut bad).unwrap();
+        replies.read_line(&mut good).unwrap();
+        assert!(
+            bad.starts_with("error: unknown fault command \"explode\""),
+            "{bad}"
+        );
+        assert_eq!(good.trim_end(), "ok");
+    });
+    let _ = child.kill();
+    let _ = child.wait();
+    if let Err(e) = result {
+        std::panic::resume_unwind(e);
+    }
+}

@@ -435,7 +435,8 @@ async fn a_protective_stop_is_unlocked_only_after_5_s_of_controller_time() {
 }
 
 #[tokio::test]
-async fn speed_commands_move_the_arm_and_silence_trips_the_stale_stop_then_the_watchdog() {
+async fn speed_commands_move_the_arm_a_silent_loop_trips_the_stale_stop_and_a_dead_driver_the_watchdog()
+ {
     let station = Station::start(ControllerKind::Cb3).await;
     let mut dash = station.dashboard().await;
     bring_up(&mut dash).await;
@@ -501,7 +502,8 @@ async fn speed_commands_move_the_arm_and_silence_trips_the_stale_stop_then_the_w
     assert!(moving.ack_sequence > 0);
     assert_eq!(moving.runtime_state(), Some(RuntimeState::Playing));
 
-    // The driver goes silent: first the script's own stale stop, then the watchdog.
+    // The control loop stops commanding: the script's own stale stop. The driver keeps
+    // the watchdog fed (its keepalive), so the program goes on, at rest.
     sender.abort();
     let _ = sender.await;
     let stale = until_state(&handle, "the stale-sequence stop", |s| {
@@ -513,24 +515,38 @@ async fn speed_commands_move_the_arm_and_silence_trips_the_stale_stop_then_the_w
         ScriptStatus::Stale.code(),
         "the stale stop comes before the watchdog"
     );
-    let stopped = until_state(&handle, "the program stopped", |s| {
-        s.runtime_state() == Some(RuntimeState::Stopped)
-    })
-    .await;
-    assert!(!stopped.is_program_running());
-    assert_eq!(stopped.script_status, ScriptStatus::NotRunning.code());
     let at_rest = until_state(&handle, "the arm at rest", |s| {
         s.tcp_speed_base.iter().all(|v| v.abs() < 1e-12)
     })
     .await;
-    assert_eq!(at_rest.runtime_state(), Some(RuntimeState::Stopped));
-    let reason = station
-        .with(|sim| sim.software.last_stop().map(|s| s.reason.clone()))
-        .await;
+    // Longer than the watchdog's 0.5 s: the keepalive holds it off.
+    let later = until_state(&handle, "a state 0.7 s later", |s| {
+        s.controller_time_s > at_rest.controller_time_s + 0.7
+    })
+    .await;
+    assert!(
+        later.is_program_running(),
+        "the keepalive feeds the watchdog"
+    );
+
+    // The driver itself goes (a dead process, a cut cable): the watchdog stops the program.
+    let _ = handle.shutdown().await;
+    let reason = timeout(WAIT, async {
+        loop {
+            let r = station
+                .with(|sim| sim.software.last_stop().map(|s| s.reason.clone()))
+                .await;
+            if r.is_some() {
+                return r;
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    })
+    .await
+    .expect("the watchdog stops the program");
     assert!(
         matches!(&reason, Some(StopReason::Watchdog { register, .. }) if register == "input_int_register_25"),
         "{reason:?}"
     );
-    let _ = handle.shutdown().await;
     station.stop().await;
 }

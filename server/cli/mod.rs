@@ -2,4 +2,5 @@
 
 pub mod calibrate;
 pub mod report;
+pub mod serve;
 pub mod sim;

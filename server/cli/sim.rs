@@ -18,6 +18,10 @@ pub enum SimCommand {
     Run(RunArgs),
     /// Many simulated charges with errors drawn in an envelope, on all cores.
     Batch(BatchArgs),
+    /// The simulated station alone, paced to the wall clock, on the devices' own
+    /// protocols (RTDE, primary/secondary, dashboard, the FT-150 serial line and URCap
+    /// streams), for the real drivers to connect to.
+    Serve(super::serve::ServeArgs),
 }
 
 /// `sim batch` arguments.
@@ -164,6 +168,7 @@ pub fn run_command(cmd: SimCommand) -> ExitCode {
     match cmd {
         SimCommand::Run(args) => sim_run(&args),
         SimCommand::Batch(args) => sim_batch(&args),
+        SimCommand::Serve(args) => super::serve::run(&args),
     }
 }
 

@@ -139,6 +139,17 @@ impl Phase {
             Self::PlugOut => "plug_out",
         }
     }
+
+    /// Whether `F_z` (N) is the phase's own reaction — negative plugging in, positive
+    /// plugging out (DESIGN.md, "Signs") — rather than what is left of the other phase
+    /// (the arm still pressing as plug-out begins). A phase's plateau is taken over these.
+    #[must_use]
+    pub fn is_own_reaction(self, f_z_n: f64) -> bool {
+        match self {
+            Self::PlugIn => f_z_n < 0.0,
+            Self::PlugOut => f_z_n > 0.0,
+        }
+    }
 }
 
 /// Which insertion law runs (module docs).
@@ -643,16 +654,23 @@ impl PlugController {
         // The anchor enters as the held input K·anchor (module docs).
         let (z_model, v_z) = self.z.step(input_z + k_z * z_anchor, dt_s);
         let (mut theta_x, mut theta_y, omega, lateral) = if improved {
+            // Seated, the socket holds the plug as stiffly as the arm does: the same tilt
+            // admittance would ring against it (module docs), so it yields more slowly;
+            // and a face at full depth cannot be resting on the car beside the mouth, so
+            // the centre-of-pressure slide (which would only push it into the wall) is off.
+            let seated = input.depth_m >= cfg.params.depth_m.get() - SEATED_ZONE_M;
             // Comply: move along the force, turn along the torque about the face.
+            let towards_the_hole = if seated {
+                Vector3::zeros()
+            } else {
+                cfg.search.towards_the_hole(&input.wrench_c)
+            };
             let lateral = Vector3::new(
                 self.lateral[0].step(f.x, dt_s),
                 self.lateral[1].step(f.y, dt_s),
                 0.0,
             ) + search.velocity_c_m_s
-                + cfg.search.towards_the_hole(&input.wrench_c);
-            // Seated, the socket holds the plug as stiffly as the arm does: the same tilt
-            // admittance would ring against it (module docs), so it yields more slowly.
-            let seated = input.depth_m >= cfg.params.depth_m.get() - SEATED_ZONE_M;
+                + towards_the_hole;
             let tilt_gain = if seated { SEATED_TILT_GAIN } else { 1.0 };
             let omega = Vector3::new(
                 self.tilt[0].step(tilt_gain * torque.x, dt_s),

@@ -5,6 +5,7 @@
 
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use serde::Serialize;
+use std::collections::VecDeque;
 
 use crate::calibration::stats::plateau_median;
 use crate::control::{
@@ -44,6 +45,10 @@ impl Default for Scenario {
     }
 }
 
+/// The time one FT-150 stream frame takes on its serial line: 16 bytes of 10 bits
+/// (8N1) at 19200 baud.
+pub const FT_FRAME_TIME_S: f64 = 16.0 * 10.0 / 19200.0;
+
 /// How a run is carried out.
 #[derive(Debug, Clone)]
 pub struct RunConfig {
@@ -59,6 +64,11 @@ pub struct RunConfig {
     pub zeroing_s: f64,
     /// The FT stream counts as lost after this long without a sample (s).
     pub ft_stale_s: f64,
+    /// A sample reaches the host this long after its instant (s). 0 by default (an ideal
+    /// link); a 16-byte frame at 19200 baud, 8N1, takes [`FT_FRAME_TIME_S`] = 8.3 ms on a
+    /// real serial line, and the simulator shows both modes sensitive to it (module docs
+    /// of [`crate::evaluation`]).
+    pub ft_latency_s: f64,
     /// Acceleration passed with each `speedl` (m/s², rad/s²): above the controller's own
     /// limits, so the robot follows the controller's ramps rather than adding its own.
     pub speedl_accel: f64,
@@ -80,6 +90,7 @@ impl RunConfig {
             standoff_m: 0.008,
             zeroing_s: 0.2,
             ft_stale_s: 0.03,
+            ft_latency_s: 0.0,
             speedl_accel: 4.0,
             seated_tolerance_m: 0.001,
             plug_in_retries: if mode == Mode::Improved { 2 } else { 0 },
@@ -159,9 +170,10 @@ pub struct PhaseReport {
     /// Plug-in only: θx, θy of the robot's TCP relative to the true socket at the end.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub final_angle_error_deg: Option<AnglesDeg>,
-    /// Median of the measured `F_z` over the steady part of the phase: from the first to
-    /// the last sample where `|F_z|` reaches half its 95th percentile
-    /// (`calibration::stats::plateau_median`, the same definition as for human data) (N).
+    /// Median of the measured `F_z` over the steady part of the phase: of the samples with
+    /// the phase's own sign (`Phase::is_own_reaction`), from the first to the last where
+    /// `|F_z|` reaches half its 95th percentile (`calibration::stats::plateau_median`, the
+    /// same definition as for human data) (N).
     pub fz_plateau_n: Option<f64>,
     /// Largest measured |F| (force norm, zeroed, charger frame) (N).
     pub peak_force_n: f64,
@@ -356,6 +368,8 @@ struct Station<'a> {
     zeroing: Zeroing,
     dt_control_s: f64,
     samples: Vec<FtSample>,
+    /// The last few samples, for the ones that have reached the host by now.
+    in_flight: VecDeque<FtSample>,
     trace: Option<&'a mut Vec<TraceRow>>,
 }
 
@@ -367,10 +381,16 @@ impl Station<'_> {
         (tcp - est.translation.vector).dot(&(est.rotation * Vector3::z()))
     }
 
-    /// The newest zeroed wrench in the charger frame, or `None` if the stream is stale.
+    /// The newest zeroed wrench that has reached the host, in the charger frame, or
+    /// `None` if the stream is stale.
     fn measured_wrench_c(&self) -> Option<Wrench<Charger>> {
-        let s = self.world.latest_ft()?;
-        if self.world.time_s() - s.t_s > self.cfg.ft_stale_s {
+        let now_s = self.world.time_s();
+        let s = self
+            .in_flight
+            .iter()
+            .rev()
+            .find(|s| s.t_s + self.cfg.ft_latency_s <= now_s + 1e-12)?;
+        if now_s - s.t_s > self.cfg.ft_stale_s + self.cfg.ft_latency_s {
             return None;
         }
         let zeroed = self.zeroing.apply(&s.wrench());
@@ -407,6 +427,10 @@ impl Station<'_> {
     fn advance(&mut self, duration_s: f64) {
         self.samples.clear();
         self.world.advance(duration_s, &mut self.samples);
+        self.in_flight.extend(self.samples.iter().copied());
+        while self.in_flight.len() > 8 {
+            self.in_flight.pop_front();
+        }
     }
 
     /// Stops the arm and lets it come to rest: the first reaction to any fault.
@@ -515,7 +539,9 @@ impl Station<'_> {
                 let detail = format!("no FT sample for over {} ms", self.cfg.ft_stale_s * 1e3);
                 return fail(self, FailureReason::FtStale, detail, &fz, peak);
             };
-            fz.push(wrench_c.force_n.z);
+            if phase.is_own_reaction(wrench_c.force_n.z) {
+                fz.push(wrench_c.force_n.z);
+            }
             peak = peak.max(wrench_c.force_n.norm());
             let input = ControlInput {
                 wrench_c,
@@ -660,6 +686,7 @@ pub fn run(
         zeroing: Zeroing::default(),
         dt_control_s,
         samples: Vec::new(),
+        in_flight: VecDeque::new(),
         trace,
     };
     // Zero in free air, holding still: removes the sensor's bias and the charger's weight.

@@ -27,3 +27,4 @@ pub mod ft150;
 pub mod ft_serve;
 pub mod primary_server;
 pub mod rtde_server;
+pub mod station;

@@ -17,7 +17,7 @@
 //! to stop (best effort: with the link gone the script's own watchdog stops the arm) and
 //! only then returns the error.
 
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::Vector3;
 use thiserror::Error;
 
 use crate::calibration::stats::plateau_median;
@@ -27,6 +27,7 @@ use crate::control::plug::{
 use crate::drivers::ft::{FtError, FtHandle};
 use crate::drivers::ur::rtde::client::{RtdeError, RtdeHandle};
 use crate::drivers::ur::rtde::state::RobotState;
+use crate::drivers::ur::{tcp_pose_from_rtde, twist_charger_to_base};
 use crate::frames::{Base, Charger, Pose, Sensor, Socket, Wrench};
 
 /// What the station knows about where things are.
@@ -112,16 +113,14 @@ pub enum PhaseError {
     /// The robot stopped or cannot execute motion (protective stop, no program, …).
     #[error("robot stopped: {0}")]
     RobotStopped(String),
+    /// The robot reported a TCP pose that is not a pose (non-finite values).
+    #[error("the robot reported a TCP pose that is not finite: {0:?}")]
+    BadPose([f64; 6]),
 }
 
-/// The TCP pose of a robot state as a typed pose.
-#[must_use]
-pub fn tcp_pose(state: &RobotState) -> Pose<Base, Charger> {
-    let p = state.tcp_pose_base;
-    Pose::from_isometry(Isometry3::from_parts(
-        Translation3::new(p[0], p[1], p[2]),
-        UnitQuaternion::from_scaled_axis(Vector3::new(p[3], p[4], p[5])),
-    ))
+/// The TCP pose of a robot state, or the error naming the values.
+fn tcp_pose(state: &RobotState) -> Result<Pose<Base, Charger>, PhaseError> {
+    tcp_pose_from_rtde(&state.tcp_pose_base).ok_or(PhaseError::BadPose(state.tcp_pose_base))
 }
 
 /// Why the robot cannot move, if it cannot.
@@ -198,7 +197,7 @@ impl PhaseLoop<'_> {
         if let Some(why) = why_stopped(&first) {
             return Err(PhaseError::RobotStopped(why));
         }
-        let mut ctl = PlugController::new(config, phase, geometry.depth_m(&tcp_pose(&first)))?;
+        let mut ctl = PlugController::new(config, phase, geometry.depth_m(&tcp_pose(&first)?))?;
         let t0 = first.controller_time_s;
         let mut last_t = t0;
         let mut fz = Vec::new();
@@ -224,9 +223,11 @@ impl PhaseLoop<'_> {
             let wrench_c = geometry
                 .charger_from_sensor
                 .transform_wrench(&reading.zeroed);
-            let tcp = tcp_pose(&state);
+            let tcp = tcp_pose(&state)?;
             let depth_m = geometry.depth_m(&tcp);
-            fz.push(wrench_c.force_n.z);
+            if phase.is_own_reaction(wrench_c.force_n.z) {
+                fz.push(wrench_c.force_n.z);
+            }
             peak_force_n = peak_force_n.max(wrench_c.force_n.norm());
             let out = ctl.step(&ControlInput { wrench_c, depth_m }, dt_s)?;
             cycles += 1;
@@ -255,7 +256,7 @@ impl PhaseLoop<'_> {
                     cycles,
                 });
             }
-            let twist_b = tcp.rotate_twist(&out.twist_c);
+            let twist_b = twist_charger_to_base(&out.twist_c, &tcp);
             rtde.send_speed(*sequence, &twist_b, options.speedl_accel_m_s2)
                 .await?;
         }

@@ -27,6 +27,17 @@
 //! streaming, no package within the receive timeout (default
 //! [`RtdeConfig::receive_timeout_periods`] output periods) is a link failure.
 //!
+//! # Keepalive
+//! The control script guards itself with `rtde_set_watchdog` on the sequence register: if
+//! no input package rewrites it for 1/min_hz (100 ms by default), the program stops.
+//! Between phases the supervisor sends nothing (zeroing, charging, waiting for a
+//! session), so with every output package the task writes the last input package again
+//! once [`RtdeConfig::keepalive`] (20 ms) has passed without a write — as UR's own external
+//! control keeps its link alive. The sequence number is not advanced, so a repeated
+//! `Speed` is exactly what the script's stale count stops within a few cycles: the
+//! watchdog answers for the link and the process (they carry the keepalive), the stale
+//! count for a control loop that stopped commanding.
+//!
 //! # Failures
 //! Link failures ([`RtdeError`]) are kept apart from what the robot says: modes, safety
 //! and protective stops are [`RobotState`], interpreted by the supervisor. On any link
@@ -84,6 +95,9 @@ pub struct RtdeConfig {
     pub frequency_hz: Option<f64>,
     /// More output names to stream; their values land in [`RobotState::extra`].
     pub extra_outputs: Vec<String>,
+    /// With no command for this long, the last input package is written again (module
+    /// docs, "Keepalive"). Keep it well below the script's watchdog period (100 ms).
+    pub keepalive: Duration,
 }
 
 impl Default for RtdeConfig {
@@ -96,6 +110,7 @@ impl Default for RtdeConfig {
             registers: RegisterLayout::default(),
             frequency_hz: None,
             extra_outputs: Vec::new(),
+            keepalive: Duration::from_millis(20),
         }
     }
 }
@@ -353,6 +368,15 @@ struct InputCommand {
     twist_base: [f64; 6],
     accel_m_s2: f64,
 }
+
+/// Right after every (re)connection: no motion, sequence 0 (the registers keep their last
+/// values across connections).
+const IDLE: InputCommand = InputCommand {
+    command: ScriptCommand::Idle,
+    sequence: 0,
+    twist_base: [0.0; 6],
+    accel_m_s2: 0.0,
+};
 
 /// Where the task sends a caller's result.
 type Responder = oneshot::Sender<Result<(), RtdeError>>;
@@ -804,16 +828,12 @@ pub async fn connect(addr: SocketAddr, config: &RtdeConfig) -> Result<RtdeHandle
         last_rx: Instant::now(),
         last_timestamp_s: None,
         pending: VecDeque::new(),
+        last_input: IDLE,
+        last_write: Instant::now(),
+        keepalive: config.keepalive,
     };
     let first = actor.first_state().await?;
-    actor
-        .write_input(&InputCommand {
-            command: ScriptCommand::Idle,
-            sequence: 0,
-            twist_base: [0.0; 6],
-            accel_m_s2: 0.0,
-        })
-        .await?;
+    actor.write_input(&IDLE).await?;
 
     let (state_tx, state_rx) = watch::channel(first);
     actor.state_tx = Some(state_tx);
@@ -853,6 +873,10 @@ struct Actor {
     last_timestamp_s: Option<f64>,
     /// Callers waiting for `S`/`P` answers, in the order sent, with their deadline.
     pending: VecDeque<(PackageType, Responder, Instant)>,
+    /// The last input package written, and when: the keepalive writes it again.
+    last_input: InputCommand,
+    last_write: Instant,
+    keepalive: Duration,
 }
 
 enum Event {
@@ -971,6 +995,8 @@ impl Actor {
             })
             .await?;
         Counters::bump(&self.counters.commands_sent, 1);
+        self.last_input = *cmd;
+        self.last_write = Instant::now();
         Ok(())
     }
 
@@ -1028,6 +1054,10 @@ impl Actor {
                         if let Some(tx) = &self.state_tx {
                             tx.send_replace(state);
                         }
+                    }
+                    if self.streaming && self.last_write.elapsed() >= self.keepalive {
+                        let last = self.last_input;
+                        self.write_input(&last).await?;
                     }
                 }
                 Event::ReceiveTimeout => {

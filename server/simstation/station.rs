@@ -1,0 +1,655 @@
+//! The simulated station: the physics of [`crate::sim`] paced to the wall clock, served
+//! over the devices' own protocols, so the real drivers can be pointed at it.
+//!
+//! # Tasks and who owns what
+//!
+//! * **The physics task** owns the [`World`] (and with it the simulated UR10) and the
+//!   controller's software ([`ControllerSoftware`]: the program, the control script's
+//!   semantics, the dashboard's commands). Once per controller cycle (8 ms CB3, 2 ms
+//!   e-Series) it drains the requests of the primary and dashboard servers and the
+//!   injected faults, runs one cycle of the control script against the robot (it reads the
+//!   RTDE input registers), advances the physics by one cycle, and publishes the RTDE
+//!   [`ControllerSnapshot`], the newest [`FtSample`] and the [`Truth`].
+//! * **The servers** ([`rtde_server::serve`], [`primary_serve`], [`dashboard_serve`], the
+//!   FT-150 on a pseudo-terminal and as the URCap's TCP streams) only move bytes; none of
+//!   them touches the world.
+//!
+//! Late ticks are caught up (at most [`MAX_CATCH_UP_CYCLES`] at once, then the simulated
+//! time falls behind, as a loaded controller's would), so simulated time follows the wall
+//! clock.
+//!
+//! The station starts, like `sim run`, with the charger aligned with the camera's estimate
+//! of the socket and its face [`SimStationConfig::standoff_m`] in front of the estimated
+//! mouth; the socket's true pose carries the scenario's errors.
+
+use std::io;
+use std::net::{IpAddr, Ipv4Addr, SocketAddr};
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use serde::Serialize;
+use thiserror::Error;
+use tokio::io::{AsyncBufReadExt, AsyncReadExt, AsyncWriteExt, BufReader};
+use tokio::net::TcpListener;
+use tokio::sync::{Notify, mpsc, watch};
+use tokio::task::JoinHandle;
+use tokio_util::sync::CancellationToken;
+
+use super::controller::{ControllerRequest, ControllerSoftware, ScriptOutputs, write_robot_state};
+use super::dashboard_server::dashboard_serve;
+use super::ft_serve::{SerialSim, UrcapSim, serve_serial, serve_urcap};
+use super::ft150::{Ft150, Ft150Config};
+use super::primary_server::primary_serve;
+use super::rtde_server::{self, ControllerKind, ControllerSnapshot, RegisterStore, ServerConfig};
+use crate::evaluation::run::{Scenario, estimated_socket, start_pose, true_socket};
+use crate::sim::ft::FtSample;
+use crate::sim::robot::UrModel;
+use crate::sim::world::{Truth, World, WorldConfig, WorldError};
+
+/// At most this many controller cycles are simulated on one late tick.
+pub const MAX_CATCH_UP_CYCLES: u64 = 25;
+
+/// The TCP ports the station serves (0: an ephemeral port, reported in [`Addresses`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Ports {
+    /// RTDE (30004).
+    pub rtde: u16,
+    /// Primary interface (30001).
+    pub primary: u16,
+    /// Secondary interface (30002).
+    pub secondary: u16,
+    /// Dashboard server (29999).
+    pub dashboard: u16,
+    /// The URCap's FT stream (63351).
+    pub ft_stream: u16,
+    /// The URCap's FT commands (63350).
+    pub ft_command: u16,
+    /// The simulator's own control port for fault injection (no standard: ephemeral
+    /// unless given).
+    pub control: u16,
+}
+
+impl Ports {
+    /// The ports a real UR controller (and the Robotiq URCap on it) uses.
+    pub const STANDARD: Self = Self {
+        rtde: 30004,
+        primary: 30001,
+        secondary: 30002,
+        dashboard: 29999,
+        ft_stream: 63351,
+        ft_command: 63350,
+        control: 0,
+    };
+
+    /// Every port ephemeral: for tests, which read the ports back from [`Addresses`].
+    pub const EPHEMERAL: Self = Self {
+        rtde: 0,
+        primary: 0,
+        secondary: 0,
+        dashboard: 0,
+        ft_stream: 0,
+        ft_command: 0,
+        control: 0,
+    };
+}
+
+/// How the FT-150 is reached.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FtTransport {
+    /// Its own serial line (here a pseudo-terminal).
+    Serial,
+    /// The Robotiq URCap's TCP streams on the UR controller.
+    Tcp,
+    /// Both at once (they report the same samples).
+    Both,
+}
+
+impl FtTransport {
+    const fn serial(self) -> bool {
+        matches!(self, Self::Serial | Self::Both)
+    }
+
+    const fn tcp(self) -> bool {
+        matches!(self, Self::Tcp | Self::Both)
+    }
+}
+
+/// A fault to inject, at start (flags) or while running ([`SimStation::inject`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Fault {
+    /// The sensor stops (true) or resumes (false) sending.
+    FtSilent(bool),
+    /// The next `n` serial frames carry a wrong CRC.
+    FtCorruptFrames(u32),
+    /// Every RTDE connection is dropped (the server keeps listening).
+    RtdeDrop,
+    /// The robot stops as if a safety limit had tripped.
+    ProtectiveStop,
+    /// Every friction coefficient is multiplied by this (a jammed socket: 3–5).
+    FrictionScale(f64),
+    /// The latch works (true) or is broken (false).
+    Latch(bool),
+}
+
+/// Everything the simulated station is made of.
+#[derive(Debug, Clone)]
+pub struct SimStationConfig {
+    /// The address every port is bound on (any 127.x.y.z, so the standard ports can be
+    /// used beside other services).
+    pub host: IpAddr,
+    /// The ports.
+    pub ports: Ports,
+    /// CB3 (125 Hz, UR10) or e-Series (500 Hz, UR10e).
+    pub kind: ControllerKind,
+    /// How the FT-150 is served.
+    pub ft: FtTransport,
+    /// The socket's true errors and the noise seed.
+    pub scenario: Scenario,
+    /// The physics (its `robot` is set from `kind`).
+    pub world: WorldConfig,
+    /// The plug face's distance in front of the estimated mouth at the start (m).
+    pub standoff_m: f64,
+    /// The sensor powers up streaming (left so by an earlier process).
+    pub ft_left_streaming: bool,
+    /// Faults in force from the start.
+    pub faults: Vec<Fault>,
+}
+
+impl SimStationConfig {
+    /// A CB3 station on 127.0.0.1 with ephemeral ports, the FT-150 on both transports,
+    /// the default scenario.
+    #[must_use]
+    pub fn ephemeral(kind: ControllerKind) -> Self {
+        Self {
+            host: IpAddr::V4(Ipv4Addr::LOCALHOST),
+            ports: Ports::EPHEMERAL,
+            kind,
+            ft: FtTransport::Both,
+            scenario: Scenario::default(),
+            world: WorldConfig::default(),
+            standoff_m: 0.008,
+            ft_left_streaming: false,
+            faults: Vec::new(),
+        }
+    }
+}
+
+/// Where the station can be reached: printed as one JSON line by `sim serve`.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct Addresses {
+    /// `cb3` or `e_series`.
+    pub controller: &'static str,
+    /// RTDE.
+    pub rtde: SocketAddr,
+    /// Primary interface.
+    pub primary: SocketAddr,
+    /// Secondary interface.
+    pub secondary: SocketAddr,
+    /// Dashboard server.
+    pub dashboard: SocketAddr,
+    /// The FT-150's serial line (a pseudo-terminal's path), if served.
+    pub ft_serial: Option<PathBuf>,
+    /// The URCap's FT stream, if served.
+    pub ft_stream: Option<SocketAddr>,
+    /// The URCap's FT commands, if served.
+    pub ft_command: Option<SocketAddr>,
+    /// The fault-injection control port (one command per line; see [`Fault::parse`]).
+    pub control: SocketAddr,
+}
+
+/// The station could not start.
+#[derive(Debug, Error)]
+pub enum SimStationError {
+    /// A port could not be bound.
+    #[error("cannot bind {what} on {addr}: {source}")]
+    Bind {
+        /// Which service.
+        what: &'static str,
+        /// The address asked for.
+        addr: SocketAddr,
+        /// Why.
+        source: io::Error,
+    },
+    /// The pseudo-terminal for the FT-150 could not be made.
+    #[error("cannot create the FT-150's pseudo-terminal: {0}")]
+    Pty(io::Error),
+    /// The physics could not be set up (the start pose out of reach, a bad parameter).
+    #[error("cannot build the simulated world: {0}")]
+    World(#[from] WorldError),
+}
+
+/// A running simulated station. Dropping it does not stop it: call
+/// [`SimStation::shutdown`].
+#[derive(Debug)]
+pub struct SimStation {
+    addresses: Addresses,
+    faults: mpsc::UnboundedSender<Fault>,
+    truth: watch::Receiver<Truth>,
+    cancel: CancellationToken,
+    tasks: Vec<JoinHandle<()>>,
+}
+
+impl SimStation {
+    /// Binds every port, builds the world and starts serving. Must be called inside a
+    /// tokio runtime.
+    ///
+    /// # Errors
+    /// [`SimStationError`] when a port cannot be bound, the pty cannot be made, or the
+    /// world cannot be built.
+    pub async fn start(cfg: SimStationConfig) -> Result<Self, SimStationError> {
+        let bind = |what: &'static str, port: u16| {
+            let addr = SocketAddr::new(cfg.host, port);
+            async move {
+                TcpListener::bind(addr)
+                    .await
+                    .map_err(|source| SimStationError::Bind { what, addr, source })
+            }
+        };
+        let rtde_listener = bind("RTDE", cfg.ports.rtde).await?;
+        let primary_listener = bind("the primary interface", cfg.ports.primary).await?;
+        let secondary_listener = bind("the secondary interface", cfg.ports.secondary).await?;
+        let dashboard_listener = bind("the dashboard server", cfg.ports.dashboard).await?;
+        let control_listener = bind("the fault-injection control port", cfg.ports.control).await?;
+        let ft_listeners = if cfg.ft.tcp() {
+            Some((
+                bind("the URCap's FT stream", cfg.ports.ft_stream).await?,
+                bind("the URCap's FT commands", cfg.ports.ft_command).await?,
+            ))
+        } else {
+            None
+        };
+        let local = |l: &TcpListener| l.local_addr().unwrap_or(SocketAddr::new(cfg.host, 0));
+
+        let mut world_cfg = cfg.world.clone();
+        world_cfg.robot = match cfg.kind {
+            ControllerKind::Cb3 => UrModel::Cb3Ur10,
+            ControllerKind::ESeries => UrModel::ESeriesUr10e,
+        };
+        let estimate = estimated_socket();
+        let truth_pose = true_socket(&estimate, &cfg.scenario);
+        let start = start_pose(&estimate, cfg.standoff_m);
+        let world = World::new(world_cfg, truth_pose, &start, cfg.scenario.seed)?;
+
+        let cancel = CancellationToken::new();
+        let registers = Arc::new(RegisterStore::new());
+        let software = ControllerSoftware::new(cfg.kind);
+        let first = snapshot(&world, 0, &software.outputs());
+        let (snapshot_tx, snapshot_rx) = watch::channel(first);
+        let first_sample = world.latest_ft().copied().unwrap_or(FtSample {
+            t_s: 0.0,
+            raw: [0; 6],
+        });
+        let (ft_tx, ft_rx) = watch::channel(first_sample);
+        let (truth_tx, truth_rx) = watch::channel(world.truth());
+        let (requests_tx, requests_rx) = mpsc::channel(64);
+        let (faults_tx, faults_rx) = mpsc::unbounded_channel();
+
+        let serial = if cfg.ft.serial() {
+            let device = Ft150::new(Ft150Config {
+                start_streaming: cfg.ft_left_streaming,
+                ..Ft150Config::default()
+            });
+            Some(
+                serve_serial(device, ft_rx.clone(), cancel.child_token())
+                    .map_err(SimStationError::Pty)?,
+            )
+        } else {
+            None
+        };
+        let (urcap, ft_stream, ft_command) = match ft_listeners {
+            Some((stream, command)) => {
+                let (s, c) = (local(&stream), local(&command));
+                let identity = Ft150Config::default().identity;
+                let urcap = serve_urcap(stream, command, identity, ft_rx, cancel.child_token());
+                (Some(urcap), Some(s), Some(c))
+            }
+            None => (None, None, None),
+        };
+        let addresses = Addresses {
+            controller: match cfg.kind {
+                ControllerKind::Cb3 => "cb3",
+                ControllerKind::ESeries => "e_series",
+            },
+            rtde: local(&rtde_listener),
+            primary: local(&primary_listener),
+            secondary: local(&secondary_listener),
+            dashboard: local(&dashboard_listener),
+            ft_serial: serial.as_ref().map(|s| s.device_path().to_path_buf()),
+            ft_stream,
+            ft_command,
+            control: local(&control_listener),
+        };
+
+        let mut tasks = Vec::new();
+        let rtde_drop = Arc::new(Notify::new());
+        tasks.push(tokio::spawn(rtde_task(
+            rtde_listener,
+            ServerConfig::new(cfg.kind),
+            snapshot_rx,
+            registers.clone(),
+            rtde_drop.clone(),
+            cancel.clone(),
+        )));
+        for listener in [primary_listener, secondary_listener] {
+            let (requests, cancel, kind) = (requests_tx.clone(), cancel.child_token(), cfg.kind);
+            tasks.push(tokio::spawn(async move {
+                if let Err(e) = primary_serve(listener, kind, requests, cancel).await {
+                    tracing::warn!("simulated primary interface stopped: {e}");
+                }
+            }));
+        }
+        {
+            let (requests, cancel) = (requests_tx, cancel.child_token());
+            tasks.push(tokio::spawn(async move {
+                if let Err(e) = dashboard_serve(dashboard_listener, requests, cancel).await {
+                    tracing::warn!("simulated dashboard server stopped: {e}");
+                }
+            }));
+        }
+        tasks.push(tokio::spawn(control_serve(
+            control_listener,
+            faults_tx.clone(),
+            cancel.child_token(),
+        )));
+        let devices = FtDevices { serial, urcap };
+        for &fault in &cfg.faults {
+            let _ = faults_tx.send(fault);
+        }
+        let physics = Physics {
+            world,
+            software,
+            registers,
+            kind: cfg.kind,
+            snapshot_tx,
+            ft_tx,
+            truth_tx,
+            requests: requests_rx,
+            faults: faults_rx,
+            devices,
+            rtde_drop,
+        };
+        tasks.push(tokio::spawn(physics.run(cancel.clone())));
+        Ok(Self {
+            addresses,
+            faults: faults_tx,
+            truth: truth_rx,
+            cancel,
+            tasks,
+        })
+    }
+
+    /// Where the station can be reached.
+    #[must_use]
+    pub const fn addresses(&self) -> &Addresses {
+        &self.addresses
+    }
+
+    /// Injects a fault; it takes effect at the next controller cycle.
+    pub fn inject(&self, fault: Fault) {
+        let _ = self.faults.send(fault);
+    }
+
+    /// What is physically true, updated every controller cycle: for tests to judge the
+    /// outcome (the drivers never see it).
+    #[must_use]
+    pub fn truth(&self) -> watch::Receiver<Truth> {
+        self.truth.clone()
+    }
+
+    /// Stops every task and closes every connection.
+    pub async fn shutdown(self) {
+        self.cancel.cancel();
+        for t in self.tasks {
+            let _ = t.await;
+        }
+    }
+}
+
+/// The fault-injection port: one command per line ([`Fault::parse`]), answered `ok` or
+/// with the error.
+async fn control_serve(
+    listener: TcpListener,
+    faults: mpsc::UnboundedSender<Fault>,
+    cancel: CancellationToken,
+) {
+    loop {
+        let stream = tokio::select! {
+            () = cancel.cancelled() => return,
+            accepted = listener.accept() => match accepted {
+                Ok((stream, _)) => stream,
+                Err(e) => {
+                    tracing::warn!("fault-injection port: accept failed: {e}");
+                    continue;
+                }
+            },
+        };
+        let (faults, cancel) = (faults.clone(), cancel.clone());
+        tokio::spawn(async move {
+            let (rd, mut wr) = stream.into_split();
+            let mut lines = BufReader::new(rd.take(64 * 1024)).lines();
+            loop {
+                let line = tokio::select! {
+                    () = cancel.cancelled() => return,
+                    line = lines.next_line() => match line {
+                        Ok(Some(line)) => line,
+                        Ok(None) | Err(_) => return,
+                    },
+                };
+                if line.trim().is_empty() {
+                    continue;
+                }
+                let reply = match Fault::parse(&line) {
+                    Ok(fault) => {
+                        tracing::info!("fault injected: {fault:?}");
+                        let _ = faults.send(fault);
+                        "ok\n".to_owned()
+                    }
+                    Err(e) => format!("error: {e}\n"),
+                };
+                if wr.write_all(reply.as_bytes()).await.is_err() {
+                    return;
+                }
+            }
+        });
+    }
+}
+
+/// The FT-150's servers, for fault injection.
+#[derive(Debug)]
+struct FtDevices {
+    serial: Option<SerialSim>,
+    urcap: Option<UrcapSim>,
+}
+
+/// Serves RTDE; on a [`Fault::RtdeDrop`] (`drop` notified) it closes every connection and
+/// listens again on the same address, as a controller whose network hiccuped.
+async fn rtde_task(
+    mut listener: TcpListener,
+    config: ServerConfig,
+    snapshots: watch::Receiver<ControllerSnapshot>,
+    registers: Arc<RegisterStore>,
+    drop: Arc<Notify>,
+    cancel: CancellationToken,
+) {
+    loop {
+        let Ok(addr) = listener.local_addr() else {
+            return;
+        };
+        let connections = cancel.child_token();
+        let serving = rtde_server::serve(
+            listener,
+            config,
+            snapshots.clone(),
+            registers.clone(),
+            connections.clone(),
+        );
+        tokio::pin!(serving);
+        tokio::select! {
+            result = &mut serving => {
+                if let Err(e) = result {
+                    tracing::warn!("simulated RTDE server stopped: {e}");
+                }
+                return;
+            }
+            () = drop.notified() => {
+                tracing::info!("fault injected: dropping every RTDE connection");
+                connections.cancel();
+                let _ = serving.await;
+            }
+        }
+        if cancel.is_cancelled() {
+            return;
+        }
+        listener = match TcpListener::bind(addr).await {
+            Ok(l) => l,
+            Err(e) => {
+                tracing::warn!("simulated RTDE server cannot listen on {addr} again: {e}");
+                return;
+            }
+        };
+    }
+}
+
+/// The physics task's state.
+struct Physics {
+    world: World,
+    software: ControllerSoftware,
+    registers: Arc<RegisterStore>,
+    kind: ControllerKind,
+    snapshot_tx: watch::Sender<ControllerSnapshot>,
+    ft_tx: watch::Sender<FtSample>,
+    truth_tx: watch::Sender<Truth>,
+    requests: mpsc::Receiver<ControllerRequest>,
+    faults: mpsc::UnboundedReceiver<Fault>,
+    devices: FtDevices,
+    rtde_drop: Arc<Notify>,
+}
+
+impl Physics {
+    async fn run(mut self, cancel: CancellationToken) {
+        let period = self.kind.period();
+        let period_s = period.as_secs_f64();
+        let mut ticker = tokio::time::interval(period);
+        ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+        let start = tokio::time::Instant::now();
+        let mut cycle: u64 = 0;
+        let mut samples = Vec::new();
+        loop {
+            tokio::select! {
+                () = cancel.cancelled() => break,
+                _ = ticker.tick() => {}
+            }
+            #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+            let due = (start.elapsed().as_secs_f64() / period_s) as u64 + 1;
+            let n = due.saturating_sub(cycle).clamp(1, MAX_CATCH_UP_CYCLES);
+            for _ in 0..n {
+                let outputs = self.cycle(period_s, &mut samples);
+                cycle += 1;
+                self.snapshot_tx
+                    .send_replace(snapshot(&self.world, cycle, &outputs));
+            }
+            self.truth_tx.send_replace(self.world.truth());
+        }
+    }
+
+    /// One controller cycle: requests, faults, the script, the physics.
+    fn cycle(&mut self, period_s: f64, samples: &mut Vec<FtSample>) -> ScriptOutputs {
+        let now_s = self.world.time_s();
+        while let Ok(request) = self.requests.try_recv() {
+            self.software.handle(request, self.world.robot_mut(), now_s);
+        }
+        while let Ok(fault) = self.faults.try_recv() {
+            self.apply(fault);
+        }
+        let outputs = self
+            .software
+            .cycle(&self.registers, self.world.robot_mut(), now_s);
+        samples.clear();
+        self.world.advance(period_s, samples);
+        if let Some(s) = samples.last() {
+            self.ft_tx.send_replace(*s);
+        }
+        outputs
+    }
+
+    fn apply(&mut self, fault: Fault) {
+        match fault {
+            Fault::FtSilent(silent) => {
+                if let Some(s) = &self.devices.serial {
+                    s.device().set_silent(silent);
+                }
+                if let Some(u) = &self.devices.urcap {
+                    u.set_silent(silent);
+                }
+            }
+            Fault::FtCorruptFrames(n) => {
+                if let Some(s) = &self.devices.serial {
+                    s.device().corrupt_next_frames(n);
+                }
+            }
+            Fault::RtdeDrop => self.rtde_drop.notify_one(),
+            Fault::ProtectiveStop => self.world.robot_mut().protective_stop(),
+            Fault::FrictionScale(k) => self.world.set_friction_scale(k),
+            Fault::Latch(present) => self.world.set_latch_present(present),
+        }
+    }
+}
+
+/// The RTDE outputs of one controller cycle, from the physics and the script.
+fn snapshot(world: &World, cycle: u64, script: &ScriptOutputs) -> ControllerSnapshot {
+    let mut s = ControllerSnapshot {
+        cycle,
+        timestamp_s: world.time_s(),
+        ..ControllerSnapshot::default()
+    };
+    write_robot_state(&mut s, world.robot());
+    // The wrench the charger puts on the tool: the reaction to the arm's on the charger.
+    let (f, t) = world.arm_wrench_b();
+    s.tcp_force_base = [-f.x, -f.y, -f.z, -t.x, -t.y, -t.z];
+    script.write_into(&mut s);
+    s
+}
+
+/// A line of the control port could not be understood.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+#[error("unknown fault command {line:?}: expected one of {}", Fault::COMMANDS)]
+pub struct FaultParseError {
+    /// The line as received.
+    pub line: String,
+}
+
+impl Fault {
+    /// The control port's commands.
+    pub const COMMANDS: &'static str = "`ft silent on|off`, `ft corrupt N`, `rtde drop`, \
+        `protective stop`, `friction SCALE`, `latch on|off`";
+
+    /// Parses one line of the control port.
+    ///
+    /// # Errors
+    /// [`FaultParseError`] naming the line.
+    pub fn parse(line: &str) -> Result<Self, FaultParseError> {
+        let words: Vec<&str> = line.split_whitespace().collect();
+        let on_off = |w: &str| match w {
+            "on" => Some(true),
+            "off" => Some(false),
+            _ => None,
+        };
+        let fault = match words.as_slice() {
+            ["ft", "silent", w] => on_off(w).map(Self::FtSilent),
+            ["ft", "corrupt", n] => n.parse().ok().map(Self::FtCorruptFrames),
+            ["rtde", "drop"] => Some(Self::RtdeDrop),
+            ["protective", "stop"] => Some(Self::ProtectiveStop),
+            ["friction", k] => k
+                .parse::<f64>()
+                .ok()
+                .filter(|k| k.is_finite() && *k >= 0.0)
+                .map(Self::FrictionScale),
+            ["latch", w] => on_off(w).map(Self::Latch),
+            _ => None,
+        };
+        fault.ok_or_else(|| FaultParseError {
+            line: line.to_owned(),
+        })
+    }
+}

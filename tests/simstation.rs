@@ -1,0 +1,251 @@
+//! A full charge with the simulated robot: `SimStation` (what `teslacharge sim serve`
+//! runs) on 127.0.0.1 with ephemeral ports, the real drivers connected to it (dashboard,
+//! script upload over the secondary interface, RTDE, the FT-150 on its pty or the URCap's
+//! TCP streams), and the supervisor's phase loop with the control core — compared with
+//! the pure simulator (`sim run`) on the same scenario and seed.
+//!
+//! The two cannot agree to the bit: over the wire the FT reading of a cycle often reaches
+//! the loop after that cycle's robot state (it then works with the previous one, up to
+//! 10 ms older), and the wall clock paces the physics. The tolerances below say how close
+//! they must be: both succeed, F_z plateaus within 5 N, peak force within 10 N, and the
+//! plug-in duration between 0.8× and 2.5× the pure simulator's. The duration is the
+//! measure the link's latency moves: `sim run` with 8 ms of FT latency
+//! (`RunConfig::ft_latency_s`) takes 1.5× as long to seat the aligned plug in the paper's
+//! mode (the z law rings against the seated plug), which is what the wire shows here.
+
+use std::time::Duration;
+
+use teslacharge::control::plug::{ControllerConfig, Mode, Phase};
+use teslacharge::drivers::ft::FtHandle;
+use teslacharge::drivers::ft::serial::{SerialConfig, connect_serial};
+use teslacharge::drivers::ft::tcp::{UrcapConfig, connect_urcap};
+use teslacharge::drivers::ur::dashboard::DashboardClient;
+use teslacharge::drivers::ur::{Ur, UrConfig, UrEndpoints};
+use teslacharge::evaluation::run::{RunConfig, Scenario, estimated_socket, run};
+use teslacharge::sim::robot::{RobotMode, UrModel};
+use teslacharge::sim::world::WorldConfig;
+use teslacharge::simstation::rtde_server::ControllerKind;
+use teslacharge::simstation::station::{Fault, FtTransport, SimStation, SimStationConfig};
+use teslacharge::supervisor::plug::{LoopOptions, PhaseError, PhaseLoop, StationGeometry};
+use tokio::time::timeout;
+use tokio_util::sync::CancellationToken;
+
+/// Every wait is bounded: a bug fails the test instead of hanging it.
+const BOUND: Duration = Duration::from_secs(20);
+
+/// One station at a time, as on a real station's computer: three physics loops paced to
+/// the wall clock on a 2-core CI machine would measure the machine, not the drivers.
+static ONE_STATION: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+
+struct Connected {
+    station: SimStation,
+    ur: Ur,
+    rtde: teslacharge::drivers::ur::rtde::RtdeHandle,
+    ft: FtHandle,
+    cancel: CancellationToken,
+}
+
+async fn bring_up(kind: ControllerKind, ft: FtTransport, scenario: Scenario) -> Connected {
+    let mut cfg = SimStationConfig::ephemeral(kind);
+    cfg.ft = ft;
+    cfg.scenario = scenario;
+    let station = timeout(BOUND, SimStation::start(cfg))
+        .await
+        .unwrap()
+        .unwrap();
+    let a = station.addresses().clone();
+    let endpoints = UrEndpoints {
+        rtde: a.rtde,
+        secondary: a.secondary,
+        dashboard: a.dashboard,
+    };
+    let ur = Ur::new(UrConfig::new(endpoints, kind.base_rate_hz()).unwrap()).unwrap();
+    let mut dashboard: DashboardClient = timeout(BOUND, ur.dashboard()).await.unwrap().unwrap();
+    dashboard.power_on().await.unwrap();
+    dashboard.brake_release().await.unwrap();
+    assert_eq!(dashboard.robot_mode().await.unwrap(), RobotMode::Running);
+    let rtde = timeout(BOUND, ur.connect_rtde()).await.unwrap().unwrap();
+    timeout(BOUND, ur.start_control_script(&rtde, BOUND))
+        .await
+        .unwrap()
+        .unwrap();
+    let cancel = CancellationToken::new();
+    let ft = match ft {
+        FtTransport::Serial | FtTransport::Both => {
+            let path = a.ft_serial.clone().unwrap();
+            timeout(
+                BOUND,
+                connect_serial(&SerialConfig::new(path), cancel.clone()),
+            )
+            .await
+            .unwrap()
+            .unwrap()
+        }
+        FtTransport::Tcp => {
+            let urcap = UrcapConfig::new(a.ft_stream.unwrap(), a.ft_command.unwrap());
+            timeout(BOUND, connect_urcap(&urcap, cancel.clone()))
+                .await
+                .unwrap()
+                .unwrap()
+        }
+    };
+    // Zero in free air, holding still, as the supervisor does before plugging in.
+    timeout(BOUND, ft.zero()).await.unwrap().unwrap();
+    Connected {
+        station,
+        ur,
+        rtde,
+        ft,
+        cancel,
+    }
+}
+
+fn geometry() -> StationGeometry {
+    StationGeometry {
+        estimated_socket: estimated_socket(),
+        charger_from_sensor: WorldConfig::default().sensor_from_charger.inverse(),
+    }
+}
+
+/// Plug-in, a dwell, plug-out over the drivers, judged on the simulator's truth, and
+/// compared with `sim run`.
+async fn charge_and_compare(kind: ControllerKind, ft: FtTransport, mode: Mode, scenario: Scenario) {
+    let _one = ONE_STATION.lock().await;
+    let c = bring_up(kind, ft, scenario).await;
+    let phases = PhaseLoop {
+        rtde: &c.rtde,
+        ft: &c.ft,
+        geometry: geometry(),
+        options: LoopOptions::default(),
+    };
+    let config = ControllerConfig::paper(mode);
+    let mut seq = 0;
+    let plug_in = timeout(BOUND, phases.run(config, Phase::PlugIn, &mut seq, |_| {}))
+        .await
+        .unwrap()
+        .unwrap();
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let truth = *c.station.truth().borrow();
+    let depth_mm = truth.socket_from_plug.isometry().translation.vector.z * 1e3;
+    assert!(
+        (depth_mm - 34.8).abs() < 1.0 && truth.pins_engaged == 7,
+        "not seated: {depth_mm} mm, {} pins",
+        truth.pins_engaged
+    );
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let plug_out = timeout(BOUND, phases.run(config, Phase::PlugOut, &mut seq, |_| {}))
+        .await
+        .unwrap()
+        .unwrap();
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let truth = *c.station.truth().borrow();
+    assert!(
+        truth.socket_from_plug.isometry().translation.vector.z < 0.0 && truth.contacts == 0,
+        "not clear of the socket: {truth:?}"
+    );
+
+    // The pure simulator on the same scenario.
+    let mut rc = RunConfig::new(mode);
+    rc.world.robot = match kind {
+        ControllerKind::Cb3 => UrModel::Cb3Ur10,
+        ControllerKind::ESeries => UrModel::ESeriesUr10e,
+    };
+    let pure = run(&scenario, &rc, None).unwrap();
+    assert!(pure.success, "{pure:?}");
+    let (pi, po) = (pure.plug_in, pure.plug_out.unwrap());
+    let within = |wire: f64, pure: f64, abs: f64| (wire - pure).abs() <= abs;
+    let ratio = plug_in.duration_s / pi.duration_s;
+    assert!(
+        (0.8..=2.5).contains(&ratio),
+        "plug-in {} s over the wire, {} s in sim run",
+        plug_in.duration_s,
+        pi.duration_s
+    );
+    let (wire_fz, pure_fz) = (plug_in.fz_plateau_n.unwrap(), pi.fz_plateau_n.unwrap());
+    assert!(
+        within(wire_fz, pure_fz, 5.0),
+        "plug-in plateau {wire_fz} vs {pure_fz} N"
+    );
+    assert!(
+        within(plug_in.peak_force_n, pi.peak_force_n, 10.0),
+        "plug-in peak {} vs {} N",
+        plug_in.peak_force_n,
+        pi.peak_force_n
+    );
+    let (wire_fz, pure_fz) = (plug_out.fz_plateau_n.unwrap(), po.fz_plateau_n.unwrap());
+    assert!(
+        within(wire_fz, pure_fz, 5.0),
+        "plug-out plateau {wire_fz} vs {pure_fz} N"
+    );
+
+    c.cancel.cancel();
+    drop(c.ur);
+    c.station.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_cb3_station_charges_over_rtde_and_the_ft_serial_line_like_sim_run() {
+    let scenario = Scenario {
+        angle_x_deg: 0.0,
+        angle_y_deg: 0.0,
+        ..Scenario::default()
+    };
+    charge_and_compare(
+        ControllerKind::Cb3,
+        FtTransport::Serial,
+        Mode::Paper,
+        scenario,
+    )
+    .await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_e_series_station_plugs_in_from_4_degrees_over_the_urcap_stream_like_sim_run() {
+    charge_and_compare(
+        ControllerKind::ESeries,
+        FtTransport::Serial,
+        Mode::Improved,
+        Scenario::default(),
+    )
+    .await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_silent_sensor_stops_the_phase_with_a_stale_fault_and_the_arm_at_rest() {
+    let _one = ONE_STATION.lock().await;
+    let c = bring_up(ControllerKind::Cb3, FtTransport::Tcp, Scenario::default()).await;
+    let phases = PhaseLoop {
+        rtde: &c.rtde,
+        ft: &c.ft,
+        geometry: geometry(),
+        options: LoopOptions::default(),
+    };
+    let mut seq = 0;
+    let station = &c.station;
+    let fault_later = async {
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        station.inject(Fault::FtSilent(true));
+    };
+    let config = ControllerConfig::paper(Mode::Paper);
+    let (result, ()) = tokio::join!(
+        timeout(BOUND, phases.run(config, Phase::PlugIn, &mut seq, |_| {})),
+        fault_later
+    );
+    let err = result.unwrap().unwrap_err();
+    assert!(matches!(err, PhaseError::Ft(_)), "{err}");
+    // Asked to stop: the arm comes to rest.
+    let mut state = c.rtde.state();
+    let rest = timeout(BOUND, async {
+        loop {
+            let s = state.borrow_and_update().clone();
+            if s.tcp_speed_base.iter().all(|v| v.abs() < 1e-4) {
+                return s;
+            }
+            state.changed().await.unwrap();
+        }
+    })
+    .await;
+    assert!(rest.is_ok(), "the arm did not come to rest");
+    c.cancel.cancel();
+    c.station.shutdown().await;
+}
