@@ -7,11 +7,14 @@
 //! The two cannot agree to the bit: over the wire the FT reading of a cycle often reaches
 //! the loop after that cycle's robot state (it then works with the previous one, up to
 //! 10 ms older), and the wall clock paces the physics. The tolerances below say how close
-//! they must be: both succeed, F_z plateaus within 5 N, peak force within 10 N, and the
+//! they must be: both succeed, F_z plateaus within 10 % of the 75.6 N reference of each
+//! other (the tolerance for holding the reference; the plateau's median moves
+//! with how long the plug is held seated), peak force within 10 N, and the
 //! plug-in duration between 0.8× and 2.5× the pure simulator's. The duration is the
-//! measure the link's latency moves: `sim run` with 8 ms of FT latency
-//! (`RunConfig::ft_latency_s`) takes 1.5× as long to seat the aligned plug in the paper's
-//! mode (the z law rings against the seated plug), which is what the wire shows here.
+//! measure the link's latency moves. The improved mode is compared: the paper's z law
+//! rings against the seated plug with a few ms of link latency (`sim run
+//! --ft-latency-ms 8` seats the aligned plug 1.5× slower, and 10 ms 2×), so its duration
+//! over the wire says more about the machine's load than about the drivers.
 
 use std::time::Duration;
 
@@ -29,6 +32,9 @@ use teslacharge::simstation::station::{Fault, FtTransport, SimStation, SimStatio
 use teslacharge::supervisor::plug::{LoopOptions, PhaseError, PhaseLoop, StationGeometry};
 use tokio::time::timeout;
 use tokio_util::sync::CancellationToken;
+
+/// Plateaus over the wire and in `sim run` agree to 10 % of the reference force.
+const PLATEAU_TOLERANCE_N: f64 = 7.56;
 
 /// Every wait is bounded: a bug fails the test instead of hanging it.
 const BOUND: Duration = Duration::from_secs(20);
@@ -163,7 +169,7 @@ async fn charge_and_compare(kind: ControllerKind, ft: FtTransport, mode: Mode, s
     );
     let (wire_fz, pure_fz) = (plug_in.fz_plateau_n.unwrap(), pi.fz_plateau_n.unwrap());
     assert!(
-        within(wire_fz, pure_fz, 5.0),
+        within(wire_fz, pure_fz, PLATEAU_TOLERANCE_N),
         "plug-in plateau {wire_fz} vs {pure_fz} N"
     );
     assert!(
@@ -174,7 +180,7 @@ async fn charge_and_compare(kind: ControllerKind, ft: FtTransport, mode: Mode, s
     );
     let (wire_fz, pure_fz) = (plug_out.fz_plateau_n.unwrap(), po.fz_plateau_n.unwrap());
     assert!(
-        within(wire_fz, pure_fz, 5.0),
+        within(wire_fz, pure_fz, PLATEAU_TOLERANCE_N),
         "plug-out plateau {wire_fz} vs {pure_fz} N"
     );
 
@@ -184,7 +190,7 @@ async fn charge_and_compare(kind: ControllerKind, ft: FtTransport, mode: Mode, s
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_cb3_station_charges_over_rtde_and_the_ft_serial_line_like_sim_run() {
+async fn a_cb3_station_charges_an_aligned_plug_over_rtde_and_the_urcap_stream_like_sim_run() {
     let scenario = Scenario {
         angle_x_deg: 0.0,
         angle_y_deg: 0.0,
@@ -200,7 +206,8 @@ async fn a_cb3_station_charges_over_rtde_and_the_ft_serial_line_like_sim_run() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn an_e_series_station_plugs_in_from_4_degrees_over_the_urcap_stream_like_sim_run() {
+async fn an_e_series_station_charges_from_4_degrees_over_rtde_and_the_ft_serial_line_like_sim_run()
+{
     charge_and_compare(
         ControllerKind::ESeries,
         FtTransport::Serial,

@@ -51,6 +51,10 @@ pub struct BatchArgs {
     /// Charging time between plug-in and plug-out (s).
     #[arg(long, default_value_t = 0.5)]
     pub dwell_s: f64,
+    /// How long an FT sample takes to reach the controller (ms): 0 is an ideal link; a
+    /// real FT-150 frame takes 8.3 ms on its 19200-baud serial line.
+    #[arg(long, default_value_t = 0.0)]
+    pub ft_latency_ms: f64,
     /// Print the summary as JSON (an object per mode, keyed by mode when several).
     #[arg(long)]
     pub json: bool,
@@ -113,6 +117,10 @@ pub struct RunArgs {
     /// Charging time between plug-in and plug-out (s).
     #[arg(long, default_value_t = 0.5)]
     pub dwell_s: f64,
+    /// How long an FT sample takes to reach the controller (ms): 0 is an ideal link; a
+    /// real FT-150 frame takes 8.3 ms on its 19200-baud serial line.
+    #[arg(long, default_value_t = 0.0)]
+    pub ft_latency_ms: f64,
     /// Write the trace (one row per control cycle) to this CSV file.
     #[arg(long)]
     pub csv: Option<PathBuf>,
@@ -203,8 +211,15 @@ fn sim_run(args: &RunArgs) -> ExitCode {
             args.dwell_s
         ));
     }
+    if !(args.ft_latency_ms.is_finite() && (0.0..=25.0).contains(&args.ft_latency_ms)) {
+        return usage_error(&format!(
+            "--ft-latency-ms must be in [0, 25] (below the 30 ms staleness bound), got {}",
+            args.ft_latency_ms
+        ));
+    }
     let mut cfg = run_config(args.mode, args.controller);
     cfg.dwell_s = args.dwell_s;
+    cfg.ft_latency_s = args.ft_latency_ms * 1e-3;
     let mut trace = Vec::new();
     let result = match run(&scenario, &cfg, args.csv.is_some().then_some(&mut trace)) {
         Ok(r) => r,
@@ -254,6 +269,12 @@ fn sim_batch(args: &BatchArgs) -> ExitCode {
             args.dwell_s
         ));
     }
+    if !(args.ft_latency_ms.is_finite() && (0.0..=25.0).contains(&args.ft_latency_ms)) {
+        return usage_error(&format!(
+            "--ft-latency-ms must be in [0, 25] (below the 30 ms staleness bound), got {}",
+            args.ft_latency_ms
+        ));
+    }
     // Each mode once, in the order given.
     let mut modes: Vec<ModeArg> = Vec::new();
     for m in &args.mode {
@@ -272,6 +293,7 @@ fn sim_batch(args: &BatchArgs) -> ExitCode {
     for mode in &modes {
         let mut cfg = run_config(*mode, args.controller);
         cfg.dwell_s = args.dwell_s;
+        cfg.ft_latency_s = args.ft_latency_ms * 1e-3;
         let bar = ProgressBar::new(scenarios.len() as u64).with_style(
             ProgressStyle::with_template("{prefix:>9} [{bar:40}] {pos}/{len} trials, {eta} left")
                 .unwrap_or_else(|_| ProgressStyle::default_bar())

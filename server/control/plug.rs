@@ -93,10 +93,19 @@
 //!
 //! Seating is gentle and ends aligned. Over the last 5 mm the insertion speed limit falls
 //! to 15 mm/s, so the latch is not struck at 50 mm/s (that impact alone peaked above
-//! 100 N). Seated, the socket holds the plug as stiffly as the arm does (400 N·m/rad),
-//! and the tilt admittance `ω = τ/D_t` closed around that stiffness through the sensor's
-//! 10 ms sampling is a loop of gain `K/D_t` = 80 s⁻¹ — fast enough to ring (±1 N·m was
-//! measured at `D_t` = 5); within 1 mm of full depth it therefore yields at half the rate.
+//! 100 N). Seated, the socket holds the plug, and the tilt admittance closes a loop
+//! around the arm's compliance instead. Turning the TCP by θ about the held face loads
+//! the arm's rotational spring (`k_r` = 400 N·m/rad in the simulator) *and* its lateral
+//! spring (`k` = 20 N/mm), because the arm acts at the sensor, `L` = 0.16 m behind the
+//! face: the face sees `k_r + k·L²` = 912 N·m/rad, coupled to the lateral axis by `k·L`.
+//! With the lateral (`1/D_l`) and tilt (`g/D_t`) admittances the loop matrix is
+//! `[[k/D_l, kL/D_l], [g·kL/D_t, g·(k_r + kL²)/D_t]]`; at full gain (`g` = 1) its fast
+//! eigenvalue is ≈ 190 s⁻¹, which the sensor's 10 ms sampling, the 20 ms admittance lag
+//! and any link latency turn into a limit cycle (±1.2 N·m, measured with the 8.3 ms of a
+//! real serial frame, `sim run --ft-latency-ms 8`). Within 1 mm of full depth the tilt
+//! therefore yields at `g` = 0.2 (fast eigenvalue ≈ 42 s⁻¹): measured over ±10°, 200
+//! trials, success with 8 ms of latency rose from 0.5 % (`g` = 0.5) to 99.5 %, and costs
+//! 0.4 s of settling with an ideal link (plug-in p50 1.9 → 2.3 s).
 //! And plug-in ends only once the tilt torque has fallen below 0.15 N·m
 //! ([`Termination::settled_tilt_torque_nm`]): without that the phase ended while the
 //! compliance was still turning, about 1° from aligned.
@@ -339,7 +348,7 @@ const FORCE_RAMP_N_S: f64 = 250.0;
 /// Improved mode: within this of full depth (m) the plug counts as seated for the tilt
 /// compliance, which then yields `SEATED_TILT_GAIN` times as fast.
 const SEATED_ZONE_M: f64 = 0.001;
-const SEATED_TILT_GAIN: f64 = 0.5;
+const SEATED_TILT_GAIN: f64 = 0.2;
 /// Improved mode, plug-in: over the last `.0` (m) before full depth the insertion speed
 /// limit falls linearly to `.1` (m/s). Without it the plug reaches the latch at up to
 /// 50 mm/s and the impact alone peaks above 100 N (measured in `sim batch`).
