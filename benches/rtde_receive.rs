@@ -1,21 +1,17 @@
 //! RTDE receive at 500 Hz over loopback: the real driver against the simulated e-Series
-//! controller (both in this process, a two-worker tokio runtime). Prints packages per
+//! station — `SimStation`, what `teslacharge sim serve --controller e-series` runs, with
+//! the physics in the loop — both in this process, on a two-worker tokio runtime. Prints packages per
 //! second, packages the controller's timestamps say were missed, and the inter-arrival
 //! jitter (p50 / p99 / max of the time between consecutive packages as the driver stamped
 //! them). It is a measurement, not a test: nothing fails on the figures.
 //!
 //! Run: `cargo bench --bench rtde_receive` (10 s; `RTDE_BENCH_SECS=N` to change).
 
-use std::sync::Arc;
 use std::time::Duration;
 
 use teslacharge::drivers::ur::rtde::{RtdeConfig, connect};
-use teslacharge::simstation::rtde_server::{
-    ControllerKind, ControllerSnapshot, RegisterStore, ServerConfig, run_idle_clock, serve,
-};
-use tokio::net::TcpListener;
-use tokio::sync::watch;
-use tokio_util::sync::CancellationToken;
+use teslacharge::simstation::rtde_server::ControllerKind;
+use teslacharge::simstation::station::{SimStation, SimStationConfig};
 
 fn percentile(sorted: &[Duration], p: f64) -> Duration {
     if sorted.is_empty() {
@@ -42,19 +38,10 @@ fn main() {
         .build()
         .expect("a tokio runtime");
     rt.block_on(async move {
-        let listener = TcpListener::bind("127.0.0.1:0").await.expect("bind");
-        let addr = listener.local_addr().expect("addr");
-        let (tx, rx) = watch::channel(ControllerSnapshot::default());
-        let cancel = CancellationToken::new();
-        let config = ServerConfig::new(ControllerKind::ESeries);
-        let server = tokio::spawn(serve(
-            listener,
-            config,
-            rx,
-            Arc::new(RegisterStore::new()),
-            cancel.clone(),
-        ));
-        tokio::spawn(run_idle_clock(tx, config.kind, cancel.clone()));
+        let station = SimStation::start(SimStationConfig::ephemeral(ControllerKind::ESeries))
+            .await
+            .expect("the simulated station starts");
+        let addr = station.addresses().rtde;
 
         let h = connect(addr, &RtdeConfig::default()).await.expect("connect");
         let mut states = h.state();
@@ -67,8 +54,7 @@ fn main() {
         }
         let elapsed = t0.elapsed().as_secs_f64();
         let stats = h.stats();
-        cancel.cancel();
-        let _ = server.await;
+        station.shutdown().await;
 
         let mut gaps: Vec<Duration> = arrivals.windows(2).map(|w| w[1] - w[0]).collect();
         gaps.sort_unstable();

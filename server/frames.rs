@@ -151,6 +151,13 @@ impl<F: Frame> Twist<F> {
     pub fn zero() -> Self {
         Self::new(Vector3::zeros(), Vector3::zeros())
     }
+
+    /// `[vx, vy, vz, wx, wy, wz]` (m/s, rad/s), as telemetry and URScript carry it.
+    #[must_use]
+    pub fn to_array(&self) -> [f64; 6] {
+        let (v, w) = (self.linear_m_s, self.angular_rad_s);
+        [v.x, v.y, v.z, w.x, w.y, w.z]
+    }
 }
 
 impl<F: Frame> Default for Twist<F> {

@@ -256,3 +256,93 @@ async fn a_silent_sensor_stops_the_phase_with_a_stale_fault_and_the_arm_at_rest(
     c.cancel.cancel();
     c.station.shutdown().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_protective_stop_ends_the_phase_as_a_robot_stop_not_a_link_failure() {
+    let _one = ONE_STATION.lock().await;
+    let c = bring_up(ControllerKind::Cb3, FtTransport::Tcp, Scenario::default()).await;
+    let phases = PhaseLoop {
+        rtde: &c.rtde,
+        ft: &c.ft,
+        geometry: geometry(),
+        options: LoopOptions::default(),
+    };
+    let mut seq = 0;
+    let station = &c.station;
+    let fault_later = async {
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        station.inject(Fault::ProtectiveStop);
+    };
+    let config = ControllerConfig::paper(Mode::Improved);
+    let (result, ()) = tokio::join!(
+        timeout(BOUND, phases.run(config, Phase::PlugIn, &mut seq, |_| {})),
+        fault_later
+    );
+    let err = result.unwrap().unwrap_err();
+    assert!(
+        matches!(&err, PhaseError::RobotStopped(why) if why == "protective stop"),
+        "{err}"
+    );
+    // The link is still up, and it says so.
+    assert!(c.rtde.fault().is_none());
+    assert!(c.rtde.latest().is_protective_stopped());
+    c.cancel.cancel();
+    c.station.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_dropped_rtde_link_ends_the_phase_at_once_and_a_reconnect_starts_idle() {
+    let _one = ONE_STATION.lock().await;
+    let c = bring_up(ControllerKind::Cb3, FtTransport::Tcp, Scenario::default()).await;
+    let phases = PhaseLoop {
+        rtde: &c.rtde,
+        ft: &c.ft,
+        geometry: geometry(),
+        options: LoopOptions::default(),
+    };
+    let mut seq = 0;
+    let station = &c.station;
+    let fault_later = async {
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        station.inject(Fault::RtdeDrop);
+    };
+    let config = ControllerConfig::paper(Mode::Improved);
+    let (result, ()) = tokio::join!(
+        timeout(BOUND, phases.run(config, Phase::PlugIn, &mut seq, |_| {})),
+        fault_later
+    );
+    let err = result.unwrap().unwrap_err();
+    assert!(matches!(err, PhaseError::Rtde(_)), "{err}");
+    assert!(
+        c.rtde.fault().is_some(),
+        "the handle reports the link's failure"
+    );
+    // The script, no longer fed, stops the arm by itself.
+    let mut truth = c.station.truth();
+    let at_rest = timeout(BOUND, async {
+        loop {
+            tokio::time::sleep(Duration::from_millis(50)).await;
+            let _ = truth.borrow_and_update();
+            let a = *truth.borrow();
+            tokio::time::sleep(Duration::from_millis(50)).await;
+            let b = *truth.borrow();
+            let moved = (b.socket_from_tcp.isometry().translation.vector
+                - a.socket_from_tcp.isometry().translation.vector)
+                .norm();
+            if moved < 1e-6 {
+                return;
+            }
+        }
+    })
+    .await;
+    assert!(
+        at_rest.is_ok(),
+        "the arm did not stop after the link dropped"
+    );
+    // A new connection starts from Idle, sequence 0: no old command is replayed.
+    let rtde = timeout(BOUND, c.ur.connect_rtde()).await.unwrap().unwrap();
+    let s = rtde.latest();
+    assert!(s.tcp_speed_base.iter().all(|v| v.abs() < 1e-6), "{s:?}");
+    c.cancel.cancel();
+    c.station.shutdown().await;
+}

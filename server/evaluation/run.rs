@@ -559,16 +559,7 @@ impl Station<'_> {
                     );
                 }
             };
-            let t = out.twist_c;
-            let twist = [
-                t.linear_m_s.x,
-                t.linear_m_s.y,
-                t.linear_m_s.z,
-                t.angular_rad_s.x,
-                t.angular_rad_s.y,
-                t.angular_rad_s.z,
-            ];
-            self.record(trace_phase, &wrench_c, twist);
+            self.record(trace_phase, &wrench_c, out.twist_c.to_array());
             if out.status == PhaseStatus::Done {
                 self.world.stop_robot();
                 break;

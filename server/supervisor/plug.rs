@@ -231,19 +231,11 @@ impl PhaseLoop<'_> {
             peak_force_n = peak_force_n.max(wrench_c.force_n.norm());
             let out = ctl.step(&ControlInput { wrench_c, depth_m }, dt_s)?;
             cycles += 1;
-            let t = out.twist_c;
             on_cycle(&CycleSample {
                 controller_time_s: state.controller_time_s,
                 wrench_c,
                 depth_m,
-                twist_c: [
-                    t.linear_m_s.x,
-                    t.linear_m_s.y,
-                    t.linear_m_s.z,
-                    t.angular_rad_s.x,
-                    t.angular_rad_s.y,
-                    t.angular_rad_s.z,
-                ],
+                twist_c: out.twist_c.to_array(),
             });
             *sequence = sequence.wrapping_add(1);
             if out.status == PhaseStatus::Done {
