@@ -1,0 +1,85 @@
+//! Interoperability with clients that are not ours: a standard Modbus RTU client
+//! (pymodbus, from PyPI) reads the simulated FT-150's registers over its pseudo-terminal
+//! and starts its stream (`tests/interop/modbus_ft150.py`).
+//!
+//! The Python packages come from `tests/interop/requirements.txt`: if the machine's
+//! `python3` cannot import them, the test installs them into a virtual environment under
+//! Cargo's target directory first (PyPI is one of the registries this project may use),
+//! so `cargo test --locked` stays the one test command.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Duration;
+
+use teslacharge::simstation::rtde_server::ControllerKind;
+use teslacharge::simstation::station::{FtTransport, SimStation, SimStationConfig};
+
+/// A Python with the interop requirements, installing them if needed.
+fn python_with_requirements() -> PathBuf {
+    let has_them = |python: &Path| {
+        Command::new(python)
+            .args(["-c", "import pymodbus, serial"])
+            .status()
+            .is_ok_and(|s| s.success())
+    };
+    let system = PathBuf::from("python3");
+    if has_them(&system) {
+        return system;
+    }
+    let venv = Path::new(env!("CARGO_TARGET_TMPDIR")).join("interop-venv");
+    let python = venv.join("bin").join("python3");
+    if !has_them(&python) {
+        let made = Command::new("python3")
+            .args(["-m", "venv"])
+            .arg(&venv)
+            .status()
+            .expect("python3 runs");
+        assert!(
+            made.success(),
+            "cannot create a virtual environment at {venv:?}"
+        );
+        let requirements =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/interop/requirements.txt");
+        let installed = Command::new(&python)
+            .args(["-m", "pip", "install", "--quiet", "-r"])
+            .arg(&requirements)
+            .status()
+            .expect("pip runs");
+        assert!(
+            installed.success(),
+            "pip install -r {requirements:?} failed"
+        );
+    }
+    python
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_standard_modbus_client_reads_the_sensor_and_starts_its_stream() {
+    let python = python_with_requirements();
+    let mut cfg = SimStationConfig::ephemeral(ControllerKind::Cb3);
+    cfg.ft = FtTransport::Serial;
+    let station = SimStation::start(cfg).await.unwrap();
+    let pty = station.addresses().ft_serial.clone().unwrap();
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/interop/modbus_ft150.py");
+    let run = tokio::process::Command::new(&python)
+        .arg(&script)
+        .arg(&pty)
+        .output();
+    let out = tokio::time::timeout(Duration::from_secs(60), run)
+        .await
+        .expect("the client finishes within 60 s")
+        .expect("the client runs");
+    station.shutdown().await;
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "pymodbus client failed: {}\n{stdout}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    // Firmware registers carry ASCII, the first character `F` for a force/torque sensor.
+    let first = v["firmware"][0].as_u64().unwrap();
+    assert_eq!(first >> 8, u64::from(b'F'), "{v}");
+    assert_eq!(v["serial"].as_array().unwrap().len(), 4, "{v}");
+    assert!(v["frames"].as_u64().unwrap() >= 10, "{v}");
+}
