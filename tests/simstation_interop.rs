@@ -1,6 +1,8 @@
 //! Interoperability with clients that are not ours: a standard Modbus RTU client
 //! (pymodbus, from PyPI) reads the simulated FT-150's registers over its pseudo-terminal
-//! and starts its stream (`tests/interop/modbus_ft150.py`).
+//! and starts its stream (`tests/interop/modbus_ft150.py`); a widely used third-party
+//! RTDE client (SDU's `ur_rtde`) negotiates v2 and streams its own e-Series output recipe
+//! at 500 Hz (`tests/interop/ur_rtde_receive.py`).
 //!
 //! The Python packages come from `tests/interop/requirements.txt`: if the machine's
 //! `python3` cannot import them, the test installs them into a virtual environment under
@@ -12,13 +14,13 @@ use std::process::Command;
 use std::time::Duration;
 
 use teslacharge::simstation::rtde_server::ControllerKind;
-use teslacharge::simstation::station::{FtTransport, SimStation, SimStationConfig};
+use teslacharge::simstation::station::{FtTransport, Ports, SimStation, SimStationConfig};
 
 /// A Python with the interop requirements, installing them if needed.
 fn python_with_requirements() -> PathBuf {
     let has_them = |python: &Path| {
         Command::new(python)
-            .args(["-c", "import pymodbus, serial"])
+            .args(["-c", "import pymodbus, serial, rtde_receive"])
             .status()
             .is_ok_and(|s| s.success())
     };
@@ -82,4 +84,60 @@ async fn a_standard_modbus_client_reads_the_sensor_and_starts_its_stream() {
     assert_eq!(first >> 8, u64::from(b'F'), "{v}");
     assert_eq!(v["serial"].as_array().unwrap().len(), 4, "{v}");
     assert!(v["frames"].as_u64().unwrap() >= 10, "{v}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_third_party_rtde_client_streams_an_e_series_recipe_at_500_hz() {
+    let python = python_with_requirements();
+    // ur_rtde only knows port 30004: serve the standard ports on an address of our own,
+    // trying a few in case one is taken.
+    let pid = std::process::id();
+    let mut station = None;
+    for attempt in 0..8_u32 {
+        let n = pid.wrapping_add(attempt.wrapping_mul(7919));
+        let byte = |v: u32| u8::try_from(v).unwrap_or(1);
+        let host = std::net::Ipv4Addr::new(127, byte(100 + n % 100), byte((n / 100) % 250 + 1), 9);
+        let mut cfg = SimStationConfig::ephemeral(ControllerKind::ESeries);
+        cfg.host = host.into();
+        cfg.ports = Ports {
+            control: 0,
+            ..Ports::STANDARD
+        };
+        cfg.ft = FtTransport::Serial;
+        if let Ok(s) = SimStation::start(cfg).await {
+            station = Some((host, s));
+            break;
+        }
+    }
+    let (host, station) = station.expect("a 127.x.y.z address with the standard ports free");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/interop/ur_rtde_receive.py");
+    let run = tokio::process::Command::new(&python)
+        .arg(&script)
+        .arg(host.to_string())
+        .output();
+    let out = tokio::time::timeout(Duration::from_secs(60), run)
+        .await
+        .expect("the client finishes within 60 s")
+        .expect("the client runs");
+    station.shutdown().await;
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "ur_rtde client failed: {}\n{stdout}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(v["robot_mode"], 7, "RUNNING: {v}");
+    assert_eq!(v["safety_mode"], 1, "NORMAL: {v}");
+    let advanced = v["timestamp_advanced_s"].as_f64().unwrap();
+    assert!(
+        (0.3..0.8).contains(&advanced),
+        "the controller's clock ran {advanced} s in 0.5 s"
+    );
+    // The TCP where the station starts: 8 mm in front of the estimated socket mouth,
+    // 0.8 m in front of the robot and 0.6 m up.
+    let pose = v["tcp_pose"].as_array().unwrap();
+    let x = pose[0].as_f64().unwrap();
+    let z = pose[2].as_f64().unwrap();
+    assert!((x - 0.792).abs() < 0.002 && (z - 0.6).abs() < 0.002, "{v}");
 }
