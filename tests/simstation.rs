@@ -346,3 +346,55 @@ async fn a_dropped_rtde_link_ends_the_phase_at_once_and_a_reconnect_starts_idle(
     c.cancel.cancel();
     c.station.shutdown().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn after_a_protective_stop_is_unlocked_the_script_is_uploaded_again_and_the_arm_moves() {
+    let _one = ONE_STATION.lock().await;
+    let c = bring_up(ControllerKind::Cb3, FtTransport::Tcp, Scenario::default()).await;
+    // Running: nothing to upload.
+    assert!(!c.ur.ensure_control_script(&c.rtde, BOUND).await.unwrap());
+    c.station.inject(Fault::ProtectiveStop);
+    let mut state = c.rtde.state();
+    timeout(BOUND, async {
+        while !state.borrow_and_update().is_protective_stopped() {
+            state.changed().await.unwrap();
+        }
+    })
+    .await
+    .unwrap();
+    let mut dashboard = c.ur.dashboard().await.unwrap();
+    // The controller's 5 s rule, on the station's own clock.
+    assert!(dashboard.unlock_protective_stop().await.is_err());
+    tokio::time::sleep(Duration::from_millis(5200)).await;
+    dashboard.unlock_protective_stop().await.unwrap();
+    timeout(BOUND, async {
+        while state.borrow_and_update().is_protective_stopped() {
+            state.changed().await.unwrap();
+        }
+    })
+    .await
+    .unwrap();
+    // The protective stop ended the program: it goes up again, and motion works.
+    assert!(c.ur.ensure_control_script(&c.rtde, BOUND).await.unwrap());
+    let phases = PhaseLoop {
+        rtde: &c.rtde,
+        ft: &c.ft,
+        geometry: geometry(),
+        options: LoopOptions::default(),
+    };
+    let mut seq = 1000;
+    let plug_in = timeout(
+        BOUND,
+        phases.run(
+            ControllerConfig::paper(Mode::Improved),
+            Phase::PlugIn,
+            &mut seq,
+            |_| {},
+        ),
+    )
+    .await
+    .unwrap();
+    assert!(plug_in.is_ok(), "{plug_in:?}");
+    c.cancel.cancel();
+    c.station.shutdown().await;
+}

@@ -239,6 +239,25 @@ impl Ur {
         let running = primary::wait_until_running(&mut state, bound).await?;
         Ok((uploaded, running))
     }
+
+    /// Uploads the control script again if the robot shows it not running — after a
+    /// protective stop (which ends the program), a dashboard `stop`, or another program
+    /// replacing it — and waits until it loops. Returns whether it uploaded. The
+    /// supervisor calls this before every motion phase.
+    ///
+    /// # Errors
+    /// [`ScriptStartError`].
+    pub async fn ensure_control_script(
+        &self,
+        rtde: &RtdeHandle,
+        bound: Duration,
+    ) -> Result<bool, ScriptStartError> {
+        if primary::shows_script_running(&rtde.latest()) {
+            return Ok(false);
+        }
+        self.start_control_script(rtde, bound).await?;
+        Ok(true)
+    }
 }
 
 #[cfg(test)]
