@@ -21,6 +21,20 @@
 //! | [`supervisor`] | the only owner of the robot and sensor handles: for now one plug phase, the control loop at the robot's rate over the real drivers | no (tokio) |
 //! | [`simstation`] | the simulator served over the real protocols: the physics loop that owns the `World` (`simstation::station`), the controller's software and the script's semantics (`simstation::controller`), RTDE, primary/secondary and dashboard servers, the FT-150 on a pty and as Robotiq's URCap on TCP | sessions, devices and controller yes; servers no |
 //!
+//! # Tasks and channels
+//!
+//! * **Drivers**: one task per connection owns its socket — the RTDE actor (robot state
+//!   out on a `watch`, commands in on an `mpsc` with `oneshot` replies, a keepalive that
+//!   feeds the script's watchdog) and the FT actor (readings on a `watch`, zeroing on an
+//!   `mpsc`). The dashboard client and the script uploader are plain request/reply
+//!   clients with one owner.
+//! * **Supervisor**: the phase loop holds the RTDE and FT handles — the only code that
+//!   commands the arm — and is clocked by the RTDE state `watch`.
+//! * **Simulated station**: one physics task owns the `World` (and so the simulated arm)
+//!   and the controller software; the primary and dashboard servers forward requests to
+//!   it on an `mpsc`, and it publishes RTDE snapshots and FT samples on `watch` channels
+//!   that the RTDE, FT-150 pty and URCap servers read.
+//!
 //! The binary (`server/main.rs`, `server/cli/`) parses arguments, reads and writes files,
 //! and maps errors to exit codes; it holds no logic of its own.
 //!
