@@ -157,8 +157,8 @@ pub struct SimStationConfig {
 }
 
 impl SimStationConfig {
-    /// A CB3 station on 127.0.0.1 with ephemeral ports, the FT-150 on both transports,
-    /// the default scenario.
+    /// A `kind` station on 127.0.0.1 with ephemeral ports, the FT-150 on both
+    /// transports, the default scenario (4° on both axes), no faults.
     #[must_use]
     pub fn ephemeral(kind: ControllerKind) -> Self {
         Self {
