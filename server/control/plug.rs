@@ -705,8 +705,8 @@ impl PlugController {
             let tilt = torque.xy().norm();
             let (lo, hi) = WEDGE_TORQUE_NM;
             let wedge = v_z * (1.0 - (tilt - lo) / (hi - lo)).clamp(0.0, 1.0);
-            // Arrive gently: the last SEATING_ZONE_M.0 of the way in, the speed limit
-            // falls to SEATING_ZONE_M.1, so the latch and the floor are not hit hard.
+            // Arrive gently: over the last SEATING_ZONE.0 of the way in, the speed limit
+            // falls to SEATING_ZONE.1, so the latch and the floor are not hit hard.
             let (zone_m, slow_m_s) = SEATING_ZONE;
             let fast_m_s = cfg.limits.max_linear_speed_m_s.get();
             let to_go_m = cfg.params.depth_m.get() - input.depth_m;
