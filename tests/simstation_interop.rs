@@ -16,8 +16,14 @@ use std::time::Duration;
 use teslacharge::simstation::rtde_server::ControllerKind;
 use teslacharge::simstation::station::{FtTransport, Ports, SimStation, SimStationConfig};
 
-/// A Python with the interop requirements, installing them if needed.
+/// A Python with the interop requirements, installing them if needed — once per test
+/// binary, so tests running in parallel do not build the same virtual environment twice.
 fn python_with_requirements() -> PathBuf {
+    static PYTHON: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    PYTHON.get_or_init(find_or_install_python).clone()
+}
+
+fn find_or_install_python() -> PathBuf {
     let has_them = |python: &Path| {
         Command::new(python)
             .args(["-c", "import pymodbus, serial, rtde_receive"])
