@@ -19,13 +19,14 @@
 //! | [`evaluation`] | the control core closed around [`sim`]: one simulated charge (`sim run`) | yes |
 //! | [`drivers`] | the devices' wire protocols, each a pure codec under a thin I/O layer: `drivers::ur::rtde` (an actor owns the RTDE socket and hands out a cloneable handle), `drivers::ur::script` (the URScript control script, rendered from the register layout), `drivers::ur::primary` (uploading it), `drivers::ur::dashboard` (dashboard client), `drivers::ft` (the FT-150's serial stream and the URCap's TCP stream, one handle type) | codecs and script yes, I/O no |
 //! | [`supervisor`] | the only owner of the robot and sensor handles: for now one plug phase, the control loop at the robot's rate over the real drivers | no (tokio) |
+//! | [`store`] | the SQLite file (sqlx, WAL): sessions with the state machine's table and their event history, station locks, API keys (hashed), parameter sets (as `control` configs), and the batching telemetry writer that the control loop feeds with `try_send` | no (sqlx) |
 //! | [`simstation`] | the simulator served over the real protocols: the physics loop that owns the `World` (`simstation::station`), the controller's software and the script's semantics (`simstation::controller`), RTDE, primary/secondary and dashboard servers, the FT-150 on a pty and as Robotiq's URCap on TCP | sessions, devices and controller yes; servers no |
 //!
 //! The binary (`server/main.rs`, `server/cli/`) parses arguments, reads and writes files,
 //! and maps errors to exit codes; it holds no logic of its own.
 //!
 //! Still to come (see the issues): the rest of `supervisor` (one task per station with
-//! the session state machine), `store` (SQLite telemetry) and `api` (REST, WebSocket,
+//! the session state machine, using `store`) and `api` (REST, WebSocket,
 //! dashboard).
 
 pub mod calibration;
@@ -35,4 +36,5 @@ pub mod evaluation;
 pub mod frames;
 pub mod sim;
 pub mod simstation;
+pub mod store;
 pub mod supervisor;

@@ -1,0 +1,201 @@
+//! The station's memory: sessions and their state history, telemetry, API keys and
+//! controller parameter sets, in one SQLite file (sqlx).
+//!
+//! # Why it looks like this
+//!
+//! - **One file, WAL mode.** A station is one machine; SQLite needs no server and the
+//!   write-ahead log lets the API read sessions and telemetry while the telemetry writer
+//!   appends. `synchronous = NORMAL` (the usual WAL pairing): a committed transaction
+//!   survives a crash of the process; a power cut may lose the last few transactions but
+//!   never corrupts the file. Foreign keys are on; a 5 s busy timeout absorbs the
+//!   short write locks of concurrent writers.
+//! - **Migrations are embedded** (`sqlx::migrate!()` over `migrations/`) and run by
+//!   [`Store::open`], so a new binary upgrades the file it is pointed at.
+//! - **Queries are checked at run time** (`sqlx::query`, not `query!`): building needs no
+//!   `DATABASE_URL`; every query is exercised by the tests instead.
+//! - **Typed rows, parsed at the edge.** Enums ([`SessionState`], [`Role`],
+//!   [`Provenance`]) are parsed when read, and a stored value that does not parse is a
+//!   [`StoreError::Corrupt`], not a panic. Times are Unix milliseconds (`*_at_ms`).
+//! - **Writes that must agree happen in one transaction**: a session's state and its
+//!   event row; the interrupted sessions and their stations' locks; the active flag of
+//!   parameter sets. Such transactions start with `BEGIN IMMEDIATE`, which takes the
+//!   write lock first, so two writers queue on the busy timeout instead of failing on a
+//!   lock upgrade.
+//! - **The control loop never waits on the store**: it hands samples to
+//!   [`TelemetryWriter`] with a non-blocking `try_send`; see [`telemetry`] for what a
+//!   crash can lose.
+//!
+//! The submodules: [`session`] (the session state machine's table and the sessions,
+//! events and stations), [`keys`] (API keys), [`params`] (parameter sets) and
+//! [`telemetry`] (the batching writer and the read-back, CSV included).
+
+pub mod keys;
+pub mod params;
+pub mod session;
+pub mod telemetry;
+
+use std::path::Path;
+use std::str::FromStr;
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
+
+use sqlx::SqlitePool;
+use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
+use thiserror::Error;
+
+pub use keys::{ApiKeyRow, CreatedKey, KeyId, KeyName, Principal, Role};
+pub use params::{ParameterSet, ParameterSetId, Provenance};
+pub use session::{
+    NewSession, SessionEvent, SessionFilter, SessionId, SessionRow, SessionState, StationLock,
+};
+pub use telemetry::{TelemetryRow, TelemetrySample, TelemetryTx, TelemetryWriter, WriterConfig};
+
+/// The store's one error type.
+#[derive(Debug, Error)]
+pub enum StoreError {
+    /// SQLite or the connection pool failed.
+    #[error("database: {0}")]
+    Database(#[from] sqlx::Error),
+    /// The embedded migrations could not be applied.
+    #[error("database migrations: {0}")]
+    Migrate(#[from] sqlx::migrate::MigrateError),
+    /// No session with this id.
+    #[error("session {0} not found")]
+    SessionNotFound(SessionId),
+    /// No station with this id.
+    #[error("station {0:?} not found")]
+    StationNotFound(String),
+    /// The session state machine does not allow this transition.
+    #[error("session {id}: transition {from} -> {to} is not allowed")]
+    TransitionRefused {
+        /// The session.
+        id: SessionId,
+        /// Its current state.
+        from: SessionState,
+        /// The state asked for.
+        to: SessionState,
+    },
+    /// This target state carries an outcome: use `complete` or `end` instead.
+    #[error("state {0} needs an outcome: use Store::complete_session or Store::end_session")]
+    OutcomeRequired(SessionState),
+    /// No API key with this id.
+    #[error("API key {0} not found")]
+    KeyNotFound(KeyId),
+    /// No parameter set with this id.
+    #[error("parameter set {0} not found")]
+    ParameterSetNotFound(ParameterSetId),
+    /// A value from outside did not parse (a name, a role, a provenance).
+    #[error("invalid {what}: {detail}")]
+    Invalid {
+        /// What was being parsed.
+        what: &'static str,
+        /// Why it was refused.
+        detail: String,
+    },
+    /// A stored value does not parse: the file was edited by hand or by a newer binary.
+    #[error("stored {what} is corrupt: {detail}")]
+    Corrupt {
+        /// Which column.
+        what: &'static str,
+        /// What was found.
+        detail: String,
+    },
+    /// A JSON value could not be written.
+    #[error("JSON: {0}")]
+    Json(#[from] serde_json::Error),
+    /// The operating system's random source failed (API keys, session ids).
+    #[error("operating system random source: {0}")]
+    Random(String),
+}
+
+/// A handle on the database: cheap to clone (a connection pool).
+#[derive(Debug, Clone)]
+pub struct Store {
+    pool: SqlitePool,
+}
+
+/// How long a writer waits for another's write lock before giving up.
+const BUSY_TIMEOUT: Duration = Duration::from_secs(5);
+
+impl Store {
+    /// Opens (creating if missing) the database file at `path`, in WAL mode with foreign
+    /// keys on, and applies the migrations.
+    ///
+    /// # Errors
+    /// The file cannot be opened or created, or a migration fails.
+    pub async fn open(path: impl AsRef<Path>) -> Result<Self, StoreError> {
+        let options = SqliteConnectOptions::new()
+            .filename(path)
+            .create_if_missing(true)
+            .journal_mode(SqliteJournalMode::Wal)
+            .synchronous(SqliteSynchronous::Normal)
+            .foreign_keys(true)
+            .busy_timeout(BUSY_TIMEOUT);
+        let pool = SqlitePoolOptions::new()
+            .max_connections(4)
+            .connect_with(options)
+            .await?;
+        Self::migrate(pool).await
+    }
+
+    /// An empty database in memory (one connection, gone when the store is dropped).
+    ///
+    /// # Errors
+    /// A migration fails.
+    pub async fn open_in_memory() -> Result<Self, StoreError> {
+        let options = SqliteConnectOptions::from_str("sqlite::memory:")?.foreign_keys(true);
+        // Every connection to `:memory:` is its own database: keep exactly one, forever.
+        let pool = SqlitePoolOptions::new()
+            .max_connections(1)
+            .min_connections(1)
+            .idle_timeout(None)
+            .max_lifetime(None)
+            .connect_with(options)
+            .await?;
+        Self::migrate(pool).await
+    }
+
+    async fn migrate(pool: SqlitePool) -> Result<Self, StoreError> {
+        sqlx::migrate!().run(&pool).await?;
+        Ok(Self { pool })
+    }
+
+    /// Closes the pool, waiting for connections in use to be returned (checkpoints the
+    /// WAL when the last connection closes).
+    pub async fn close(&self) {
+        self.pool.close().await;
+    }
+
+    /// The pool, for the submodules.
+    pub(crate) fn pool(&self) -> &SqlitePool {
+        &self.pool
+    }
+}
+
+/// Now as Unix milliseconds (0 before 1970: a clock that wrong is not worth a panic).
+pub(crate) fn now_ms() -> i64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| i64::try_from(d.as_millis()).unwrap_or(i64::MAX))
+}
+
+/// Fills `buf` from the operating system's random source.
+pub(crate) fn os_random(buf: &mut [u8]) -> Result<(), StoreError> {
+    use rand::TryRng;
+    rand::rngs::SysRng
+        .try_fill_bytes(buf)
+        .map_err(|e| StoreError::Random(e.to_string()))
+}
+
+#[cfg(test)]
+pub(crate) mod test_support {
+    use super::Store;
+
+    /// A store on a fresh file in a temporary directory (kept alive by the returned guard).
+    pub(crate) async fn temp_store() -> (Store, tempfile::TempDir) {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let store = Store::open(dir.path().join("test.db"))
+            .await
+            .expect("open store");
+        (store, dir)
+    }
+}

@@ -1,0 +1,368 @@
+//! Telemetry: every control cycle of plug-in and plug-out, written in batches.
+//!
+//! The control loop must never wait for the disk. It owns a [`TelemetryTx`] and calls
+//! [`TelemetryTx::try_send`], which never blocks: when the bounded channel is full (the
+//! disk is slower than the loop for longer than the channel holds) the sample is
+//! dropped and counted ([`TelemetryTx::dropped`]), the loop goes on. The writer task
+//! ([`TelemetryWriter::spawn`]) collects samples and writes each batch in one
+//! transaction, every `batch_interval` or as soon as `max_batch_rows` are waiting,
+//! whichever comes first; one transaction per batch is what makes SQLite keep up (a
+//! transaction per row pays a WAL append and sync each; see `benches/telemetry_store.rs`).
+//!
+//! # What a crash can lose
+//!
+//! A sample is durable once its batch commits. A crash of the process loses the samples
+//! still in the channel or the writer's buffer and the batch being written: at most
+//! about one batch interval of telemetry (100 ms by default, 50 samples at 500 Hz), plus
+//! whatever was queued behind a slow disk. Committed batches survive a process crash;
+//! with `synchronous = NORMAL` a power cut may also lose the last few committed batches
+//! (never corrupting the file). Session states are not written through this path: they
+//! are committed before they are announced ([`super::session`]).
+//!
+//! A batch that fails to commit is logged once and counted ([`TelemetryTx::failed`]),
+//! and the writer carries on: losing telemetry must not stop a charge.
+//!
+//! Values are SI as everywhere inside (`depth_m`, angles in rad); the CSV converts to
+//! the units its header names (degrees, mm). A NaN is stored as NULL (SQLite has no NaN)
+//! and read back as NaN.
+
+use std::fmt::Write as _;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Duration;
+
+use serde::Serialize;
+use sqlx::Row;
+use tokio::sync::mpsc;
+use tokio::task::JoinHandle;
+
+use super::session::{SessionId, SessionState};
+use super::{Store, StoreError};
+
+/// One control cycle's telemetry values.
+///
+/// From the supervisor's `CycleSample`: `t_s` is the controller's time, the wrench is
+/// the zeroed wrench in the charger frame, `twist` the commanded charger-frame twist;
+/// the angles are the plug's tilt and yaw against the estimated socket.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct TelemetryRow {
+    /// Controller time (s).
+    pub t_s: f64,
+    /// The session state the sample was taken in (`phase` in the CSV).
+    pub state: SessionState,
+    /// Force in the charger frame (N): x, y, z.
+    pub force_n: [f64; 3],
+    /// Torque in the charger frame (N·m): x, y, z.
+    pub torque_nm: [f64; 3],
+    /// Tilt about x (rad).
+    pub theta_x_rad: f64,
+    /// Tilt about y (rad).
+    pub theta_y_rad: f64,
+    /// Yaw about z (rad).
+    pub yaw_rad: f64,
+    /// Insertion depth (m; positive inside).
+    pub depth_m: f64,
+    /// Commanded twist in the charger frame: vx, vy, vz (m/s), wx, wy, wz (rad/s).
+    pub twist: [f64; 6],
+}
+
+/// A sample on its way to the store.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TelemetrySample {
+    /// The session it belongs to.
+    pub session_id: SessionId,
+    /// Its values.
+    pub row: TelemetryRow,
+}
+
+/// The writer's tuning.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct WriterConfig {
+    /// The longest a sample waits before its batch is written (at least 1 ms).
+    pub batch_interval: Duration,
+    /// Samples the channel holds; more are dropped (at least 1).
+    pub capacity: usize,
+    /// Write as soon as this many samples wait (at least 1).
+    pub max_batch_rows: usize,
+}
+
+impl Default for WriterConfig {
+    /// 100 ms, 8192 samples (16 s at 500 Hz), batches of at most 1000 rows.
+    fn default() -> Self {
+        Self {
+            batch_interval: Duration::from_millis(100),
+            capacity: 8192,
+            max_batch_rows: 1000,
+        }
+    }
+}
+
+#[derive(Debug, Default)]
+struct Counters {
+    written: AtomicU64,
+    dropped: AtomicU64,
+    failed: AtomicU64,
+    batches: AtomicU64,
+}
+
+/// The control loop's end of the writer: cheap to clone, never blocks.
+#[derive(Debug, Clone)]
+pub struct TelemetryTx {
+    tx: mpsc::Sender<TelemetrySample>,
+    counters: Arc<Counters>,
+}
+
+impl TelemetryTx {
+    /// Hands a sample to the writer without waiting. Returns `false` (and counts the
+    /// sample as dropped) when the channel is full or the writer has stopped.
+    pub fn try_send(&self, sample: TelemetrySample) -> bool {
+        if self.tx.try_send(sample).is_ok() {
+            true
+        } else {
+            self.counters.dropped.fetch_add(1, Ordering::Relaxed);
+            false
+        }
+    }
+
+    /// Samples committed to the database so far.
+    #[must_use]
+    pub fn written(&self) -> u64 {
+        self.counters.written.load(Ordering::Relaxed)
+    }
+
+    /// Samples dropped because the channel was full or closed.
+    #[must_use]
+    pub fn dropped(&self) -> u64 {
+        self.counters.dropped.load(Ordering::Relaxed)
+    }
+
+    /// Samples lost because their batch failed to commit.
+    #[must_use]
+    pub fn failed(&self) -> u64 {
+        self.counters.failed.load(Ordering::Relaxed)
+    }
+
+    /// Transactions committed so far.
+    #[must_use]
+    pub fn batches(&self) -> u64 {
+        self.counters.batches.load(Ordering::Relaxed)
+    }
+}
+
+/// What the writer did, returned when it stops.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct WriterStats {
+    /// Samples committed.
+    pub written: u64,
+    /// Samples dropped at the channel.
+    pub dropped: u64,
+    /// Samples lost to failed batches.
+    pub failed: u64,
+    /// Transactions committed.
+    pub batches: u64,
+}
+
+/// The batching writer task.
+#[derive(Debug)]
+pub struct TelemetryWriter;
+
+impl TelemetryWriter {
+    /// Starts the writer with `batch_interval`, a channel of `capacity` samples and the
+    /// default batch size. It stops, after writing what it holds, when every
+    /// [`TelemetryTx`] has been dropped.
+    #[must_use]
+    pub fn spawn(
+        store: Store,
+        batch_interval: Duration,
+        capacity: usize,
+    ) -> (TelemetryTx, JoinHandle<WriterStats>) {
+        Self::spawn_with(
+            store,
+            WriterConfig {
+                batch_interval,
+                capacity,
+                ..WriterConfig::default()
+            },
+        )
+    }
+
+    /// Starts the writer with every knob.
+    #[must_use]
+    pub fn spawn_with(
+        store: Store,
+        config: WriterConfig,
+    ) -> (TelemetryTx, JoinHandle<WriterStats>) {
+        let (tx, rx) = mpsc::channel(config.capacity.max(1));
+        let counters = Arc::new(Counters::default());
+        let handle = tokio::spawn(run(store, rx, config, Arc::clone(&counters)));
+        (TelemetryTx { tx, counters }, handle)
+    }
+}
+
+async fn run(
+    store: Store,
+    mut rx: mpsc::Receiver<TelemetrySample>,
+    config: WriterConfig,
+    counters: Arc<Counters>,
+) -> WriterStats {
+    let max_rows = config.max_batch_rows.max(1);
+    let mut tick = tokio::time::interval(config.batch_interval.max(Duration::from_millis(1)));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let mut batch: Vec<TelemetrySample> = Vec::with_capacity(max_rows);
+    loop {
+        // At least 1: `recv_many` with a limit of 0 returns 0, which means "closed".
+        let room = max_rows.saturating_sub(batch.len()).max(1);
+        tokio::select! {
+            received = rx.recv_many(&mut batch, room) => {
+                if received == 0 {
+                    // Every sender is gone: write what is left and stop.
+                    flush(&store, &mut batch, &counters).await;
+                    break;
+                }
+                if batch.len() >= max_rows {
+                    flush(&store, &mut batch, &counters).await;
+                }
+            }
+            _ = tick.tick() => flush(&store, &mut batch, &counters).await,
+        }
+    }
+    WriterStats {
+        written: counters.written.load(Ordering::Relaxed),
+        dropped: counters.dropped.load(Ordering::Relaxed),
+        failed: counters.failed.load(Ordering::Relaxed),
+        batches: counters.batches.load(Ordering::Relaxed),
+    }
+}
+
+async fn flush(store: &Store, batch: &mut Vec<TelemetrySample>, counters: &Counters) {
+    if batch.is_empty() {
+        return;
+    }
+    let rows = u64::try_from(batch.len()).unwrap_or(u64::MAX);
+    match store.insert_telemetry(batch).await {
+        Ok(()) => {
+            counters.written.fetch_add(rows, Ordering::Relaxed);
+            counters.batches.fetch_add(1, Ordering::Relaxed);
+        }
+        Err(error) => {
+            counters.failed.fetch_add(rows, Ordering::Relaxed);
+            tracing::warn!(%error, rows, "telemetry batch lost");
+        }
+    }
+    batch.clear();
+}
+
+const INSERT: &str = "INSERT INTO telemetry (session_id, t_s, state, fx_n, fy_n, fz_n, \
+    tx_nm, ty_nm, tz_nm, theta_x_rad, theta_y_rad, yaw_rad, depth_m, \
+    vx_m_s, vy_m_s, vz_m_s, wx_rad_s, wy_rad_s, wz_rad_s) \
+    VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)";
+
+/// SQLite has no NaN: it becomes NULL (and is read back as NaN).
+fn real(x: f64) -> Option<f64> {
+    (!x.is_nan()).then_some(x)
+}
+
+impl Store {
+    /// Writes `samples` in one transaction (the writer's batch; also the slow path the
+    /// bench compares against when called with one sample at a time).
+    ///
+    /// # Errors
+    /// The database fails (nothing of the batch is written).
+    pub async fn insert_telemetry(&self, samples: &[TelemetrySample]) -> Result<(), StoreError> {
+        let mut tx = self.pool().begin_with("BEGIN IMMEDIATE").await?;
+        for sample in samples {
+            let r = &sample.row;
+            let mut query = sqlx::query(INSERT)
+                .bind(sample.session_id.to_string())
+                .bind(r.t_s)
+                .bind(r.state.as_str());
+            for x in r.force_n.iter().chain(&r.torque_nm) {
+                query = query.bind(real(*x));
+            }
+            for x in [r.theta_x_rad, r.theta_y_rad, r.yaw_rad, r.depth_m] {
+                query = query.bind(real(x));
+            }
+            for x in r.twist {
+                query = query.bind(real(x));
+            }
+            query.execute(&mut *tx).await?;
+        }
+        tx.commit().await?;
+        Ok(())
+    }
+
+    /// A session's telemetry in time order.
+    ///
+    /// # Errors
+    /// The database fails or a stored state is corrupt.
+    pub async fn telemetry(&self, session_id: &SessionId) -> Result<Vec<TelemetryRow>, StoreError> {
+        let rows = sqlx::query("SELECT * FROM telemetry WHERE session_id = ? ORDER BY t_s, rowid")
+            .bind(session_id.to_string())
+            .fetch_all(self.pool())
+            .await?;
+        rows.iter()
+            .map(|row| {
+                let get = |column: &str| -> Result<f64, StoreError> {
+                    Ok(row.try_get::<Option<f64>, _>(column)?.unwrap_or(f64::NAN))
+                };
+                let state: String = row.try_get("state")?;
+                Ok(TelemetryRow {
+                    t_s: row.try_get("t_s")?,
+                    state: state.parse().map_err(|e: super::session::UnknownState| {
+                        StoreError::Corrupt {
+                            what: "telemetry.state",
+                            detail: e.to_string(),
+                        }
+                    })?,
+                    force_n: [get("fx_n")?, get("fy_n")?, get("fz_n")?],
+                    torque_nm: [get("tx_nm")?, get("ty_nm")?, get("tz_nm")?],
+                    theta_x_rad: get("theta_x_rad")?,
+                    theta_y_rad: get("theta_y_rad")?,
+                    yaw_rad: get("yaw_rad")?,
+                    depth_m: get("depth_m")?,
+                    twist: [
+                        get("vx_m_s")?,
+                        get("vy_m_s")?,
+                        get("vz_m_s")?,
+                        get("wx_rad_s")?,
+                        get("wy_rad_s")?,
+                        get("wz_rad_s")?,
+                    ],
+                })
+            })
+            .collect()
+    }
+}
+
+/// The CSV header: SI but for the angles (degrees) and the depth (mm), as named.
+pub const CSV_HEADER: &str = "t_s,phase,fx_n,fy_n,fz_n,tx_nm,ty_nm,tz_nm,theta_x_deg,\
+theta_y_deg,yaw_deg,depth_mm,vx_m_s,vy_m_s,vz_m_s,wx_rad_s,wy_rad_s,wz_rad_s";
+
+/// Renders rows as CSV under [`CSV_HEADER`], one line per row, `\n`-terminated.
+#[must_use]
+pub fn telemetry_csv(rows: &[TelemetryRow]) -> String {
+    let mut out = String::with_capacity(64 + rows.len() * 160);
+    out.push_str(CSV_HEADER);
+    out.push('\n');
+    for r in rows {
+        let values = [
+            r.force_n[0],
+            r.force_n[1],
+            r.force_n[2],
+            r.torque_nm[0],
+            r.torque_nm[1],
+            r.torque_nm[2],
+            r.theta_x_rad.to_degrees(),
+            r.theta_y_rad.to_degrees(),
+            r.yaw_rad.to_degrees(),
+            r.depth_m * 1000.0,
+        ];
+        // Writing to a String cannot fail.
+        let _ = write!(out, "{},{}", r.t_s, r.state.as_str());
+        for x in values.iter().chain(&r.twist) {
+            let _ = write!(out, ",{x}");
+        }
+        out.push('\n');
+    }
+    out
+}
