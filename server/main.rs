@@ -28,6 +28,9 @@ enum Command {
     /// Simulate the station: one charge, or a batch of them, with the control core in the loop.
     #[command(subcommand)]
     Sim(cli::sim::SimCommand),
+    /// Manage the API keys in the station's database (default `teslacharge.db`).
+    #[command(subcommand)]
+    Keys(cli::keys::KeysCommand),
 }
 
 fn main() -> ExitCode {
@@ -40,5 +43,6 @@ fn main() -> ExitCode {
     match cli.command {
         Command::Calibrate(cmd) => cli::calibrate::run(cmd),
         Command::Sim(cmd) => cli::sim::run_command(cmd),
+        Command::Keys(cmd) => cli::keys::run(cmd),
     }
 }

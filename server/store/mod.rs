@@ -47,7 +47,10 @@ pub use params::{ParameterSet, ParameterSetId, Provenance};
 pub use session::{
     NewSession, SessionEvent, SessionFilter, SessionId, SessionRow, SessionState, StationLock,
 };
-pub use telemetry::{TelemetryRow, TelemetrySample, TelemetryTx, TelemetryWriter, WriterConfig};
+pub use telemetry::{
+    TelemetryCounters, TelemetryRow, TelemetrySample, TelemetryTx, TelemetryWriter, WriterConfig,
+    WriterStats,
+};
 
 /// The store's one error type.
 #[derive(Debug, Error)]
@@ -199,3 +202,6 @@ pub(crate) mod test_support {
         (store, dir)
     }
 }
+
+#[cfg(test)]
+mod tests;

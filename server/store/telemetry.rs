@@ -105,7 +105,8 @@ struct Counters {
     batches: AtomicU64,
 }
 
-/// The control loop's end of the writer: cheap to clone, never blocks.
+/// The control loop's end of the writer: cheap to clone, never blocks. The writer stops
+/// when the last clone is dropped.
 #[derive(Debug, Clone)]
 pub struct TelemetryTx {
     tx: mpsc::Sender<TelemetrySample>,
@@ -122,6 +123,12 @@ impl TelemetryTx {
             self.counters.dropped.fetch_add(1, Ordering::Relaxed);
             false
         }
+    }
+
+    /// A handle on the counters that does not keep the writer alive (for `/metrics`).
+    #[must_use]
+    pub fn counters(&self) -> TelemetryCounters {
+        TelemetryCounters(Arc::clone(&self.counters))
     }
 
     /// Samples committed to the database so far.
@@ -146,6 +153,29 @@ impl TelemetryTx {
     #[must_use]
     pub fn batches(&self) -> u64 {
         self.counters.batches.load(Ordering::Relaxed)
+    }
+}
+
+/// The writer's counters, readable after every [`TelemetryTx`] is gone.
+#[derive(Debug, Clone)]
+pub struct TelemetryCounters(Arc<Counters>);
+
+impl TelemetryCounters {
+    /// What the writer has done so far.
+    #[must_use]
+    pub fn snapshot(&self) -> WriterStats {
+        self.0.snapshot()
+    }
+}
+
+impl Counters {
+    fn snapshot(&self) -> WriterStats {
+        WriterStats {
+            written: self.written.load(Ordering::Relaxed),
+            dropped: self.dropped.load(Ordering::Relaxed),
+            failed: self.failed.load(Ordering::Relaxed),
+            batches: self.batches.load(Ordering::Relaxed),
+        }
     }
 }
 
@@ -226,12 +256,7 @@ async fn run(
             _ = tick.tick() => flush(&store, &mut batch, &counters).await,
         }
     }
-    WriterStats {
-        written: counters.written.load(Ordering::Relaxed),
-        dropped: counters.dropped.load(Ordering::Relaxed),
-        failed: counters.failed.load(Ordering::Relaxed),
-        batches: counters.batches.load(Ordering::Relaxed),
-    }
+    counters.snapshot()
 }
 
 async fn flush(store: &Store, batch: &mut Vec<TelemetrySample>, counters: &Counters) {

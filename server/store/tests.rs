@@ -1,0 +1,790 @@
+//! The store against a real SQLite file in a temporary directory.
+
+use std::time::Duration;
+
+use serde_json::json;
+
+use super::session::Ending;
+use super::telemetry::{CSV_HEADER, telemetry_csv};
+use super::test_support::temp_store;
+use super::*;
+use crate::control::{ControllerConfig, Mode};
+
+async fn station_and_session(store: &Store) -> SessionRow {
+    store.ensure_station("sim-1").await.expect("station");
+    store
+        .create_session(&NewSession {
+            station_id: "sim-1".to_owned(),
+            vehicle_id: "car-42".to_owned(),
+            owner_key_id: None,
+            socket_pose: json!({"position_m": [0.8, 0.1, 0.5], "rpy_rad": [0.0, 0.0, 0.0]}),
+            scenario: Some(json!({"angle_x_deg": 2.0})),
+        })
+        .await
+        .expect("create session")
+}
+
+/// Walks a fresh session to `state` along the nominal path.
+async fn session_in(store: &Store, state: SessionState) -> SessionId {
+    let session = station_and_session(store).await;
+    let mut at = SessionState::Queued;
+    while at != state {
+        let next = at.nominal_next().expect("non-terminal target");
+        store
+            .transition_session(&session.id, next, None)
+            .await
+            .expect("nominal step");
+        at = next;
+    }
+    session.id
+}
+
+fn sample(session_id: SessionId, t_s: f64) -> TelemetrySample {
+    TelemetrySample {
+        session_id,
+        row: TelemetryRow {
+            t_s,
+            state: SessionState::PluggingIn,
+            force_n: [0.5, -0.25, -30.0],
+            torque_nm: [0.01, 0.02, 0.03],
+            theta_x_rad: 0.5_f64.to_radians(),
+            theta_y_rad: -0.25_f64.to_radians(),
+            yaw_rad: 0.0,
+            depth_m: 0.0125,
+            twist: [0.0, 0.0, 0.005, 0.0, 0.0, 0.001],
+        },
+    }
+}
+
+#[test]
+fn state_names_round_trip() {
+    for state in SessionState::ALL {
+        assert_eq!(state.as_str().parse::<SessionState>(), Ok(state));
+    }
+    assert!("Queued".parse::<SessionState>().is_err());
+    assert!("".parse::<SessionState>().is_err());
+}
+
+#[test]
+fn transition_table_is_the_designs() {
+    use SessionState::*;
+    let nominal = [
+        (Queued, Preparing),
+        (Preparing, Approaching),
+        (Approaching, PluggingIn),
+        (PluggingIn, Charging),
+        (Charging, PluggingOut),
+        (PluggingOut, Retracting),
+        (Retracting, Completed),
+    ];
+    for from in SessionState::ALL {
+        for to in SessionState::ALL {
+            let expected = !from.is_terminal()
+                && (nominal.contains(&(from, to)) || matches!(to, Failed | Aborted | Interrupted));
+            assert_eq!(from.allows(to), expected, "{from} -> {to}");
+        }
+    }
+    assert!(Completed.allowed_next().is_empty());
+    assert_eq!(
+        Charging.allowed_next(),
+        vec![PluggingOut, Failed, Aborted, Interrupted]
+    );
+}
+
+#[tokio::test]
+async fn every_state_pair_is_allowed_or_refused_by_the_store_as_the_table_says() {
+    let (store, _dir) = temp_store().await;
+    for from in SessionState::ALL {
+        for to in SessionState::ALL {
+            // Put a session in `from`.
+            let id = match from {
+                SessionState::Completed => {
+                    let id = session_in(&store, SessionState::Retracting).await;
+                    store
+                        .complete_session(&id, &json!({"ok": true}))
+                        .await
+                        .expect("complete");
+                    id
+                }
+                SessionState::Failed | SessionState::Aborted => {
+                    let id = session_in(&store, SessionState::Queued).await;
+                    let ending = if from == SessionState::Failed {
+                        Ending::Failed
+                    } else {
+                        Ending::Aborted
+                    };
+                    store
+                        .end_session(&id, ending, "test", "For the test.")
+                        .await
+                        .expect("end");
+                    id
+                }
+                SessionState::Interrupted => {
+                    let id = session_in(&store, SessionState::Queued).await;
+                    store
+                        .mark_active_sessions_interrupted()
+                        .await
+                        .expect("interrupt");
+                    id
+                }
+                active => session_in(&store, active).await,
+            };
+            let result = match to {
+                SessionState::Completed => store.complete_session(&id, &json!({})).await,
+                SessionState::Failed => store.end_session(&id, Ending::Failed, "r", "d").await,
+                SessionState::Aborted => store.end_session(&id, Ending::Aborted, "r", "d").await,
+                SessionState::Interrupted => {
+                    // Only restart marking reaches `interrupted`; checked below.
+                    continue;
+                }
+                other => store.transition_session(&id, other, None).await,
+            };
+            if from.allows(to) {
+                assert_eq!(result.expect("allowed transition"), from, "{from} -> {to}");
+                let row = store.get_session(&id).await.expect("get").expect("exists");
+                assert_eq!(row.state, to);
+            } else {
+                match result {
+                    Err(StoreError::TransitionRefused {
+                        id: refused,
+                        from: f,
+                        to: t,
+                    }) => {
+                        assert_eq!((refused, f, t), (id, from, to));
+                    }
+                    other => panic!("{from} -> {to}: expected a refusal, got {other:?}"),
+                }
+                let row = store.get_session(&id).await.expect("get").expect("exists");
+                assert_eq!(row.state, from, "a refused transition changes nothing");
+            }
+        }
+    }
+}
+
+#[tokio::test]
+async fn terminal_targets_need_an_outcome() {
+    let (store, _dir) = temp_store().await;
+    let id = session_in(&store, SessionState::Retracting).await;
+    for to in [
+        SessionState::Completed,
+        SessionState::Failed,
+        SessionState::Aborted,
+        SessionState::Interrupted,
+    ] {
+        assert!(matches!(
+            store.transition_session(&id, to, None).await,
+            Err(StoreError::OutcomeRequired(t)) if t == to
+        ));
+    }
+}
+
+#[tokio::test]
+async fn events_are_recorded_in_order_with_the_outcome() {
+    let (store, _dir) = temp_store().await;
+    let id = session_in(&store, SessionState::Charging).await;
+    store
+        .end_session(
+            &id,
+            Ending::Failed,
+            "force_limit",
+            "F_z reached -80 N (limit 70 N).",
+        )
+        .await
+        .expect("fail");
+    let events = store.session_events(&id).await.expect("events");
+    let path: Vec<_> = events
+        .iter()
+        .map(|e| (e.seq, e.from_state, e.to_state))
+        .collect();
+    use SessionState::*;
+    assert_eq!(
+        path,
+        vec![
+            (0, None, Queued),
+            (1, Some(Queued), Preparing),
+            (2, Some(Preparing), Approaching),
+            (3, Some(Approaching), PluggingIn),
+            (4, Some(PluggingIn), Charging),
+            (5, Some(Charging), Failed),
+        ]
+    );
+    assert!(events.windows(2).all(|w| w[0].at_ms <= w[1].at_ms));
+    assert_eq!(
+        events[5].detail.as_deref(),
+        Some("F_z reached -80 N (limit 70 N).")
+    );
+    let row = store.get_session(&id).await.expect("get").expect("exists");
+    assert_eq!(row.failure_reason.as_deref(), Some("force_limit"));
+    assert_eq!(
+        row.failure_detail.as_deref(),
+        Some("F_z reached -80 N (limit 70 N).")
+    );
+    assert_eq!(row.vehicle_id, "car-42");
+    assert_eq!(row.scenario, Some(json!({"angle_x_deg": 2.0})));
+    assert!(row.updated_at_ms >= row.created_at_ms);
+}
+
+#[tokio::test]
+async fn completion_stores_the_result() {
+    let (store, _dir) = temp_store().await;
+    let id = session_in(&store, SessionState::Retracting).await;
+    let result = json!({"plug_in": {"duration_s": 3.2, "fz_plateau_n": -31.5}});
+    store
+        .complete_session(&id, &result)
+        .await
+        .expect("complete");
+    let row = store.get_session(&id).await.expect("get").expect("exists");
+    assert_eq!(row.state, SessionState::Completed);
+    assert_eq!(row.result, Some(result));
+    assert_eq!(row.failure_reason, None);
+}
+
+#[tokio::test]
+async fn unknown_session_and_station_are_typed_errors() {
+    let (store, _dir) = temp_store().await;
+    let missing = SessionId::parse("00000000000000000000000000000000").expect("id");
+    assert!(store.get_session(&missing).await.expect("get").is_none());
+    assert!(matches!(
+        store.transition_session(&missing, SessionState::Preparing, None).await,
+        Err(StoreError::SessionNotFound(id)) if id == missing
+    ));
+    let new = NewSession {
+        station_id: "nowhere".to_owned(),
+        vehicle_id: "car".to_owned(),
+        owner_key_id: None,
+        socket_pose: json!({}),
+        scenario: None,
+    };
+    assert!(matches!(
+        store.create_session(&new).await,
+        Err(StoreError::StationNotFound(s)) if s == "nowhere"
+    ));
+    assert!(SessionId::parse("not-an-id").is_err());
+    assert!(SessionId::parse("0000000000000000000000000000000A").is_err());
+}
+
+#[tokio::test]
+async fn listing_filters_by_state_and_owner_and_pages() {
+    let (store, _dir) = temp_store().await;
+    let key = store
+        .create_key(&KeyName::parse("app one").expect("name"), Role::App)
+        .await
+        .expect("key");
+    store.ensure_station("sim-1").await.expect("station");
+    let mut ids = Vec::new();
+    for i in 0..5 {
+        let row = store
+            .create_session(&NewSession {
+                station_id: "sim-1".to_owned(),
+                vehicle_id: format!("car-{i}"),
+                owner_key_id: (i % 2 == 0).then_some(key.id),
+                socket_pose: json!({}),
+                scenario: None,
+            })
+            .await
+            .expect("create");
+        ids.push(row.id);
+    }
+    store
+        .transition_session(&ids[1], SessionState::Preparing, None)
+        .await
+        .expect("step");
+    let all = store
+        .list_sessions(&SessionFilter::default())
+        .await
+        .expect("list");
+    assert_eq!(all.len(), 5);
+    let preparing = store
+        .list_sessions(&SessionFilter {
+            state: Some(SessionState::Preparing),
+            ..SessionFilter::default()
+        })
+        .await
+        .expect("list");
+    assert_eq!(
+        preparing.iter().map(|s| s.id).collect::<Vec<_>>(),
+        vec![ids[1]]
+    );
+    let owned = store
+        .list_sessions(&SessionFilter {
+            owner_key_id: Some(key.id),
+            ..SessionFilter::default()
+        })
+        .await
+        .expect("list");
+    assert_eq!(owned.len(), 3);
+    assert!(owned.iter().all(|s| s.owner_key_id == Some(key.id)));
+    let page1 = store
+        .list_sessions(&SessionFilter {
+            limit: 2,
+            ..SessionFilter::default()
+        })
+        .await
+        .expect("page");
+    let page2 = store
+        .list_sessions(&SessionFilter {
+            limit: 2,
+            offset: 2,
+            ..SessionFilter::default()
+        })
+        .await
+        .expect("page");
+    let page3 = store
+        .list_sessions(&SessionFilter {
+            limit: 2,
+            offset: 4,
+            ..SessionFilter::default()
+        })
+        .await
+        .expect("page");
+    assert_eq!((page1.len(), page2.len(), page3.len()), (2, 2, 1));
+    let mut seen: Vec<_> = page1
+        .iter()
+        .chain(&page2)
+        .chain(&page3)
+        .map(|s| s.id)
+        .collect();
+    seen.sort();
+    let mut expected = ids.clone();
+    expected.sort();
+    assert_eq!(seen, expected, "pages cover every session once");
+    // A zero limit is clamped to one row, not an error.
+    let one = store
+        .list_sessions(&SessionFilter {
+            limit: 0,
+            ..SessionFilter::default()
+        })
+        .await
+        .expect("list");
+    assert_eq!(one.len(), 1);
+}
+
+#[tokio::test]
+async fn restart_marks_active_sessions_interrupted_and_locks_their_stations() {
+    let (store, _dir) = temp_store().await;
+    let charging = session_in(&store, SessionState::Charging).await;
+    store.ensure_station("sim-2").await.expect("station");
+    let queued = store
+        .create_session(&NewSession {
+            station_id: "sim-2".to_owned(),
+            vehicle_id: "car-7".to_owned(),
+            owner_key_id: None,
+            socket_pose: json!({}),
+            scenario: None,
+        })
+        .await
+        .expect("create")
+        .id;
+    let done = session_in(&store, SessionState::Retracting).await;
+    store
+        .complete_session(&done, &json!({}))
+        .await
+        .expect("complete");
+
+    let locks = store
+        .mark_active_sessions_interrupted()
+        .await
+        .expect("mark");
+    assert_eq!(
+        locks,
+        vec![StationLock {
+            station_id: "sim-1".to_owned(),
+            session_id: charging,
+            was: SessionState::Charging
+        }]
+    );
+    for (id, state) in [
+        (charging, SessionState::Interrupted),
+        (queued, SessionState::Interrupted),
+        (done, SessionState::Completed),
+    ] {
+        assert_eq!(
+            store
+                .get_session(&id)
+                .await
+                .expect("get")
+                .expect("exists")
+                .state,
+            state
+        );
+    }
+    let row = store
+        .get_session(&charging)
+        .await
+        .expect("get")
+        .expect("exists");
+    assert_eq!(row.failure_reason.as_deref(), Some("service_restarted"));
+    let last = store
+        .session_events(&charging)
+        .await
+        .expect("events")
+        .pop()
+        .expect("event");
+    assert_eq!(
+        (last.from_state, last.to_state),
+        (Some(SessionState::Charging), SessionState::Interrupted)
+    );
+    assert_eq!(
+        store.station_lock("sim-1").await.expect("lock"),
+        Some(charging)
+    );
+    assert_eq!(store.station_lock("sim-2").await.expect("lock"), None);
+    // Marking again finds nothing new.
+    assert!(
+        store
+            .mark_active_sessions_interrupted()
+            .await
+            .expect("mark")
+            .is_empty()
+    );
+    // The operator's acknowledgement unlocks, once.
+    assert_eq!(
+        store.acknowledge_station("sim-1").await.expect("ack"),
+        Some(charging)
+    );
+    assert_eq!(store.acknowledge_station("sim-1").await.expect("ack"), None);
+    assert_eq!(store.station_lock("sim-1").await.expect("lock"), None);
+    assert!(matches!(
+        store.station_lock("nope").await,
+        Err(StoreError::StationNotFound(_))
+    ));
+}
+
+#[tokio::test]
+async fn keys_verify_until_revoked() {
+    let (store, _dir) = temp_store().await;
+    assert!(!store.has_operator_key().await.expect("has"));
+    let name = KeyName::parse("front desk").expect("name");
+    let created = store
+        .create_key(&name, Role::Operator)
+        .await
+        .expect("create");
+    assert!(created.plaintext.starts_with(keys::KEY_PREFIX));
+    assert_eq!(created.plaintext.len(), keys::KEY_PREFIX.len() + 64);
+    assert!(
+        !format!("{created:?}").contains(&created.plaintext),
+        "Debug redacts the key"
+    );
+    assert!(store.has_operator_key().await.expect("has"));
+
+    let principal = store
+        .verify_key(&created.plaintext)
+        .await
+        .expect("verify")
+        .expect("valid");
+    assert_eq!(
+        principal,
+        Principal {
+            key_id: created.id,
+            role: Role::Operator,
+            name: "front desk".to_owned()
+        }
+    );
+    // A wrong key of the right shape, a malformed key, an empty one.
+    let mut wrong = created.plaintext.clone();
+    let last = wrong.pop().expect("non-empty");
+    wrong.push(if last == '0' { '1' } else { '0' });
+    for presented in [
+        wrong.as_str(),
+        "tck_short",
+        "",
+        "Bearer x",
+        &created.plaintext[4..],
+    ] {
+        assert_eq!(
+            store.verify_key(presented).await.expect("verify"),
+            None,
+            "{presented:?}"
+        );
+    }
+    // Two keys are distinct.
+    let other = store.create_key(&name, Role::App).await.expect("create");
+    assert_ne!(other.plaintext, created.plaintext);
+
+    assert!(store.revoke_key(created.id).await.expect("revoke"));
+    assert!(!store.revoke_key(created.id).await.expect("revoke again"));
+    assert_eq!(
+        store.verify_key(&created.plaintext).await.expect("verify"),
+        None
+    );
+    assert!(!store.has_operator_key().await.expect("has"));
+    assert_eq!(
+        store
+            .verify_key(&other.plaintext)
+            .await
+            .expect("verify")
+            .map(|p| p.role),
+        Some(Role::App)
+    );
+    assert!(matches!(
+        store.revoke_key(KeyId(999)).await,
+        Err(StoreError::KeyNotFound(KeyId(999)))
+    ));
+
+    let listed = store.list_keys().await.expect("list");
+    assert_eq!(listed.len(), 2);
+    assert!(listed[0].revoked_at_ms.is_some());
+    assert_eq!(listed[1].revoked_at_ms, None);
+    assert_eq!(listed[1].role, Role::App);
+}
+
+#[test]
+fn key_names_and_roles_parse() {
+    assert!(KeyName::parse("ok").is_ok());
+    assert!(KeyName::parse("   ").is_err());
+    assert!(KeyName::parse("a\nb").is_err());
+    assert!(KeyName::parse(&"x".repeat(101)).is_err());
+    assert_eq!("app".parse::<Role>().ok(), Some(Role::App));
+    assert!("admin".parse::<Role>().is_err());
+}
+
+#[tokio::test]
+async fn parameter_sets_keep_provenance_and_one_active() {
+    let (store, _dir) = temp_store().await;
+    assert_eq!(store.active_parameter_set().await.expect("active"), None);
+    let paper = ControllerConfig::paper(Mode::default());
+    let a = store
+        .insert_parameter_set("paper", Provenance::Paper, &paper)
+        .await
+        .expect("insert");
+    let b = store
+        .insert_parameter_set("lab calibration", Provenance::Calibration, &paper)
+        .await
+        .expect("insert");
+    assert!(!a.active);
+    store.activate_parameter_set(a.id).await.expect("activate");
+    assert_eq!(
+        store
+            .active_parameter_set()
+            .await
+            .expect("active")
+            .map(|s| s.id),
+        Some(a.id)
+    );
+    store.activate_parameter_set(b.id).await.expect("activate");
+    let active = store
+        .active_parameter_set()
+        .await
+        .expect("active")
+        .expect("one");
+    assert_eq!(
+        (active.id, active.provenance, active.config),
+        (b.id, Provenance::Calibration, paper)
+    );
+    let all = store.list_parameter_sets().await.expect("list");
+    assert_eq!(all.iter().filter(|s| s.active).count(), 1);
+    assert_eq!(
+        store
+            .get_parameter_set(a.id)
+            .await
+            .expect("get")
+            .map(|s| s.provenance),
+        Some(Provenance::Paper)
+    );
+    assert!(matches!(
+        store.activate_parameter_set(ParameterSetId(77)).await,
+        Err(StoreError::ParameterSetNotFound(ParameterSetId(77)))
+    ));
+    assert!(
+        store
+            .insert_parameter_set(" ", Provenance::Operator, &paper)
+            .await
+            .is_err()
+    );
+}
+
+#[tokio::test]
+async fn writer_batches_samples_into_few_transactions() {
+    let (store, _dir) = temp_store().await;
+    let id = session_in(&store, SessionState::PluggingIn).await;
+    let (tx, handle) = TelemetryWriter::spawn_with(
+        store.clone(),
+        WriterConfig {
+            batch_interval: Duration::from_secs(60),
+            capacity: 2000,
+            max_batch_rows: 250,
+        },
+    );
+    for i in 0..1000_u32 {
+        assert!(tx.try_send(sample(id, f64::from(i) * 0.002)));
+    }
+    let counters = tx.counters();
+    drop(tx);
+    let stats = handle.await.expect("writer task");
+    assert_eq!((stats.written, stats.dropped, stats.failed), (1000, 0, 0));
+    assert!(
+        stats.batches >= 1 && stats.batches <= 8,
+        "{} transactions for 1000 rows",
+        stats.batches
+    );
+    assert_eq!(counters.snapshot(), stats);
+    let rows = store.telemetry(&id).await.expect("read back");
+    assert_eq!(rows.len(), 1000);
+    assert!(rows.windows(2).all(|w| w[0].t_s < w[1].t_s));
+    assert_eq!(rows[10], sample(id, 10.0 * 0.002).row);
+}
+
+#[tokio::test]
+async fn writer_flushes_on_the_interval() {
+    let (store, _dir) = temp_store().await;
+    let id = session_in(&store, SessionState::PluggingIn).await;
+    let (tx, _handle) = TelemetryWriter::spawn(store.clone(), Duration::from_millis(20), 64);
+    assert!(tx.try_send(sample(id, 0.0)));
+    // Not a timing assertion: wait (up to 10 s) for the interval to write the one
+    // sample while the channel stays open.
+    for _ in 0..1000 {
+        if tx.written() == 1 {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    assert_eq!(
+        tx.written(),
+        1,
+        "the interval writes a lone sample without closing"
+    );
+    assert_eq!(tx.batches(), 1);
+    assert_eq!(store.telemetry(&id).await.expect("rows").len(), 1);
+}
+
+#[tokio::test]
+async fn full_channel_drops_and_counts_without_blocking() {
+    let (store, _dir) = temp_store().await;
+    let id = session_in(&store, SessionState::PluggingIn).await;
+    let (tx, handle) = TelemetryWriter::spawn(store.clone(), Duration::from_millis(100), 4);
+    // On this single-threaded runtime the writer cannot run until we await, so the
+    // channel fills after 4 samples and every later send is refused at once.
+    let accepted = (0..10_u32)
+        .filter(|&i| tx.try_send(sample(id, f64::from(i))))
+        .count();
+    assert_eq!(accepted, 4);
+    assert_eq!(tx.dropped(), 6);
+    drop(tx);
+    let stats = handle.await.expect("writer");
+    assert_eq!((stats.written, stats.dropped), (4, 6));
+}
+
+#[tokio::test]
+async fn sending_after_the_writer_stopped_counts_a_drop() {
+    let (store, _dir) = temp_store().await;
+    let id = session_in(&store, SessionState::PluggingIn).await;
+    let (tx, handle) = TelemetryWriter::spawn(store, Duration::from_millis(100), 4);
+    handle.abort();
+    let _ = handle.await;
+    assert!(!tx.try_send(sample(id, 0.0)));
+    assert_eq!(tx.dropped(), 1);
+}
+
+#[tokio::test]
+async fn csv_has_the_header_and_converted_units() {
+    let (store, _dir) = temp_store().await;
+    let id = session_in(&store, SessionState::PluggingIn).await;
+    let mut nan = sample(id, 0.004);
+    nan.row.force_n[0] = f64::NAN;
+    store
+        .insert_telemetry(&[sample(id, 0.002), nan])
+        .await
+        .expect("insert");
+    let rows = store.telemetry(&id).await.expect("rows");
+    assert!(
+        rows[1].force_n[0].is_nan(),
+        "NaN is stored as NULL and read back as NaN"
+    );
+    let csv = telemetry_csv(&rows);
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(
+        lines[0],
+        "t_s,phase,fx_n,fy_n,fz_n,tx_nm,ty_nm,tz_nm,theta_x_deg,theta_y_deg,yaw_deg,depth_mm,\
+         vx_m_s,vy_m_s,vz_m_s,wx_rad_s,wy_rad_s,wz_rad_s"
+    );
+    assert_eq!(lines[0], CSV_HEADER);
+    assert_eq!(lines.len(), 3);
+    let fields: Vec<f64> = lines[1]
+        .split(',')
+        .enumerate()
+        .filter(|&(i, _)| i != 1)
+        .map(|(_, f)| f.parse().expect("number"))
+        .collect();
+    assert_eq!(lines[1].split(',').nth(1), Some("plugging_in"));
+    let expected = [
+        0.002, 0.5, -0.25, -30.0, 0.01, 0.02, 0.03, 0.5, -0.25, 0.0, 12.5, 0.0, 0.0, 0.005, 0.0,
+        0.0, 0.001,
+    ];
+    assert_eq!(fields.len(), expected.len());
+    for (got, want) in fields.iter().zip(expected) {
+        assert!((got - want).abs() < 1e-9, "{got} vs {want}");
+    }
+    assert!(lines[2].split(',').nth(2) == Some("NaN"));
+    assert_eq!(telemetry_csv(&[]), format!("{CSV_HEADER}\n"));
+}
+
+#[tokio::test]
+async fn a_reopened_database_keeps_everything() {
+    let dir = tempfile::tempdir().expect("dir");
+    let path = dir.path().join("station.db");
+    let (id, key) = {
+        let store = Store::open(&path).await.expect("open");
+        let id = session_in(&store, SessionState::PluggingIn).await;
+        store
+            .insert_telemetry(&[sample(id, 0.0), sample(id, 0.002)])
+            .await
+            .expect("telemetry");
+        let key = store
+            .create_key(&KeyName::parse("ops").expect("name"), Role::Operator)
+            .await
+            .expect("key");
+        let set = store
+            .insert_parameter_set(
+                "paper",
+                Provenance::Paper,
+                &ControllerConfig::paper(Mode::default()),
+            )
+            .await
+            .expect("set");
+        store
+            .activate_parameter_set(set.id)
+            .await
+            .expect("activate");
+        store.close().await;
+        (id, key)
+    };
+    let store = Store::open(&path)
+        .await
+        .expect("reopen (migrations already applied)");
+    let row = store.get_session(&id).await.expect("get").expect("kept");
+    assert_eq!(row.state, SessionState::PluggingIn);
+    assert_eq!(store.session_events(&id).await.expect("events").len(), 4);
+    assert_eq!(store.telemetry(&id).await.expect("telemetry").len(), 2);
+    assert_eq!(
+        store
+            .verify_key(&key.plaintext)
+            .await
+            .expect("verify")
+            .map(|p| p.key_id),
+        Some(key.id)
+    );
+    assert_eq!(
+        store
+            .active_parameter_set()
+            .await
+            .expect("active")
+            .map(|s| s.name),
+        Some("paper".to_owned())
+    );
+    let locks = store
+        .mark_active_sessions_interrupted()
+        .await
+        .expect("restart");
+    assert_eq!(locks.len(), 1);
+    assert_eq!(locks[0].session_id, id);
+}
+
+#[tokio::test]
+async fn in_memory_store_works() {
+    let store = Store::open_in_memory().await.expect("open");
+    let id = session_in(&store, SessionState::Preparing).await;
+    assert_eq!(
+        store.get_session(&id).await.expect("get").map(|s| s.state),
+        Some(SessionState::Preparing)
+    );
+}
