@@ -399,10 +399,9 @@ impl Store {
             .fetch_optional(self.pool())
             .await?
             .ok_or_else(|| StoreError::StationNotFound(station_id.to_owned()))?;
-        Ok(row
-            .try_get::<Option<String>, _>("locked_by_session_id")?
+        row.try_get::<Option<String>, _>("locked_by_session_id")?
             .map(|s| SessionId::from_db(&s))
-            .transpose()?)
+            .transpose()
     }
 
     /// An operator's acknowledgement: unlocks the station. Returns the session that had
