@@ -106,6 +106,36 @@ async fn bring_up(kind: ControllerKind, ft: FtTransport, scenario: Scenario) -> 
     }
 }
 
+impl Connected {
+    /// The supervisor's phase loop over this station's drivers.
+    fn phases(&self) -> PhaseLoop<'_> {
+        PhaseLoop {
+            rtde: &self.rtde,
+            ft: &self.ft,
+            geometry: geometry(),
+            options: LoopOptions::default(),
+        }
+    }
+
+    /// Starts a plug-in in `mode` and injects `fault` 300 ms into it; the phase's error.
+    async fn plug_in_with_fault(&self, mode: Mode, fault: Fault) -> PhaseError {
+        let phases = self.phases();
+        let mut seq = 0;
+        let fault_later = async {
+            tokio::time::sleep(Duration::from_millis(300)).await;
+            self.station.inject(fault);
+        };
+        let config = ControllerConfig::paper(mode);
+        let (result, ()) = tokio::join!(
+            timeout(BOUND, phases.run(config, Phase::PlugIn, &mut seq, |_| {})),
+            fault_later
+        );
+        result
+            .expect("the phase ends within the bound")
+            .expect_err("the fault ends the phase")
+    }
+}
+
 fn geometry() -> StationGeometry {
     StationGeometry {
         estimated_socket: estimated_socket(),
@@ -118,12 +148,7 @@ fn geometry() -> StationGeometry {
 async fn charge_and_compare(kind: ControllerKind, ft: FtTransport, mode: Mode, scenario: Scenario) {
     let _one = ONE_STATION.lock().await;
     let c = bring_up(kind, ft, scenario).await;
-    let phases = PhaseLoop {
-        rtde: &c.rtde,
-        ft: &c.ft,
-        geometry: geometry(),
-        options: LoopOptions::default(),
-    };
+    let phases = c.phases();
     let config = ControllerConfig::paper(mode);
     let mut seq = 0;
     let plug_in = timeout(BOUND, phases.run(config, Phase::PlugIn, &mut seq, |_| {}))
@@ -221,24 +246,9 @@ async fn an_e_series_station_charges_from_4_degrees_over_rtde_and_the_ft_serial_
 async fn a_silent_sensor_stops_the_phase_with_a_stale_fault_and_the_arm_at_rest() {
     let _one = ONE_STATION.lock().await;
     let c = bring_up(ControllerKind::Cb3, FtTransport::Tcp, Scenario::default()).await;
-    let phases = PhaseLoop {
-        rtde: &c.rtde,
-        ft: &c.ft,
-        geometry: geometry(),
-        options: LoopOptions::default(),
-    };
-    let mut seq = 0;
-    let station = &c.station;
-    let fault_later = async {
-        tokio::time::sleep(Duration::from_millis(300)).await;
-        station.inject(Fault::FtSilent(true));
-    };
-    let config = ControllerConfig::paper(Mode::Paper);
-    let (result, ()) = tokio::join!(
-        timeout(BOUND, phases.run(config, Phase::PlugIn, &mut seq, |_| {})),
-        fault_later
-    );
-    let err = result.unwrap().unwrap_err();
+    let err = c
+        .plug_in_with_fault(Mode::Paper, Fault::FtSilent(true))
+        .await;
     assert!(matches!(err, PhaseError::Ft(_)), "{err}");
     // Asked to stop: the arm comes to rest.
     let mut state = c.rtde.state();
@@ -261,24 +271,9 @@ async fn a_silent_sensor_stops_the_phase_with_a_stale_fault_and_the_arm_at_rest(
 async fn a_protective_stop_ends_the_phase_as_a_robot_stop_not_a_link_failure() {
     let _one = ONE_STATION.lock().await;
     let c = bring_up(ControllerKind::Cb3, FtTransport::Tcp, Scenario::default()).await;
-    let phases = PhaseLoop {
-        rtde: &c.rtde,
-        ft: &c.ft,
-        geometry: geometry(),
-        options: LoopOptions::default(),
-    };
-    let mut seq = 0;
-    let station = &c.station;
-    let fault_later = async {
-        tokio::time::sleep(Duration::from_millis(300)).await;
-        station.inject(Fault::ProtectiveStop);
-    };
-    let config = ControllerConfig::paper(Mode::Improved);
-    let (result, ()) = tokio::join!(
-        timeout(BOUND, phases.run(config, Phase::PlugIn, &mut seq, |_| {})),
-        fault_later
-    );
-    let err = result.unwrap().unwrap_err();
+    let err = c
+        .plug_in_with_fault(Mode::Improved, Fault::ProtectiveStop)
+        .await;
     assert!(
         matches!(&err, PhaseError::RobotStopped(why) if why == "protective stop"),
         "{err}"
@@ -294,24 +289,7 @@ async fn a_protective_stop_ends_the_phase_as_a_robot_stop_not_a_link_failure() {
 async fn a_dropped_rtde_link_ends_the_phase_at_once_and_a_reconnect_starts_idle() {
     let _one = ONE_STATION.lock().await;
     let c = bring_up(ControllerKind::Cb3, FtTransport::Tcp, Scenario::default()).await;
-    let phases = PhaseLoop {
-        rtde: &c.rtde,
-        ft: &c.ft,
-        geometry: geometry(),
-        options: LoopOptions::default(),
-    };
-    let mut seq = 0;
-    let station = &c.station;
-    let fault_later = async {
-        tokio::time::sleep(Duration::from_millis(300)).await;
-        station.inject(Fault::RtdeDrop);
-    };
-    let config = ControllerConfig::paper(Mode::Improved);
-    let (result, ()) = tokio::join!(
-        timeout(BOUND, phases.run(config, Phase::PlugIn, &mut seq, |_| {})),
-        fault_later
-    );
-    let err = result.unwrap().unwrap_err();
+    let err = c.plug_in_with_fault(Mode::Improved, Fault::RtdeDrop).await;
     assert!(matches!(err, PhaseError::Rtde(_)), "{err}");
     assert!(
         c.rtde.fault().is_some(),
@@ -376,12 +354,7 @@ async fn after_a_protective_stop_is_unlocked_the_script_is_uploaded_again_and_th
     .unwrap();
     // The protective stop ended the program: it goes up again, and motion works.
     assert!(c.ur.ensure_control_script(&c.rtde, BOUND).await.unwrap());
-    let phases = PhaseLoop {
-        rtde: &c.rtde,
-        ft: &c.ft,
-        geometry: geometry(),
-        options: LoopOptions::default(),
-    };
+    let phases = c.phases();
     let mut seq = 1000;
     let plug_in = timeout(
         BOUND,

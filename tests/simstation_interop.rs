@@ -61,30 +61,38 @@ fn find_or_install_python() -> PathBuf {
     python
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_standard_modbus_client_reads_the_sensor_and_starts_its_stream() {
+/// Runs `tests/interop/<script>` with `arg` (60 s at most) and returns the JSON line it
+/// prints; fails the test with the client's own words if it fails.
+async fn run_client(script: &str, arg: &std::ffi::OsStr) -> serde_json::Value {
     let python = python_with_requirements();
-    let mut cfg = SimStationConfig::ephemeral(ControllerKind::Cb3);
-    cfg.ft = FtTransport::Serial;
-    let station = SimStation::start(cfg).await.unwrap();
-    let pty = station.addresses().ft_serial.clone().unwrap();
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/interop/modbus_ft150.py");
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/interop")
+        .join(script);
     let run = tokio::process::Command::new(&python)
-        .arg(&script)
-        .arg(&pty)
+        .arg(&path)
+        .arg(arg)
         .output();
     let out = tokio::time::timeout(Duration::from_secs(60), run)
         .await
         .expect("the client finishes within 60 s")
         .expect("the client runs");
-    station.shutdown().await;
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
         out.status.success(),
-        "pymodbus client failed: {}\n{stdout}",
+        "{script} failed: {}\n{stdout}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    serde_json::from_str(stdout.trim()).expect("the client prints one JSON line")
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_standard_modbus_client_reads_the_sensor_and_starts_its_stream() {
+    let mut cfg = SimStationConfig::ephemeral(ControllerKind::Cb3);
+    cfg.ft = FtTransport::Serial;
+    let station = SimStation::start(cfg).await.unwrap();
+    let pty = station.addresses().ft_serial.clone().unwrap();
+    let v = run_client("modbus_ft150.py", pty.as_os_str()).await;
+    station.shutdown().await;
     // Firmware registers carry ASCII, the first character `F` for a force/torque sensor.
     let first = v["firmware"][0].as_u64().unwrap();
     assert_eq!(first >> 8, u64::from(b'F'), "{v}");
@@ -94,7 +102,6 @@ async fn a_standard_modbus_client_reads_the_sensor_and_starts_its_stream() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_third_party_rtde_client_streams_an_e_series_recipe_at_500_hz() {
-    let python = python_with_requirements();
     // ur_rtde only knows port 30004: serve the standard ports on an address of our own,
     // trying a few in case one is taken.
     let pid = std::process::id();
@@ -116,23 +123,8 @@ async fn a_third_party_rtde_client_streams_an_e_series_recipe_at_500_hz() {
         }
     }
     let (host, station) = station.expect("a 127.x.y.z address with the standard ports free");
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/interop/ur_rtde_receive.py");
-    let run = tokio::process::Command::new(&python)
-        .arg(&script)
-        .arg(host.to_string())
-        .output();
-    let out = tokio::time::timeout(Duration::from_secs(60), run)
-        .await
-        .expect("the client finishes within 60 s")
-        .expect("the client runs");
+    let v = run_client("ur_rtde_receive.py", host.to_string().as_ref()).await;
     station.shutdown().await;
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "ur_rtde client failed: {}\n{stdout}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
     assert_eq!(v["robot_mode"], 7, "RUNNING: {v}");
     assert_eq!(v["safety_mode"], 1, "NORMAL: {v}");
     let advanced = v["timestamp_advanced_s"].as_f64().unwrap();
