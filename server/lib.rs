@@ -20,6 +20,7 @@
 //! | [`drivers`] | the devices' wire protocols, each a pure codec under a thin I/O layer: `drivers::ur::rtde` (an actor owns the RTDE socket and hands out a cloneable handle), `drivers::ur::script` (the URScript control script, rendered from the register layout), `drivers::ur::primary` (uploading it), `drivers::ur::dashboard` (dashboard client), `drivers::ft` (the FT-150's serial stream and the URCap's TCP stream, one handle type) | codecs and script yes, I/O no |
 //! | [`supervisor`] | the only owner of the robot and sensor handles: for now one plug phase, the control loop at the robot's rate over the real drivers | no (tokio) |
 //! | [`store`] | the SQLite file (sqlx, WAL): sessions with the state machine's table and their event history, station locks, API keys (hashed), parameter sets (as `control` configs), and the batching telemetry writer that the control loop feeds with `try_send` | no (sqlx) |
+//! | [`api`] | the HTTP and WebSocket surface (axum): validates requests, stores sessions and hands them to a station's supervisor through its handle (a queue place first), serves history and telemetry from the store, forwards each station's live broadcast to WebSocket clients; auth by API key, errors as `application/problem+json`, OpenAPI 3.1 from the code, `/healthz`, `/readyz`, `/metrics` | no (axum) |
 //! | [`simstation`] | the simulator served over the real protocols: the physics loop that owns the `World` (`simstation::station`), the controller's software and the script's semantics (`simstation::controller`), RTDE, primary/secondary and dashboard servers, the FT-150 on a pty and as Robotiq's URCap on TCP | sessions, devices and controller yes; servers no |
 //!
 //! # Tasks and channels
@@ -31,6 +32,11 @@
 //!   clients with one owner.
 //! * **Supervisor**: the phase loop holds the RTDE and FT handles — the only code that
 //!   commands the arm — and is clocked by the RTDE state `watch`.
+//! * **API**: one task per HTTP connection (axum). Handlers hold the `StationHandle`s:
+//!   orders go through the station's bounded queue (`try_reserve`, never waiting),
+//!   stop/e-stop/ack through its control channel with a `oneshot` reply. Each live
+//!   WebSocket client has its own task with its own receiver of the station's
+//!   `broadcast`, so a slow client lags (and is told how far) without touching the loop.
 //! * **Simulated station**: one physics task owns the `World` (and so the simulated arm)
 //!   and the controller software; the primary and dashboard servers forward requests to
 //!   it on an `mpsc`, and it publishes RTDE snapshots and FT samples on `watch` channels
@@ -40,9 +46,9 @@
 //! and maps errors to exit codes; it holds no logic of its own.
 //!
 //! Still to come (see the issues): the rest of `supervisor` (one task per station with
-//! the session state machine, using `store`) and `api` (REST, WebSocket,
-//! dashboard).
+//! the session state machine, using `store`) and the dashboard that `api` will serve.
 
+pub mod api;
 pub mod calibration;
 pub mod control;
 pub mod drivers;

@@ -31,6 +31,8 @@ enum Command {
     /// Manage the API keys in the station's database (default `teslacharge.db`).
     #[command(subcommand)]
     Keys(cli::keys::KeysCommand),
+    /// Export a session's telemetry (CSV or JSON) from the station's database.
+    Export(cli::export::ExportArgs),
 }
 
 fn main() -> ExitCode {
@@ -44,5 +46,6 @@ fn main() -> ExitCode {
         Command::Calibrate(cmd) => cli::calibrate::run(cmd),
         Command::Sim(cmd) => cli::sim::run_command(cmd),
         Command::Keys(cmd) => cli::keys::run(cmd),
+        Command::Export(args) => cli::export::run(&args),
     }
 }

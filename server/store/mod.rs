@@ -50,8 +50,8 @@ pub use session::{
     NewSession, SessionEvent, SessionFilter, SessionId, SessionRow, SessionState, StationLock,
 };
 pub use telemetry::{
-    TelemetryCounters, TelemetryRow, TelemetrySample, TelemetryTx, TelemetryWriter, WriterConfig,
-    WriterStats,
+    TelemetryCounters, TelemetryJson, TelemetryJsonSample, TelemetryRow, TelemetrySample,
+    TelemetryTx, TelemetryWriter, WriterConfig, WriterStats,
 };
 
 /// The store's one error type.
@@ -168,6 +168,15 @@ impl Store {
     /// WAL when the last connection closes).
     pub async fn close(&self) {
         self.pool.close().await;
+    }
+
+    /// Whether the database answers (`SELECT 1`), for a readiness probe.
+    ///
+    /// # Errors
+    /// The database fails.
+    pub async fn ping(&self) -> Result<(), StoreError> {
+        sqlx::query("SELECT 1").execute(&self.pool).await?;
+        Ok(())
     }
 
     /// The pool, for the submodules.

@@ -528,6 +528,23 @@ impl Store {
         rows.iter().map(session_from_row).collect()
     }
 
+    /// How many sessions are in each state (states with none are left out), for
+    /// `/metrics`.
+    ///
+    /// # Errors
+    /// The database fails or a stored state is corrupt.
+    pub async fn count_sessions_by_state(&self) -> Result<Vec<(SessionState, i64)>, StoreError> {
+        let rows = sqlx::query("SELECT state, COUNT(*) AS n FROM sessions GROUP BY state")
+            .fetch_all(self.pool())
+            .await?;
+        rows.iter()
+            .map(|row| {
+                let state: String = row.try_get("state")?;
+                Ok((parse_state("sessions.state", &state)?, row.try_get("n")?))
+            })
+            .collect()
+    }
+
     /// A session's state history, oldest first.
     ///
     /// # Errors

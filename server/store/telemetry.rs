@@ -391,3 +391,62 @@ pub fn telemetry_csv(rows: &[TelemetryRow]) -> String {
     }
     out
 }
+
+/// A session's telemetry as JSON (`GET /api/v1/sessions/{id}/telemetry?format=json` and
+/// `teslacharge export --format json`): SI throughout, unit-suffixed names, the vectors
+/// as arrays. A value the store holds as NaN (SQLite's NULL) is written `null`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TelemetryJson {
+    /// The session.
+    pub session_id: SessionId,
+    /// Every sample, in time order.
+    pub samples: Vec<TelemetryJsonSample>,
+}
+
+/// One sample of [`TelemetryJson`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct TelemetryJsonSample {
+    /// Controller time (s).
+    pub t_s: f64,
+    /// The session state the sample was taken in.
+    pub phase: SessionState,
+    /// Force in the charger frame, x, y, z (N).
+    pub force_n: [f64; 3],
+    /// Torque in the charger frame, x, y, z (N·m).
+    pub torque_nm: [f64; 3],
+    /// Tilt about x (rad).
+    pub theta_x_rad: f64,
+    /// Tilt about y (rad).
+    pub theta_y_rad: f64,
+    /// Yaw about z (rad).
+    pub yaw_rad: f64,
+    /// Insertion depth (m; positive inside).
+    pub depth_m: f64,
+    /// Commanded linear velocity in the charger frame (m/s).
+    pub twist_linear_m_s: [f64; 3],
+    /// Commanded angular velocity in the charger frame (rad/s).
+    pub twist_angular_rad_s: [f64; 3],
+}
+
+/// Rows in the JSON shape (serde_json writes a NaN as `null`).
+#[must_use]
+pub fn telemetry_json(session_id: SessionId, rows: &[TelemetryRow]) -> TelemetryJson {
+    TelemetryJson {
+        session_id,
+        samples: rows
+            .iter()
+            .map(|r| TelemetryJsonSample {
+                t_s: r.t_s,
+                phase: r.state,
+                force_n: r.force_n,
+                torque_nm: r.torque_nm,
+                theta_x_rad: r.theta_x_rad,
+                theta_y_rad: r.theta_y_rad,
+                yaw_rad: r.yaw_rad,
+                depth_m: r.depth_m,
+                twist_linear_m_s: [r.twist[0], r.twist[1], r.twist[2]],
+                twist_angular_rad_s: [r.twist[3], r.twist[4], r.twist[5]],
+            })
+            .collect(),
+    }
+}

@@ -1,0 +1,893 @@
+//! What the API sends and receives, as its own types: the OpenAPI schemas are derived
+//! from these (utoipa), and the store's and supervisor's types stay free of HTTP
+//! concerns. Each converts from the inner type it shows.
+//!
+//! JSON is SI with unit-suffixed names (`position_m`, `rpy_rad`, `force_n`); degrees and
+//! millimetres appear only where the name says so (a scenario is given like the
+//! `sim run` flags). Times are both an RFC 3339 string (`created_at`) and Unix
+//! milliseconds (`created_at_ms`).
+
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+
+use crate::calibration::{AxisReport, ParamsReport};
+use crate::control::PlugParams;
+use crate::store::{ParameterSet, Provenance, SessionEvent, SessionRow, SessionState};
+use crate::supervisor::station::{
+    CurrentSession, EstopOutcome, FtHealth, RobotHealth, StationLimits, StopOutcome,
+};
+use crate::supervisor::{StationHandle, StationStatus};
+
+/// Unix milliseconds as RFC 3339 (UTC, millisecond precision when not whole seconds).
+#[must_use]
+pub fn rfc3339(ms: i64) -> String {
+    let nanos = i128::from(ms) * 1_000_000;
+    time::OffsetDateTime::from_unix_timestamp_nanos(nanos)
+        .ok()
+        .and_then(|t| {
+            t.format(&time::format_description::well_known::Rfc3339)
+                .ok()
+        })
+        // Out of the calendar's range: a stored time that wrong is shown as the epoch
+        // rather than failing the whole response.
+        .unwrap_or_else(|| "1970-01-01T00:00:00Z".to_owned())
+}
+
+/// A session's state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum ApiSessionState {
+    /// Accepted, waiting for the station.
+    Queued,
+    /// Robot powered, sensor streaming and zeroed.
+    Preparing,
+    /// Moving in front of the socket.
+    Approaching,
+    /// The impedance plug-in.
+    PluggingIn,
+    /// Plugged; the car charges.
+    Charging,
+    /// The impedance plug-out.
+    PluggingOut,
+    /// Moving back home.
+    Retracting,
+    /// Done (terminal).
+    Completed,
+    /// A fault ended it (terminal; see `failure`).
+    Failed,
+    /// A stop or e-stop ended it (terminal).
+    Aborted,
+    /// The service stopped while it was active (terminal; locks the station).
+    Interrupted,
+}
+
+impl From<SessionState> for ApiSessionState {
+    fn from(s: SessionState) -> Self {
+        match s {
+            SessionState::Queued => Self::Queued,
+            SessionState::Preparing => Self::Preparing,
+            SessionState::Approaching => Self::Approaching,
+            SessionState::PluggingIn => Self::PluggingIn,
+            SessionState::Charging => Self::Charging,
+            SessionState::PluggingOut => Self::PluggingOut,
+            SessionState::Retracting => Self::Retracting,
+            SessionState::Completed => Self::Completed,
+            SessionState::Failed => Self::Failed,
+            SessionState::Aborted => Self::Aborted,
+            SessionState::Interrupted => Self::Interrupted,
+        }
+    }
+}
+
+impl From<ApiSessionState> for SessionState {
+    fn from(s: ApiSessionState) -> Self {
+        match s {
+            ApiSessionState::Queued => Self::Queued,
+            ApiSessionState::Preparing => Self::Preparing,
+            ApiSessionState::Approaching => Self::Approaching,
+            ApiSessionState::PluggingIn => Self::PluggingIn,
+            ApiSessionState::Charging => Self::Charging,
+            ApiSessionState::PluggingOut => Self::PluggingOut,
+            ApiSessionState::Retracting => Self::Retracting,
+            ApiSessionState::Completed => Self::Completed,
+            ApiSessionState::Failed => Self::Failed,
+            ApiSessionState::Aborted => Self::Aborted,
+            ApiSessionState::Interrupted => Self::Interrupted,
+        }
+    }
+}
+
+/// A pose in the robot's base frame: the origin (m) and roll, pitch, yaw (rad).
+///
+/// The rotation is `R = Rz(yaw)·Ry(pitch)·Rx(roll)`: roll about the base's x axis,
+/// then pitch about its y axis, then yaw about its z axis, all about the fixed base axes
+/// (nalgebra's `UnitQuaternion::from_euler_angles(roll, pitch, yaw)`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct PoseDto {
+    /// The socket frame's origin (the socket mouth's centre) in the base frame (m).
+    #[schema(example = json!([0.8, 0.0, 0.6]))]
+    pub position_m: [f64; 3],
+    /// Roll, pitch, yaw (rad), fixed axes x, y, z.
+    #[schema(example = json!([1.5707963, 0.0, 1.5707963]))]
+    pub rpy_rad: [f64; 3],
+}
+
+/// The simulated car (simulated stations only): the socket's true errors against the
+/// estimate, as the `sim run` flags, and the charging time. Every field is optional.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ScenarioIn {
+    /// θx of the charger against the true socket (deg, |·| ≤ 15; default 4).
+    pub angle_x_deg: Option<f64>,
+    /// θy (deg, |·| ≤ 15; default 4).
+    pub angle_y_deg: Option<f64>,
+    /// Yaw about the socket axis (deg, |·| ≤ 15; default 0).
+    pub yaw_deg: Option<f64>,
+    /// Lateral error of the estimate, x and y (mm, each |·| ≤ 10; default [0, 0]).
+    pub offset_mm: Option<[f64; 2]>,
+    /// Seed of the simulated sensor's noise (default 1).
+    pub seed: Option<u64>,
+    /// Simulated charging time (s, 0 to the station's `max_charge_s`; default 2).
+    pub charge_s: Option<f64>,
+}
+
+/// The scenario as stored and shown: every field filled in.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct ScenarioOut {
+    /// θx (deg).
+    pub angle_x_deg: f64,
+    /// θy (deg).
+    pub angle_y_deg: f64,
+    /// Yaw (deg).
+    pub yaw_deg: f64,
+    /// Lateral error x, y (mm).
+    pub offset_mm: [f64; 2],
+    /// Noise seed.
+    pub seed: u64,
+    /// Charging time (s).
+    pub charge_s: f64,
+}
+
+/// `POST /api/v1/sessions`.
+#[derive(Debug, Clone, PartialEq, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct CreateSession {
+    /// The station (see `GET /api/v1/stations`).
+    #[schema(example = "sim-1")]
+    pub station_id: String,
+    /// The car, as the app names it (1 to 100 characters).
+    #[schema(example = "WVW-ZZZ-1234")]
+    pub vehicle_id: String,
+    /// The camera's estimate of the socket in the robot's base frame. A simulated
+    /// station shows the pose its bay expects as `bay.socket_pose`.
+    pub socket_pose: PoseDto,
+    /// Simulated stations only (422 otherwise).
+    #[serde(default)]
+    pub scenario: Option<ScenarioIn>,
+}
+
+/// One entry of a session's state history.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, ToSchema)]
+pub struct SessionEventDto {
+    /// 0 for the creation, then one per transition.
+    pub seq: i64,
+    /// When (RFC 3339).
+    pub at: String,
+    /// When (Unix ms).
+    pub at_ms: i64,
+    /// The state left (`null` for the creation).
+    pub from: Option<ApiSessionState>,
+    /// The state entered.
+    pub to: ApiSessionState,
+    /// Why, when there is more to say.
+    pub detail: Option<String>,
+}
+
+impl From<&SessionEvent> for SessionEventDto {
+    fn from(e: &SessionEvent) -> Self {
+        Self {
+            seq: e.seq,
+            at: rfc3339(e.at_ms),
+            at_ms: e.at_ms,
+            from: e.from_state.map(Into::into),
+            to: e.to_state.into(),
+            detail: e.detail.clone(),
+        }
+    }
+}
+
+/// Why a session did not complete.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, ToSchema)]
+pub struct FailureDto {
+    /// Machine-readable (`force_limit`, `ft_stale`, `stopped`, `service_restarted`, …).
+    pub reason: String,
+    /// A sentence for people.
+    pub detail: String,
+}
+
+/// Where to go from a session.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, ToSchema)]
+pub struct SessionLinks {
+    /// This session.
+    #[serde(rename = "self")]
+    pub self_: String,
+    /// Its telemetry (`?format=csv|json`).
+    pub telemetry: String,
+    /// `POST` here to stop it.
+    pub stop: String,
+    /// Its station's live stream (WebSocket).
+    pub live: String,
+}
+
+/// A charge session.
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+pub struct Session {
+    /// 32 lowercase hex digits.
+    #[schema(example = "3f2a9c0d5b7e41a6b8c9d0e1f2a3b4c5")]
+    pub id: String,
+    /// The station that runs it.
+    pub station_id: String,
+    /// The car.
+    pub vehicle_id: String,
+    /// Where it is now.
+    pub state: ApiSessionState,
+    /// Created (RFC 3339).
+    pub created_at: String,
+    /// Created (Unix ms).
+    pub created_at_ms: i64,
+    /// Last changed (RFC 3339).
+    pub updated_at: String,
+    /// Last changed (Unix ms).
+    pub updated_at_ms: i64,
+    /// The socket pose as it was sent.
+    #[schema(value_type = Object)]
+    pub socket_pose: serde_json::Value,
+    /// The simulated scenario, every field filled in (simulated stations).
+    #[schema(value_type = Option<ScenarioOut>)]
+    pub scenario: Option<serde_json::Value>,
+    /// The state history, oldest first. Present on a single session; left out of lists.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub history: Option<Vec<SessionEventDto>>,
+    /// Once completed: the measures of the charge (the `sim run --json` shape:
+    /// durations, final angle errors, F_z plateaus, peak force).
+    #[schema(value_type = Option<Object>)]
+    pub result: Option<serde_json::Value>,
+    /// Once failed, aborted or interrupted.
+    pub failure: Option<FailureDto>,
+    /// Related resources.
+    pub links: SessionLinks,
+}
+
+impl Session {
+    /// A session's JSON; `history` when given.
+    #[must_use]
+    pub fn from_row(row: &SessionRow, history: Option<&[SessionEvent]>) -> Self {
+        let id = row.id.to_string();
+        let self_ = format!("/api/v1/sessions/{id}");
+        Self {
+            station_id: row.station_id.clone(),
+            vehicle_id: row.vehicle_id.clone(),
+            state: row.state.into(),
+            created_at: rfc3339(row.created_at_ms),
+            created_at_ms: row.created_at_ms,
+            updated_at: rfc3339(row.updated_at_ms),
+            updated_at_ms: row.updated_at_ms,
+            socket_pose: row.socket_pose.clone(),
+            scenario: row.scenario.clone(),
+            history: history.map(|h| h.iter().map(SessionEventDto::from).collect()),
+            result: row.result.clone(),
+            failure: row.failure_reason.as_ref().map(|reason| FailureDto {
+                reason: reason.clone(),
+                detail: row.failure_detail.clone().unwrap_or_default(),
+            }),
+            links: SessionLinks {
+                telemetry: format!("{self_}/telemetry"),
+                stop: format!("{self_}/stop"),
+                live: format!("/api/v1/stations/{}/live", row.station_id),
+                self_,
+            },
+            id,
+        }
+    }
+}
+
+/// A page of sessions, newest first.
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+pub struct SessionList {
+    /// The sessions (without `history`).
+    pub sessions: Vec<Session>,
+    /// The page size used.
+    pub limit: u32,
+    /// The offset used.
+    pub offset: u32,
+}
+
+/// What `POST /sessions/{id}/stop` did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum StopOutcomeDto {
+    /// It was running: charging ends, the plug comes out, and it ends `aborted`.
+    Stopping,
+    /// It was still queued: it ended `aborted` without moving the arm.
+    AbortedWhileQueued,
+}
+
+impl From<StopOutcome> for StopOutcomeDto {
+    fn from(o: StopOutcome) -> Self {
+        match o {
+            StopOutcome::Stopping => Self::Stopping,
+            StopOutcome::AbortedWhileQueued => Self::AbortedWhileQueued,
+        }
+    }
+}
+
+/// The answer to a stop.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, ToSchema)]
+pub struct StopResponse {
+    /// The session.
+    pub session_id: String,
+    /// What happens now.
+    pub outcome: StopOutcomeDto,
+}
+
+/// The answer to an e-stop.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, ToSchema)]
+pub struct EstopResponse {
+    /// The station.
+    pub station_id: String,
+    /// The session it aborted, if one was running.
+    pub aborted_session: Option<String>,
+    /// Whether the robot's own stop (dashboard `stop`) was confirmed; the speed-zero
+    /// command is sent either way.
+    pub robot_stop_confirmed: bool,
+}
+
+impl EstopResponse {
+    /// From the supervisor's outcome.
+    #[must_use]
+    pub fn new(station_id: &str, o: &EstopOutcome) -> Self {
+        Self {
+            station_id: station_id.to_owned(),
+            aborted_session: o.aborted_session.map(|s| s.to_string()),
+            robot_stop_confirmed: o.robot_stop_confirmed,
+        }
+    }
+}
+
+/// The answer to an acknowledgement.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, ToSchema)]
+pub struct AckResponse {
+    /// The station, now unlocked.
+    pub station_id: String,
+    /// The interrupted session that had locked it (`null`: it was not locked).
+    pub unlocked_session: Option<String>,
+}
+
+/// The robot's health.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, ToSchema)]
+pub struct RobotHealthDto {
+    /// The RTDE link is up.
+    pub connected: bool,
+    /// `running`, `idle`, `power_off`, …
+    pub robot_mode: String,
+    /// `normal`, `protective_stop`, …
+    pub safety_mode: String,
+    /// The control script runs.
+    pub program_running: bool,
+}
+
+impl From<&RobotHealth> for RobotHealthDto {
+    fn from(r: &RobotHealth) -> Self {
+        Self {
+            connected: r.connected,
+            robot_mode: r.robot_mode.clone(),
+            safety_mode: r.safety_mode.clone(),
+            program_running: r.program_running,
+        }
+    }
+}
+
+/// The FT stream's health.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, ToSchema)]
+pub struct FtHealthDto {
+    /// A fresh stream.
+    pub streaming: bool,
+    /// Readings per second over the last second.
+    pub rate_hz: f64,
+    /// Age of the newest reading (ms).
+    pub age_ms: Option<f64>,
+}
+
+impl From<&FtHealth> for FtHealthDto {
+    fn from(f: &FtHealth) -> Self {
+        Self {
+            streaming: f.streaming,
+            rate_hz: f.rate_hz,
+            age_ms: f.age_ms,
+        }
+    }
+}
+
+/// A parameter set by id and name.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, ToSchema)]
+pub struct ParameterSetRef {
+    /// Its id.
+    pub id: i64,
+    /// Its name.
+    pub name: String,
+}
+
+/// The session in progress.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, ToSchema)]
+pub struct CurrentSessionDto {
+    /// Its id.
+    pub session_id: String,
+    /// Its state.
+    pub state: ApiSessionState,
+}
+
+impl From<&CurrentSession> for CurrentSessionDto {
+    fn from(c: &CurrentSession) -> Self {
+        Self {
+            session_id: c.session_id.to_string(),
+            state: c.state.into(),
+        }
+    }
+}
+
+/// A station's newest status.
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+pub struct StationStatusDto {
+    /// Drivers connected, robot able to move, FT streaming fresh.
+    pub healthy: bool,
+    /// Why not healthy, when not.
+    pub problem: Option<String>,
+    /// `null` until the drivers have connected once.
+    pub robot: Option<RobotHealthDto>,
+    /// `null` until the sensor has connected once.
+    pub ft: Option<FtHealthDto>,
+    /// The parameter set the next (or current) session uses; `null`: the paper's.
+    pub parameter_set: Option<ParameterSetRef>,
+    /// The session in progress.
+    pub current: Option<CurrentSessionDto>,
+    /// Sessions waiting.
+    pub queued: usize,
+    /// The interrupted session that locks the station (`POST …/ack` unlocks it).
+    pub locked_by: Option<String>,
+}
+
+impl From<&StationStatus> for StationStatusDto {
+    fn from(s: &StationStatus) -> Self {
+        Self {
+            healthy: s.healthy,
+            problem: s.problem.clone(),
+            robot: s.robot.as_ref().map(Into::into),
+            ft: s.ft.as_ref().map(Into::into),
+            parameter_set: s.parameter_set.as_ref().map(|(id, name)| ParameterSetRef {
+                id: *id,
+                name: name.clone(),
+            }),
+            current: s.current.as_ref().map(Into::into),
+            queued: s.queued,
+            locked_by: s.locked_by.map(|id| id.to_string()),
+        }
+    }
+}
+
+/// A station's limits.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, ToSchema)]
+pub struct StationLimitsDto {
+    /// Abort above this force component (N).
+    pub max_force_n: f64,
+    /// Abort above this torque component (N·m).
+    pub max_torque_nm: f64,
+    /// The longest approach or retract move (s).
+    pub move_timeout_s: f64,
+    /// The longest `scenario.charge_s` accepted (s).
+    pub max_charge_s: f64,
+}
+
+impl From<&StationLimits> for StationLimitsDto {
+    fn from(l: &StationLimits) -> Self {
+        Self {
+            max_force_n: l.max_force_n,
+            max_torque_nm: l.max_torque_nm,
+            move_timeout_s: l.move_timeout_s,
+            max_charge_s: l.max_charge_s,
+        }
+    }
+}
+
+/// A simulated station's bay: the socket pose to send so the car is where the
+/// simulator put it (`scenario` then adds the camera's errors).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, ToSchema)]
+pub struct BayDto {
+    /// The estimated socket pose of the simulated bay.
+    pub socket_pose: PoseDto,
+}
+
+/// Where to go from a station.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, ToSchema)]
+pub struct StationLinks {
+    /// This station.
+    #[serde(rename = "self")]
+    pub self_: String,
+    /// The live stream (WebSocket).
+    pub live: String,
+    /// `POST`: emergency stop.
+    pub estop: String,
+    /// `POST` (operators): acknowledge an interrupted session.
+    pub ack: String,
+}
+
+/// A station: its configuration and newest status.
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+pub struct Station {
+    /// Its id.
+    pub id: String,
+    /// Simulated (sessions may carry a `scenario`) or real.
+    pub simulated: bool,
+    /// `cb3` or `e_series`.
+    pub controller: String,
+    /// The control rate (Hz).
+    pub control_rate_hz: f64,
+    /// Sessions that may wait while one runs.
+    pub queue_capacity: usize,
+    /// Its limits.
+    pub limits: StationLimitsDto,
+    /// The newest status.
+    pub status: StationStatusDto,
+    /// Simulated stations: where the simulated car's socket is.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub bay: Option<BayDto>,
+    /// Related resources.
+    pub links: StationLinks,
+}
+
+impl Station {
+    /// A station's JSON.
+    #[must_use]
+    pub fn from_handle(handle: &StationHandle) -> Self {
+        let config = handle.config();
+        let status = handle.status();
+        let id = config.id.to_string();
+        let self_ = format!("/api/v1/stations/{id}");
+        Self {
+            simulated: config.is_simulated(),
+            controller: status.controller.to_owned(),
+            control_rate_hz: status.control_rate_hz,
+            queue_capacity: config.queue_capacity,
+            limits: (&config.limits).into(),
+            status: (&status).into(),
+            bay: config.is_simulated().then(|| BayDto {
+                socket_pose: simulated_bay_pose(),
+            }),
+            links: StationLinks {
+                live: format!("{self_}/live"),
+                estop: format!("{self_}/estop"),
+                ack: format!("{self_}/ack"),
+                self_,
+            },
+            id,
+        }
+    }
+}
+
+/// The simulated bay's socket, as a [`PoseDto`] (roll, pitch, yaw from nalgebra's
+/// `euler_angles`, the inverse of `from_euler_angles`).
+#[must_use]
+pub fn simulated_bay_pose() -> PoseDto {
+    let iso = *crate::evaluation::run::estimated_socket().isometry();
+    let t = iso.translation.vector;
+    let (r, p, y) = iso.rotation.euler_angles();
+    PoseDto {
+        position_m: [t.x, t.y, t.z],
+        rpy_rad: [r, p, y],
+    }
+}
+
+/// Where a parameter set came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum ProvenanceDto {
+    /// The paper's published values.
+    Paper,
+    /// Derived from an uploaded Table I or recordings.
+    Calibration,
+    /// Edited by an operator.
+    Operator,
+}
+
+impl From<Provenance> for ProvenanceDto {
+    fn from(p: Provenance) -> Self {
+        match p {
+            Provenance::Paper => Self::Paper,
+            Provenance::Calibration => Self::Calibration,
+            Provenance::Operator => Self::Operator,
+        }
+    }
+}
+
+/// A stored controller parameter set.
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+pub struct ParameterSetDto {
+    /// Its id.
+    pub id: i64,
+    /// Its name.
+    pub name: String,
+    /// Where it came from.
+    pub provenance: ProvenanceDto,
+    /// Created (RFC 3339).
+    pub created_at: String,
+    /// Created (Unix ms).
+    pub created_at_ms: i64,
+    /// Whether the next session uses it.
+    pub active: bool,
+    /// The whole controller configuration (the shape of `paper_default.config`):
+    /// impedance parameters per axis (`m`, `d`, `k`; rotations per N of lateral force),
+    /// `f_ref_n`, `depth_m`, the mode, rotation signs, limits, termination, compliance
+    /// and search.
+    #[schema(value_type = Object)]
+    pub config: serde_json::Value,
+}
+
+impl ParameterSetDto {
+    /// A stored set's JSON.
+    #[must_use]
+    pub fn from_set(set: &ParameterSet) -> Self {
+        Self {
+            id: set.id.0,
+            name: set.name.clone(),
+            provenance: set.provenance.into(),
+            created_at: rfc3339(set.created_at_ms),
+            created_at_ms: set.created_at_ms,
+            active: set.active,
+            config: serde_json::to_value(set.config).unwrap_or(serde_json::Value::Null),
+        }
+    }
+}
+
+/// The paper's configuration, used while no set is active.
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+pub struct PaperDefault {
+    /// The controller configuration (`ControllerConfig::paper(Mode::Paper)`).
+    #[schema(value_type = Object)]
+    pub config: serde_json::Value,
+    /// Its impedance parameters as the paper's Tables II and III.
+    pub params: ParamsReportDto,
+}
+
+/// `GET /api/v1/controller/params`.
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+pub struct ControllerParams {
+    /// The active set's id (`null`: the paper's defaults are in use).
+    pub active_id: Option<i64>,
+    /// Every stored set, oldest first.
+    pub sets: Vec<ParameterSetDto>,
+    /// The paper's defaults.
+    pub paper_default: PaperDefault,
+}
+
+/// `PUT /api/v1/controller/params`: either `{"id": N}` (make set N active) or
+/// `{"name": …, "config": {…}}` (store an edited set, provenance `operator`, and make it
+/// active). The next session uses it; a session under way keeps the set it started with.
+#[derive(Debug, Clone, PartialEq, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct PutControllerParams {
+    /// Select a stored set.
+    pub id: Option<i64>,
+    /// The name of a new set (1 to 100 characters).
+    pub name: Option<String>,
+    /// A new set's whole configuration, in the shape of `paper_default.config`; every
+    /// value is validated (positive stiffness, finite numbers, …).
+    #[schema(value_type = Option<Object>)]
+    pub config: Option<crate::control::ControllerConfig>,
+}
+
+/// One axis of impedance parameters.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, ToSchema)]
+pub struct AxisDto {
+    /// Stiffness `K`.
+    pub k: f64,
+    /// Damping `D`.
+    pub d: f64,
+    /// Inertia `M`.
+    pub m: f64,
+}
+
+impl From<&AxisReport> for AxisDto {
+    fn from(a: &AxisReport) -> Self {
+        Self {
+            k: a.k,
+            d: a.d,
+            m: a.m,
+        }
+    }
+}
+
+/// Impedance parameters as the paper's Tables II and III (SI: rotations in N/rad,
+/// N·s/rad, N·s²/rad per N of lateral force; `z` in N/m, N·s/m, kg).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, ToSchema)]
+pub struct ParamsReportDto {
+    /// Rotation about `x_c`, driven by `F_y`.
+    pub rot_x: AxisDto,
+    /// Rotation about `y_c`, driven by `F_x`.
+    pub rot_y: AxisDto,
+    /// Insertion axis.
+    pub z: AxisDto,
+    /// Reference force (N).
+    pub f_ref_n: f64,
+    /// Natural frequency (rad/s).
+    pub omega_n_rad_s: f64,
+    /// Damping ratio.
+    pub zeta: f64,
+    /// The design's settling time (s).
+    pub settle_time_s: f64,
+}
+
+impl From<&ParamsReport> for ParamsReportDto {
+    fn from(r: &ParamsReport) -> Self {
+        Self {
+            rot_x: (&r.rot_x).into(),
+            rot_y: (&r.rot_y).into(),
+            z: (&r.z).into(),
+            f_ref_n: r.f_ref_n,
+            omega_n_rad_s: r.omega_n_rad_s,
+            zeta: r.zeta,
+            settle_time_s: r.settle_time_s,
+        }
+    }
+}
+
+impl ParamsReportDto {
+    /// The paper's parameters (Tables II and III; `t_s` = 0.2 s).
+    #[must_use]
+    pub fn paper() -> Self {
+        let p = PlugParams::paper();
+        let axis = |a: &crate::control::ImpedanceParams| AxisDto {
+            k: a.k(),
+            d: a.d(),
+            m: a.m(),
+        };
+        Self {
+            rot_x: axis(&p.rot_x),
+            rot_y: axis(&p.rot_y),
+            z: axis(&p.z),
+            f_ref_n: p.f_ref_n.get(),
+            omega_n_rad_s: p.z.omega_n(),
+            zeta: p.z.zeta(),
+            settle_time_s: crate::calibration::DesignOptions::paper()
+                .settle_time_s
+                .get(),
+        }
+    }
+}
+
+/// One recording of a calibration upload.
+#[derive(Debug, Clone, PartialEq, Eq, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct RecordingIn {
+    /// A name for messages (e.g. the participant's file name).
+    pub name: String,
+    /// The recording CSV (`t_s,fx_n,fy_n,fz_n,tx_nm,ty_nm,tz_nm,theta_x_deg,theta_y_deg[,phase]`).
+    pub csv: String,
+}
+
+/// How `ω_n` follows from `t_s`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, Serialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum SettleRuleDto {
+    /// `ω_n = 4/(ζ·t_s)`: reproduces the paper's tables.
+    #[default]
+    Paper,
+    /// The step response really enters the 2 % band at `t_s`.
+    Exact,
+}
+
+/// Which Table I column to design from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, Serialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum StatisticDto {
+    /// The means (the paper's choice).
+    #[default]
+    Mean,
+    /// The maxima.
+    Max,
+}
+
+/// `POST /api/v1/calibrations`: a Table I (`table1_csv`) or recordings (one per
+/// participant), exactly one of the two, and the `calibrate` CLI's design options.
+#[derive(Debug, Clone, PartialEq, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct CreateCalibration {
+    /// The parameter set's name (1 to 100 characters).
+    pub name: String,
+    /// A Table I CSV (`quantity,mean,max,std,unit`).
+    pub table1_csv: Option<String>,
+    /// Recordings, one per participant.
+    pub recordings: Option<Vec<RecordingIn>>,
+    /// Settling time of each axis (s; default 0.2).
+    pub settle_time_s: Option<f64>,
+    /// Damping ratio (default 1).
+    pub zeta: Option<f64>,
+    /// Socket depth (mm; default 34.8).
+    pub depth_mm: Option<f64>,
+    /// Default `paper`.
+    pub settle_rule: Option<SettleRuleDto>,
+    /// Default `mean`.
+    pub statistic: Option<StatisticDto>,
+    /// Make the new set active at once (default false: select it later with
+    /// `PUT /api/v1/controller/params`).
+    #[serde(default)]
+    pub activate: bool,
+}
+
+/// The answer to a calibration.
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+pub struct CalibrationResult {
+    /// The stored set (provenance `calibration`): the active configuration (or the
+    /// paper's) with the derived impedance parameters.
+    pub parameter_set: ParameterSetDto,
+    /// The derived M, D, K.
+    pub derived: ParamsReportDto,
+    /// The paper's, beside them.
+    pub paper: ParamsReportDto,
+    /// When the step response really settles (2 %), s.
+    pub true_settle_time_s: f64,
+    /// Recordings: the aggregated Table I and each participant's values (SI).
+    #[schema(value_type = Option<Object>)]
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub recordings: Option<serde_json::Value>,
+}
+
+/// `GET /api/v1/sessions/{id}/telemetry?format=json` (the schema of
+/// [`crate::store::telemetry::TelemetryJson`]).
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+pub struct TelemetryDoc {
+    /// The session.
+    pub session_id: String,
+    /// Every control cycle of plug-in and plug-out, in time order.
+    pub samples: Vec<TelemetrySampleDoc>,
+}
+
+/// One control cycle (SI; a value the sensor did not give is `null`).
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+pub struct TelemetrySampleDoc {
+    /// Controller time (s).
+    pub t_s: f64,
+    /// The session state the sample was taken in.
+    pub phase: ApiSessionState,
+    /// Force in the charger frame, x, y, z (N).
+    pub force_n: [Option<f64>; 3],
+    /// Torque in the charger frame, x, y, z (N·m).
+    pub torque_nm: [Option<f64>; 3],
+    /// Tilt about x against the estimated socket (rad).
+    pub theta_x_rad: Option<f64>,
+    /// Tilt about y (rad).
+    pub theta_y_rad: Option<f64>,
+    /// Yaw (rad).
+    pub yaw_rad: Option<f64>,
+    /// Insertion depth (m, positive inside).
+    pub depth_m: Option<f64>,
+    /// Commanded linear velocity in the charger frame (m/s).
+    pub twist_linear_m_s: [Option<f64>; 3],
+    /// Commanded angular velocity in the charger frame (rad/s).
+    pub twist_angular_rad_s: [Option<f64>; 3],
+}
+
+/// `GET /healthz`.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, ToSchema)]
+pub struct Health {
+    /// Always `ok`.
+    pub status: String,
+}
+
+/// `GET /readyz` when ready.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, ToSchema)]
+pub struct Ready {
+    /// `ready`.
+    pub status: String,
+    /// The stations checked.
+    pub stations: Vec<String>,
+}

@@ -1,0 +1,338 @@
+//! The station's HTTP and WebSocket surface (axum, tower-http, utoipa).
+//!
+//! The API holds no robot: it validates what clients send, stores sessions and hands
+//! them to the station's supervisor through its [`StationHandle`](crate::supervisor::StationHandle)
+//! (a queue place first, so a full queue stores nothing), reads the store for history and
+//! telemetry, and forwards the station's live broadcast to WebSocket clients.
+//!
+//! # Routes
+//!
+//! Under `/api/v1` (DESIGN.md, "External surface"):
+//!
+//! | route | who | module |
+//! |---|---|---|
+//! | `POST /sessions`, `GET /sessions`, `GET /sessions/{id}`, `POST /sessions/{id}/stop`, `GET /sessions/{id}/telemetry?format=csv\|json` | app (its own), operator | [`sessions`] |
+//! | `GET /stations`, `GET /stations/{id}`, `POST /stations/{id}/estop` | any key | [`stations`] |
+//! | `POST /stations/{id}/ack` | operator | [`stations`] |
+//! | `GET /stations/{id}/live` (WebSocket) | any key | [`live`] |
+//! | `GET\|PUT /controller/params`, `POST /calibrations` | operator | [`params`] |
+//! | `GET /openapi.json`, `GET /docs`, `GET /problems/{slug}` | anyone | [`ops`], [`openapi`] |
+//!
+//! Outside it: `/healthz` (always 200), `/readyz` (the database answers and every
+//! station is healthy, else 503 naming the station), `/metrics` (OpenMetrics text), and
+//! `/`, a placeholder until the dashboard exists. The probes and metrics need no key, as
+//! orchestrators and Prometheus expect; they reveal counts, not sessions.
+//!
+//! Authentication and roles: [`auth`] (including why any key may e-stop, and how a
+//! browser authenticates a WebSocket without putting its key in the URL).
+//!
+//! # Errors
+//!
+//! Every error is `application/problem+json` (RFC 9457) — see [`error`]. The `type` is
+//! the relative URI `/api/v1/problems/{slug}` (the station serves a page for each, so
+//! it resolves offline; the OpenAPI description lists them too):
+//!
+//! | slug | status | when |
+//! |---|---|---|
+//! | `malformed-json` | 400 | the body is not JSON (`line`, `column`; `field` when inside one, e.g. a number out of range such as `1e999`) |
+//! | `invalid-query` | 400 | a query parameter does not parse (`field`) |
+//! | `bad-request` | 400 | anything else malformed (a WebSocket handshake) |
+//! | `unauthorized` | 401 | no key, or a malformed, unknown or revoked one (`WWW-Authenticate: Bearer`) |
+//! | `forbidden` | 403 | the role may not (operators only) |
+//! | `not-found` | 404 | no such session (or another app's), station, parameter set or route |
+//! | `method-not-allowed` | 405 | |
+//! | `queue-full` | 409 | the station's queue is full; nothing stored |
+//! | `station-locked` | 409 | an interrupted session locks the station (`session_id`) |
+//! | `session-not-active` | 409 | stop of a session that has ended |
+//! | `payload-too-large` | 413 | the body exceeds [`ApiOptions::body_limit_bytes`] |
+//! | `unsupported-media-type` | 415 | a body that is not `application/json` |
+//! | `invalid-body` | 422 | JSON of the wrong shape: wrong type, missing or unknown field (`field`, `line`, `column`) |
+//! | `invalid-value` | 422 | out of bounds, not finite, too long (`field`) |
+//! | `scenario-not-allowed` | 422 | a `scenario` for a real station |
+//! | `calibration-input` | 422 | a calibration CSV that cannot be used (`field`, `line`) |
+//! | `station-unavailable` | 503 | the station's task has ended (shutting down) |
+//! | `not-ready` | 503 | `/readyz` (`station_id`) |
+//! | `timeout` | 503 | the request exceeded [`ApiOptions::request_timeout`] |
+//! | `internal` | 500 | the service failed; the cause is logged once under the response's `x-request-id` |
+//!
+//! # Layers
+//!
+//! From the outside in: sensitive headers (`Authorization`, `Sec-WebSocket-Protocol`
+//! are never printed), request id (a UUID in `x-request-id` unless the client sent one,
+//! echoed on the response), trace (one span per request, with the id), CORS (only when
+//! origins are configured), compression, the problem middleware (logs internal errors
+//! once, turns every bare error response into a problem), timeout (503), panic catcher,
+//! body limit (413). The router needs no port: tests drive it with
+//! `tower::ServiceExt::oneshot`.
+//!
+//! # Documentation
+//!
+//! `GET /api/v1/openapi.json` is generated from the handlers and the DTOs ([`dto`]:
+//! the store's and supervisor's types stay free of utoipa). `GET /api/v1/docs` is a
+//! small self-contained page that renders it: no Swagger UI, whose assets come from a
+//! CDN or are fetched at build time, because a station may be offline.
+
+pub mod auth;
+pub mod dto;
+pub mod error;
+pub mod extract;
+pub mod live;
+pub mod ops;
+pub mod openapi;
+pub mod params;
+pub mod sessions;
+pub mod stations;
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use axum::Router;
+use axum::extract::DefaultBodyLimit;
+use axum::http::header::{AUTHORIZATION, CONTENT_TYPE, LOCATION, SEC_WEBSOCKET_PROTOCOL};
+use axum::http::{HeaderName, HeaderValue, Method, Request, StatusCode};
+use axum::routing::{get, post};
+use prometheus_client::metrics::family::Family;
+use prometheus_client::metrics::gauge::Gauge;
+use prometheus_client::registry::Registry;
+use tokio_util::sync::CancellationToken;
+use tower_http::catch_panic::CatchPanicLayer;
+use tower_http::compression::CompressionLayer;
+use tower_http::cors::{AllowOrigin, CorsLayer};
+use tower_http::limit::RequestBodyLimitLayer;
+use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, SetRequestIdLayer};
+use tower_http::sensitive_headers::SetSensitiveRequestHeadersLayer;
+use tower_http::timeout::TimeoutLayer;
+use tower_http::trace::TraceLayer;
+
+pub use error::{ApiError, Problem, ProblemType};
+
+use crate::store::{SessionState, Store, TelemetryCounters};
+use crate::supervisor::{LoopMetrics, Supervisor};
+
+/// The request id header.
+pub const REQUEST_ID: HeaderName = HeaderName::from_static("x-request-id");
+
+/// How the router is built.
+#[derive(Debug, Clone)]
+pub struct ApiOptions {
+    /// The largest request body (bytes); larger is 413. Calibration uploads are the
+    /// largest bodies: a 30 s recording at 100 Hz is about 250 kB.
+    pub body_limit_bytes: usize,
+    /// The longest a request may take (the WebSocket stream is not a request: only its
+    /// upgrade is bounded).
+    pub request_timeout: Duration,
+    /// Origins allowed cross-origin (CORS); empty: no CORS layer at all, so only the
+    /// station's own pages (the dashboard) may call the API from a browser.
+    pub cors_origins: Vec<HeaderValue>,
+}
+
+impl Default for ApiOptions {
+    /// 4 MiB, 30 s, no CORS.
+    fn default() -> Self {
+        Self {
+            body_limit_bytes: 4 * 1024 * 1024,
+            request_timeout: Duration::from_secs(30),
+            cors_origins: Vec::new(),
+        }
+    }
+}
+
+type StateLabel = Vec<(String, String)>;
+
+#[derive(Debug)]
+struct Inner {
+    store: Store,
+    supervisor: Supervisor,
+    registry: Registry,
+    ws_clients: Gauge,
+    sessions_by_state: Family<StateLabel, Gauge>,
+    closing: CancellationToken,
+}
+
+/// What every handler shares. Cheap to clone.
+#[derive(Debug, Clone)]
+pub struct AppState {
+    inner: Arc<Inner>,
+}
+
+/// Counts one connected WebSocket client while it lives.
+#[derive(Debug)]
+pub struct WsClientGuard(Gauge);
+
+impl Drop for WsClientGuard {
+    fn drop(&mut self) {
+        self.0.dec();
+    }
+}
+
+impl AppState {
+    /// The state over the store, the stations, the control loops' metrics and the
+    /// telemetry writer's counters (all exported at `/metrics`).
+    #[must_use]
+    pub fn new(
+        store: Store,
+        supervisor: Supervisor,
+        loop_metrics: &LoopMetrics,
+        telemetry: TelemetryCounters,
+    ) -> Self {
+        let mut registry = Registry::default();
+        loop_metrics.register(&mut registry);
+        let ws_clients = Gauge::default();
+        registry.register(
+            "teslacharge_websocket_clients",
+            "Live-stream WebSocket clients connected",
+            ws_clients.clone(),
+        );
+        let sessions_by_state = Family::<StateLabel, Gauge>::default();
+        registry.register(
+            "teslacharge_sessions",
+            "Sessions in the database, by state",
+            sessions_by_state.clone(),
+        );
+        registry.register_collector(Box::new(ops::TelemetryCollector(telemetry)));
+        Self {
+            inner: Arc::new(Inner {
+                store,
+                supervisor,
+                registry,
+                ws_clients,
+                sessions_by_state,
+                closing: CancellationToken::new(),
+            }),
+        }
+    }
+
+    /// The store.
+    #[must_use]
+    pub fn store(&self) -> &Store {
+        &self.inner.store
+    }
+
+    /// The stations.
+    #[must_use]
+    pub fn supervisor(&self) -> &Supervisor {
+        &self.inner.supervisor
+    }
+
+    /// Cancelled when the service shuts down: live streams close (with 1001 "going
+    /// away"), so graceful shutdown is not held up by clients that never leave. Cancel
+    /// it in the future given to [`serve`].
+    #[must_use]
+    pub fn closing(&self) -> CancellationToken {
+        self.inner.closing.clone()
+    }
+
+    /// Counts a WebSocket client until the guard is dropped.
+    #[must_use]
+    pub fn ws_client_connected(&self) -> WsClientGuard {
+        self.inner.ws_clients.inc();
+        WsClientGuard(self.inner.ws_clients.clone())
+    }
+
+    /// WebSocket clients connected now.
+    #[must_use]
+    pub fn ws_clients(&self) -> i64 {
+        self.inner.ws_clients.get()
+    }
+
+    fn set_sessions_in_state(&self, state: SessionState, n: i64) {
+        self.inner
+            .sessions_by_state
+            .get_or_create(&vec![("state".to_owned(), state.as_str().to_owned())])
+            .set(n);
+    }
+
+    fn encode_metrics(&self) -> Result<String, ApiError> {
+        let mut text = String::new();
+        prometheus_client::encoding::text::encode(&mut text, &self.inner.registry)
+            .map_err(|e| ApiError::Internal(format!("encoding the metrics: {e}")))?;
+        Ok(text)
+    }
+}
+
+/// The whole service as a router (no port: see [`serve`]).
+pub fn router(state: AppState, opts: &ApiOptions) -> Router {
+    let v1 = Router::new()
+        .route("/sessions", post(sessions::create).get(sessions::list))
+        .route("/sessions/{id}", get(sessions::get))
+        .route("/sessions/{id}/stop", post(sessions::stop))
+        .route("/sessions/{id}/telemetry", get(sessions::telemetry))
+        .route("/stations", get(stations::list))
+        .route("/stations/{id}", get(stations::get))
+        .route("/stations/{id}/estop", post(stations::estop))
+        .route("/stations/{id}/ack", post(stations::ack))
+        .route("/stations/{id}/live", get(live::live))
+        .route("/controller/params", get(params::get).put(params::put))
+        .route("/calibrations", post(params::calibrate))
+        .route("/openapi.json", get(ops::openapi_json))
+        .route("/docs", get(ops::docs))
+        .route("/problems/{slug}", get(ops::problem_page));
+    let mut app = Router::new()
+        .nest("/api/v1", v1)
+        .route("/", get(ops::root))
+        .route("/healthz", get(ops::healthz))
+        .route("/readyz", get(ops::readyz))
+        .route("/metrics", get(ops::metrics))
+        .fallback(ops::fallback)
+        .with_state(state)
+        // tower-http's limit replaces axum's own (which would apply a second, fixed
+        // limit to the body extractors).
+        .layer(DefaultBodyLimit::disable())
+        .layer(RequestBodyLimitLayer::new(opts.body_limit_bytes))
+        .layer(CatchPanicLayer::new())
+        .layer(TimeoutLayer::with_status_code(
+            StatusCode::SERVICE_UNAVAILABLE,
+            opts.request_timeout,
+        ))
+        .layer(axum::middleware::from_fn(error::problem_middleware))
+        .layer(CompressionLayer::new());
+    if !opts.cors_origins.is_empty() {
+        app = app.layer(
+            CorsLayer::new()
+                .allow_origin(AllowOrigin::list(opts.cors_origins.iter().cloned()))
+                .allow_methods([Method::GET, Method::POST, Method::PUT])
+                .allow_headers([AUTHORIZATION, CONTENT_TYPE, SEC_WEBSOCKET_PROTOCOL])
+                .expose_headers([LOCATION, REQUEST_ID]),
+        );
+    }
+    app.layer(PropagateRequestIdLayer::new(REQUEST_ID))
+        .layer(
+            TraceLayer::new_for_http()
+                .make_span_with(|request: &Request<_>| {
+                    let id = request
+                        .headers()
+                        .get(REQUEST_ID)
+                        .and_then(|v| v.to_str().ok())
+                        .unwrap_or("-");
+                    tracing::info_span!(
+                        "request",
+                        method = %request.method(),
+                        path = request.uri().path(),
+                        request_id = id,
+                    )
+                })
+                // Failures are logged once, by the problem middleware.
+                .on_failure(()),
+        )
+        .layer(SetRequestIdLayer::new(REQUEST_ID, MakeRequestUuid))
+        .layer(SetSensitiveRequestHeadersLayer::new([
+            AUTHORIZATION,
+            SEC_WEBSOCKET_PROTOCOL,
+        ]))
+}
+
+/// Serves `router` on `listener` until `shutdown` resolves, then stops accepting and
+/// waits for the requests in flight. Live streams close when [`AppState::closing`] is
+/// cancelled: do it in `shutdown`.
+///
+/// # Errors
+/// The listener fails.
+pub async fn serve(
+    listener: tokio::net::TcpListener,
+    router: Router,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> std::io::Result<()> {
+    axum::serve(listener, router)
+        .with_graceful_shutdown(shutdown)
+        .await
+}

@@ -1,0 +1,431 @@
+//! `/api/v1/sessions`: create, list, read, stop, telemetry.
+
+use axum::Json as AxumJson;
+use axum::extract::{Path, State};
+use axum::http::{HeaderValue, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use nalgebra::Vector3;
+use serde::Deserialize;
+use utoipa::{IntoParams, ToSchema};
+
+use super::AppState;
+use super::auth::Auth;
+use super::dto::{
+    ApiSessionState, CreateSession, PoseDto, ScenarioIn, ScenarioOut, Session, SessionList,
+    StopResponse,
+};
+use super::error::{ApiError, Problem};
+use super::extract::{Json, Query};
+use crate::evaluation::run::Scenario;
+use crate::frames::{Base, Pose, Socket};
+use crate::store::telemetry::{telemetry_csv, telemetry_json};
+use crate::store::{NewSession, SessionFilter, SessionId, SessionRow};
+use crate::supervisor::station::StationConfig;
+use crate::supervisor::{Order, SimScenario};
+
+/// The largest |angle| of a scenario (deg).
+pub const MAX_SCENARIO_ANGLE_DEG: f64 = 15.0;
+/// The largest |offset| of a scenario, per axis (mm).
+pub const MAX_SCENARIO_OFFSET_MM: f64 = 10.0;
+/// The charging time of a scenario that does not give one (s).
+pub const DEFAULT_CHARGE_S: f64 = 2.0;
+/// The largest |coordinate| of a socket position (m): a UR10 reaches 1.3 m; anything
+/// beyond this is a unit mistake (mm sent as m).
+pub const MAX_POSITION_M: f64 = 5.0;
+/// The largest |angle| of a socket orientation (rad): 2π covers every convention; more
+/// is almost certainly degrees sent as radians.
+pub const MAX_RPY_RAD: f64 = std::f64::consts::TAU;
+/// The longest vehicle id (characters).
+pub const MAX_VEHICLE_ID_CHARS: usize = 100;
+
+fn invalid(field: impl Into<String>, message: impl Into<String>) -> ApiError {
+    ApiError::InvalidValue {
+        field: field.into(),
+        message: message.into(),
+    }
+}
+
+fn bounded(field: &str, value: f64, max: f64, unit: &str) -> Result<f64, ApiError> {
+    if !value.is_finite() {
+        return Err(invalid(field, format!("must be finite, got {value}")));
+    }
+    if value.abs() > max {
+        return Err(invalid(
+            field,
+            format!("must be within ±{max} {unit}, got {value}"),
+        ));
+    }
+    Ok(value)
+}
+
+/// The camera's estimate as a frame-tagged pose, every number checked.
+///
+/// # Errors
+/// A coordinate or angle that is not finite or out of bounds, naming it.
+pub fn socket_estimate(pose: &PoseDto) -> Result<Pose<Base, Socket>, ApiError> {
+    for (i, v) in pose.position_m.iter().enumerate() {
+        bounded(
+            &format!("socket_pose.position_m[{i}]"),
+            *v,
+            MAX_POSITION_M,
+            "m",
+        )?;
+    }
+    for (i, v) in pose.rpy_rad.iter().enumerate() {
+        bounded(&format!("socket_pose.rpy_rad[{i}]"), *v, MAX_RPY_RAD, "rad")?;
+    }
+    let [x, y, z] = pose.position_m;
+    let [r, p, yaw] = pose.rpy_rad;
+    Ok(Pose::from_position_rpy(
+        Vector3::new(x, y, z),
+        Vector3::new(r, p, yaw),
+    ))
+}
+
+/// A scenario with its defaults filled in and every value checked against the bounds
+/// and the station's `max_charge_s`.
+///
+/// # Errors
+/// A value out of bounds, naming it.
+pub fn scenario(input: &ScenarioIn, config: &StationConfig) -> Result<ScenarioOut, ApiError> {
+    let defaults = Scenario::default();
+    let angle = |name: &str, v: Option<f64>, default: f64| {
+        bounded(
+            &format!("scenario.{name}"),
+            v.unwrap_or(default),
+            MAX_SCENARIO_ANGLE_DEG,
+            "deg",
+        )
+    };
+    let offset = input.offset_mm.unwrap_or(defaults.offset_mm);
+    for (i, v) in offset.iter().enumerate() {
+        bounded(
+            &format!("scenario.offset_mm[{i}]"),
+            *v,
+            MAX_SCENARIO_OFFSET_MM,
+            "mm",
+        )?;
+    }
+    let charge_s = input.charge_s.unwrap_or(DEFAULT_CHARGE_S);
+    let max_charge_s = config.limits.max_charge_s;
+    if !(charge_s.is_finite() && (0.0..=max_charge_s).contains(&charge_s)) {
+        return Err(invalid(
+            "scenario.charge_s",
+            format!("must be between 0 and {max_charge_s} s (the station's limit), got {charge_s}"),
+        ));
+    }
+    Ok(ScenarioOut {
+        angle_x_deg: angle("angle_x_deg", input.angle_x_deg, defaults.angle_x_deg)?,
+        angle_y_deg: angle("angle_y_deg", input.angle_y_deg, defaults.angle_y_deg)?,
+        yaw_deg: angle("yaw_deg", input.yaw_deg, defaults.yaw_deg)?,
+        offset_mm: offset,
+        seed: input.seed.unwrap_or(defaults.seed),
+        charge_s,
+    })
+}
+
+fn vehicle_id(s: &str) -> Result<(), ApiError> {
+    let n = s.chars().count();
+    if s.trim().is_empty() || n > MAX_VEHICLE_ID_CHARS {
+        return Err(invalid(
+            "vehicle_id",
+            format!("must be 1 to {MAX_VEHICLE_ID_CHARS} characters, not blank, got {n}"),
+        ));
+    }
+    if s.chars().any(char::is_control) {
+        return Err(invalid("vehicle_id", "must not contain control characters"));
+    }
+    Ok(())
+}
+
+/// A session this caller may see, or 404 (also for another app's: no existence leak).
+///
+/// # Errors
+/// 404; the store fails.
+pub async fn visible_session(
+    state: &AppState,
+    auth: &Auth,
+    id: &str,
+) -> Result<SessionRow, ApiError> {
+    let not_found = || ApiError::NotFound {
+        what: "session",
+        id: id.to_owned(),
+    };
+    // A malformed id is just an id that does not exist.
+    let parsed = SessionId::parse(id).map_err(|_| not_found())?;
+    match state.store().get_session(&parsed).await? {
+        Some(row) if auth.may_see(&row) => Ok(row),
+        _ => Err(not_found()),
+    }
+}
+
+async fn session_json(state: &AppState, row: &SessionRow) -> Result<Session, ApiError> {
+    let events = state.store().session_events(&row.id).await?;
+    Ok(Session::from_row(row, Some(&events)))
+}
+
+/// Request a charge.
+///
+/// The station's queue place is taken first: a full queue (409 `queue-full`) or a locked
+/// station (409 `station-locked`) is refused before anything is stored. Then the session
+/// is stored as `queued` and handed to the station.
+#[utoipa::path(
+    post, path = "/api/v1/sessions", tag = "sessions",
+    request_body = CreateSession,
+    responses(
+        (status = 201, description = "Queued", body = Session,
+         headers(("location" = String, description = "The new session's URL"))),
+        (status = 400, description = "Not JSON", body = Problem, content_type = "application/problem+json"),
+        (status = 404, description = "No such station", body = Problem, content_type = "application/problem+json"),
+        (status = 409, description = "`queue-full` or `station-locked`", body = Problem, content_type = "application/problem+json"),
+        (status = 413, description = "Body too large", body = Problem, content_type = "application/problem+json"),
+        (status = 415, description = "Not application/json", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "`invalid-body`, `invalid-value` or `scenario-not-allowed`", body = Problem, content_type = "application/problem+json"),
+        (status = 503, description = "The station is shutting down", body = Problem, content_type = "application/problem+json"),
+    ),
+    security(("bearer" = []))
+)]
+pub async fn create(
+    State(state): State<AppState>,
+    auth: Auth,
+    Json(body): Json<CreateSession>,
+) -> Result<Response, ApiError> {
+    let station = state
+        .supervisor()
+        .station(&body.station_id)
+        .ok_or_else(|| ApiError::NotFound {
+            what: "station",
+            id: body.station_id.clone(),
+        })?;
+    vehicle_id(&body.vehicle_id)?;
+    let socket_estimate = socket_estimate(&body.socket_pose)?;
+    let config = station.config();
+    let scenario = match (&body.scenario, config.is_simulated()) {
+        (Some(_), false) => {
+            return Err(ApiError::ScenarioNotAllowed {
+                station: body.station_id.clone(),
+            });
+        }
+        (None, false) => None,
+        (given, true) => Some(scenario(&given.unwrap_or_default(), config)?),
+    };
+    let slot = station.reserve()?;
+    let new = NewSession {
+        station_id: body.station_id.clone(),
+        vehicle_id: body.vehicle_id.clone(),
+        owner_key_id: auth.owner(),
+        socket_pose: serde_json::to_value(body.socket_pose)
+            .map_err(|e| ApiError::Internal(format!("socket pose to JSON: {e}")))?,
+        scenario: scenario
+            .map(serde_json::to_value)
+            .transpose()
+            .map_err(|e| ApiError::Internal(format!("scenario to JSON: {e}")))?,
+    };
+    // If storing fails the slot is dropped, which gives the place back.
+    let row = state.store().create_session(&new).await?;
+    slot.send(Order {
+        session: row.clone(),
+        socket_estimate,
+        sim: scenario.map(|s| SimScenario {
+            scenario: Scenario {
+                angle_x_deg: s.angle_x_deg,
+                angle_y_deg: s.angle_y_deg,
+                yaw_deg: s.yaw_deg,
+                offset_mm: s.offset_mm,
+                seed: s.seed,
+            },
+            charge_s: s.charge_s,
+        }),
+    });
+    tracing::info!(session = %row.id, station = %row.station_id, key = %auth.0.key_id, "session queued");
+    let json = session_json(&state, &row).await?;
+    let location = HeaderValue::from_str(&json.links.self_)
+        .map_err(|e| ApiError::Internal(format!("location header: {e}")))?;
+    Ok((
+        StatusCode::CREATED,
+        [(header::LOCATION, location)],
+        AxumJson(json),
+    )
+        .into_response())
+}
+
+/// `GET /api/v1/sessions` query.
+#[derive(Debug, Clone, Default, Deserialize, IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+pub struct ListQuery {
+    /// Only this state.
+    pub state: Option<ApiSessionState>,
+    /// Only this station.
+    pub station_id: Option<String>,
+    /// Page size, 1 to 500 (default 50).
+    pub limit: Option<u32>,
+    /// Skip this many (default 0).
+    pub offset: Option<u32>,
+}
+
+/// List sessions, newest first. An app sees only its own.
+#[utoipa::path(
+    get, path = "/api/v1/sessions", tag = "sessions",
+    params(ListQuery),
+    responses(
+        (status = 200, description = "A page of sessions", body = SessionList),
+        (status = 400, description = "A query parameter does not parse", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "`limit` out of range", body = Problem, content_type = "application/problem+json"),
+    ),
+    security(("bearer" = []))
+)]
+pub async fn list(
+    State(state): State<AppState>,
+    auth: Auth,
+    Query(query): Query<ListQuery>,
+) -> Result<AxumJson<SessionList>, ApiError> {
+    let limit = query.limit.unwrap_or(50);
+    if !(1..=SessionFilter::MAX_LIMIT).contains(&limit) {
+        return Err(invalid(
+            "limit",
+            format!("must be 1 to {}, got {limit}", SessionFilter::MAX_LIMIT),
+        ));
+    }
+    let offset = query.offset.unwrap_or(0);
+    let filter = SessionFilter {
+        state: query.state.map(Into::into),
+        station_id: query.station_id,
+        owner_key_id: auth.session_filter(),
+        limit,
+        offset,
+    };
+    let rows = state.store().list_sessions(&filter).await?;
+    Ok(AxumJson(SessionList {
+        sessions: rows.iter().map(|r| Session::from_row(r, None)).collect(),
+        limit,
+        offset,
+    }))
+}
+
+/// One session, with its state history, and its result or failure once it has ended.
+#[utoipa::path(
+    get, path = "/api/v1/sessions/{id}", tag = "sessions",
+    params(("id" = String, Path, description = "The session id")),
+    responses(
+        (status = 200, description = "The session", body = Session),
+        (status = 404, description = "No such session (or another app's)", body = Problem, content_type = "application/problem+json"),
+    ),
+    security(("bearer" = []))
+)]
+pub async fn get(
+    State(state): State<AppState>,
+    auth: Auth,
+    Path(id): Path<String>,
+) -> Result<AxumJson<Session>, ApiError> {
+    let row = visible_session(&state, &auth, &id).await?;
+    Ok(AxumJson(session_json(&state, &row).await?))
+}
+
+/// Stop a session: a running one ends charging, plugs out and ends `aborted`; a queued
+/// one ends `aborted` at once.
+#[utoipa::path(
+    post, path = "/api/v1/sessions/{id}/stop", tag = "sessions",
+    params(("id" = String, Path, description = "The session id")),
+    responses(
+        (status = 202, description = "Stopping", body = StopResponse),
+        (status = 404, description = "No such session (or another app's)", body = Problem, content_type = "application/problem+json"),
+        (status = 409, description = "`session-not-active`: it has already ended", body = Problem, content_type = "application/problem+json"),
+        (status = 503, description = "The station is shutting down", body = Problem, content_type = "application/problem+json"),
+    ),
+    security(("bearer" = []))
+)]
+pub async fn stop(
+    State(state): State<AppState>,
+    auth: Auth,
+    Path(id): Path<String>,
+) -> Result<Response, ApiError> {
+    let row = visible_session(&state, &auth, &id).await?;
+    let not_active = || ApiError::from(crate::supervisor::SupervisorError::NotActive(row.id));
+    if row.state.is_terminal() {
+        return Err(not_active());
+    }
+    // A session whose station is no longer configured cannot be running.
+    let station = state
+        .supervisor()
+        .station(&row.station_id)
+        .ok_or_else(not_active)?;
+    let outcome = station.stop(row.id).await?;
+    tracing::info!(session = %row.id, ?outcome, key = %auth.0.key_id, "session stop requested");
+    Ok((
+        StatusCode::ACCEPTED,
+        AxumJson(StopResponse {
+            session_id: row.id.to_string(),
+            outcome: outcome.into(),
+        }),
+    )
+        .into_response())
+}
+
+/// The telemetry's format.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum TelemetryFormat {
+    /// `application/json`: `{"session_id", "samples": [...]}`.
+    #[default]
+    Json,
+    /// `text/csv`, the header of `teslacharge export`.
+    Csv,
+}
+
+/// `GET /api/v1/sessions/{id}/telemetry` query.
+#[derive(Debug, Clone, Default, Deserialize, IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+pub struct TelemetryQuery {
+    /// `json` (default) or `csv`.
+    pub format: Option<TelemetryFormat>,
+}
+
+/// A session's telemetry: every control cycle of plug-in and plug-out.
+///
+/// CSV: `t_s,phase,fx_n,fy_n,fz_n,tx_nm,ty_nm,tz_nm,theta_x_deg,theta_y_deg,yaw_deg,depth_mm,vx_m_s,vy_m_s,vz_m_s,wx_rad_s,wy_rad_s,wz_rad_s`
+/// (as `teslacharge export`), as an attachment `session-ID.csv`. JSON: SI throughout.
+#[utoipa::path(
+    get, path = "/api/v1/sessions/{id}/telemetry", tag = "sessions",
+    params(("id" = String, Path, description = "The session id"), TelemetryQuery),
+    responses(
+        (status = 200, description = "The samples", content(
+            (crate::api::dto::TelemetryDoc = "application/json"),
+            (String = "text/csv"),
+        )),
+        (status = 400, description = "`format` is not csv or json", body = Problem, content_type = "application/problem+json"),
+        (status = 404, description = "No such session (or another app's)", body = Problem, content_type = "application/problem+json"),
+    ),
+    security(("bearer" = []))
+)]
+pub async fn telemetry(
+    State(state): State<AppState>,
+    auth: Auth,
+    Path(id): Path<String>,
+    Query(query): Query<TelemetryQuery>,
+) -> Result<Response, ApiError> {
+    let row = visible_session(&state, &auth, &id).await?;
+    let rows = state.store().telemetry(&row.id).await?;
+    Ok(match query.format.unwrap_or_default() {
+        TelemetryFormat::Csv => {
+            let disposition = HeaderValue::from_str(&format!(
+                "attachment; filename=\"session-{}.csv\"",
+                row.id
+            ))
+            .map_err(|e| ApiError::Internal(format!("content-disposition: {e}")))?;
+            (
+                [
+                    (
+                        header::CONTENT_TYPE,
+                        HeaderValue::from_static("text/csv; charset=utf-8"),
+                    ),
+                    (header::CONTENT_DISPOSITION, disposition),
+                ],
+                telemetry_csv(&rows),
+            )
+                .into_response()
+        }
+        TelemetryFormat::Json => AxumJson(telemetry_json(row.id, &rows)).into_response(),
+    })
+}

@@ -1,0 +1,1033 @@
+//! The HTTP/WebSocket API (`teslacharge::api`), driven without a port through
+//! `tower::ServiceExt::oneshot`, and once over a real port on 127.0.0.1:0: the auth
+//! matrix, bad input (always a 4xx problem, never a 5xx), the OpenAPI document,
+//! `/metrics`, the probes, parameter sets and calibrations, telemetry, the WebSocket's
+//! authentication and first message.
+//!
+//! The stations are `sim-1` (simulated, `StationConfig::simulated`) and `real-1` (a
+//! real backend pointed at a closed port on 127.0.0.1, which never becomes healthy).
+//! These tests need no session to progress: a session is created and then looked at,
+//! stopped or refused, whatever the station task does with it.
+
+use std::net::{IpAddr, Ipv4Addr};
+use std::time::Duration;
+
+use axum::Router;
+use axum::body::Body;
+use axum::http::{HeaderMap, Method, Request, StatusCode, header};
+use futures_util::{SinkExt as _, StreamExt as _};
+use serde_json::{Value, json};
+use teslacharge::api::{self, ApiOptions, AppState};
+use teslacharge::simstation::rtde_server::ControllerKind;
+use teslacharge::store::{
+    KeyName, NewSession, Role, SessionState, Store, TelemetryRow, TelemetrySample,
+    TelemetryWriter,
+};
+use teslacharge::supervisor::station::{FtLink, RobotLink, StationBackend};
+use teslacharge::supervisor::{LoopMetrics, StationConfig, StationId, Supervisor};
+use tokio_tungstenite::tungstenite;
+use tokio_tungstenite::tungstenite::client::IntoClientRequest as _;
+use tower::ServiceExt as _;
+
+/// Every wait in these tests is bounded by this.
+const WAIT: Duration = Duration::from_secs(20);
+
+struct TestApp {
+    router: Router,
+    state: AppState,
+    supervisor: Supervisor,
+    store: Store,
+    operator: String,
+    app1: String,
+    app2: String,
+    _dir: tempfile::TempDir,
+}
+
+fn real_station() -> StationConfig {
+    let localhost = IpAddr::V4(Ipv4Addr::LOCALHOST);
+    StationConfig {
+        backend: StationBackend::Real {
+            // Port 9 (discard) on loopback: nothing listens, the drivers never connect.
+            robot: RobotLink {
+                host: localhost,
+                rtde_port: 9,
+                secondary_port: 9,
+                dashboard_port: 9,
+                kind: ControllerKind::ESeries,
+            },
+            ft: FtLink::Urcap {
+                host: localhost,
+                stream_port: 9,
+                command_port: 9,
+            },
+        },
+        ..StationConfig::simulated(StationId::parse("real-1").expect("id"))
+    }
+}
+
+async fn spawn_app_with(opts: &ApiOptions, prepare: impl AsyncFnOnce(&Store)) -> TestApp {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let store = Store::open(dir.path().join("api.db"))
+        .await
+        .expect("open store");
+    prepare(&store).await;
+    let (telemetry, _writer) =
+        TelemetryWriter::spawn(store.clone(), Duration::from_millis(20), 4096);
+    let metrics = LoopMetrics::default();
+    let supervisor = Supervisor::start(
+        store.clone(),
+        vec![
+            StationConfig::simulated(StationId::parse("sim-1").expect("id")),
+            real_station(),
+        ],
+        telemetry.clone(),
+        metrics.clone(),
+    )
+    .await
+    .expect("supervisor");
+    let key = |name: &'static str, role| {
+        let store = store.clone();
+        async move {
+            store
+                .create_key(&KeyName::parse(name).expect("name"), role)
+                .await
+                .expect("key")
+                .plaintext
+        }
+    };
+    let operator = key("operator", Role::Operator).await;
+    let app1 = key("app one", Role::App).await;
+    let app2 = key("app two", Role::App).await;
+    let state = AppState::new(
+        store.clone(),
+        supervisor.clone(),
+        &metrics,
+        telemetry.counters(),
+    );
+    TestApp {
+        router: api::router(state.clone(), opts),
+        state,
+        supervisor,
+        store,
+        operator,
+        app1,
+        app2,
+        _dir: dir,
+    }
+}
+
+async fn spawn_app() -> TestApp {
+    spawn_app_with(&ApiOptions::default(), async |_| {}).await
+}
+
+struct Reply {
+    status: StatusCode,
+    headers: HeaderMap,
+    body: Vec<u8>,
+}
+
+impl Reply {
+    fn json(&self) -> Value {
+        serde_json::from_slice(&self.body).unwrap_or_else(|e| {
+            panic!(
+                "not JSON ({e}): {:?}",
+                String::from_utf8_lossy(&self.body)
+            )
+        })
+    }
+
+    /// Asserts a problem document of this status and type slug; returns it.
+    fn problem(&self, status: u16, slug: &str) -> Value {
+        assert_eq!(
+            self.status.as_u16(),
+            status,
+            "{}",
+            String::from_utf8_lossy(&self.body)
+        );
+        let ct = self.headers[header::CONTENT_TYPE].to_str().expect("ascii");
+        assert_eq!(ct, "application/problem+json");
+        let p = self.json();
+        assert_eq!(p["type"], format!("/api/v1/problems/{slug}"), "{p}");
+        assert_eq!(p["status"], status);
+        assert!(p["title"].is_string() && p["detail"].is_string(), "{p}");
+        p
+    }
+}
+
+impl TestApp {
+    async fn call(&self, method: Method, uri: &str, key: Option<&str>, body: Option<Value>) -> Reply {
+        let body = body.map(|b| b.to_string().into_bytes());
+        self.raw(method, uri, key, body.as_deref(), Some("application/json"))
+            .await
+    }
+
+    async fn raw(
+        &self,
+        method: Method,
+        uri: &str,
+        key: Option<&str>,
+        body: Option<&[u8]>,
+        content_type: Option<&str>,
+    ) -> Reply {
+        let mut request = Request::builder().method(method).uri(uri);
+        if let Some(key) = key {
+            request = request.header(header::AUTHORIZATION, format!("Bearer {key}"));
+        }
+        let request = match body {
+            Some(bytes) => {
+                // As a real client does; the body limit refuses a declared length at once.
+                request = request.header(header::CONTENT_LENGTH, bytes.len());
+                if let Some(ct) = content_type {
+                    request = request.header(header::CONTENT_TYPE, ct);
+                }
+                request.body(Body::from(bytes.to_vec()))
+            }
+            None => request.body(Body::empty()),
+        }
+        .expect("request");
+        let response = tokio::time::timeout(WAIT, self.router.clone().oneshot(request))
+            .await
+            .expect("in time")
+            .expect("infallible");
+        let status = response.status();
+        let headers = response.headers().clone();
+        let body = axum::body::to_bytes(response.into_body(), 64 * 1024 * 1024)
+            .await
+            .expect("body")
+            .to_vec();
+        Reply {
+            status,
+            headers,
+            body,
+        }
+    }
+
+    async fn create_session(&self, key: &str, station: &str) -> Value {
+        let r = self
+            .call(Method::POST, "/api/v1/sessions", Some(key), Some(session_body(station)))
+            .await;
+        assert_eq!(
+            r.status,
+            StatusCode::CREATED,
+            "{}",
+            String::from_utf8_lossy(&r.body)
+        );
+        r.json()
+    }
+
+    async fn shutdown(self) {
+        let _ = tokio::time::timeout(WAIT, self.supervisor.shutdown()).await;
+    }
+}
+
+fn session_body(station: &str) -> Value {
+    json!({
+        "station_id": station,
+        "vehicle_id": "WVW-1",
+        "socket_pose": {"position_m": [0.8, 0.0, 0.6], "rpy_rad": [1.5707963, 0.0, 1.5707963]},
+    })
+}
+
+#[tokio::test]
+async fn create_answers_201_with_location_history_and_links() {
+    let app = spawn_app().await;
+    let r = app
+        .call(
+            Method::POST,
+            "/api/v1/sessions",
+            Some(&app.app1),
+            Some(json!({
+                "station_id": "sim-1",
+                "vehicle_id": "WVW-1",
+                "socket_pose": {"position_m": [0.8, 0.0, 0.6], "rpy_rad": [0.1, 0.0, 0.0]},
+                "scenario": {"angle_x_deg": 2.0, "charge_s": 1.0}
+            })),
+        )
+        .await;
+    assert_eq!(r.status, StatusCode::CREATED);
+    let s = r.json();
+    let id = s["id"].as_str().expect("id");
+    assert_eq!(r.headers[header::LOCATION], format!("/api/v1/sessions/{id}"));
+    assert!(r.headers.contains_key("x-request-id"));
+    assert_eq!(s["state"], "queued");
+    assert_eq!(s["station_id"], "sim-1");
+    assert!(s["created_at"].as_str().expect("rfc 3339").ends_with('Z'));
+    assert!(s["created_at_ms"].is_i64());
+    assert_eq!(s["history"][0]["to"], "queued");
+    assert_eq!(s["links"]["live"], "/api/v1/stations/sim-1/live");
+    assert_eq!(s["links"]["stop"], format!("/api/v1/sessions/{id}/stop"));
+    // The scenario is stored with every default filled in.
+    assert_eq!(
+        s["scenario"],
+        json!({"angle_x_deg": 2.0, "angle_y_deg": 4.0, "yaw_deg": 0.0, "offset_mm": [0.0, 0.0], "seed": 1, "charge_s": 1.0})
+    );
+    assert_eq!(s["socket_pose"]["rpy_rad"], json!([0.1, 0.0, 0.0]));
+    // The owner is the app's key: it is in the app's list.
+    let list = app
+        .call(Method::GET, "/api/v1/sessions", Some(&app.app1), None)
+        .await
+        .json();
+    assert_eq!(list["sessions"][0]["id"], id);
+    assert!(list["sessions"][0].get("history").is_none());
+    app.shutdown().await;
+}
+
+/// Every route × no key, a refused key, an app, another app, an operator.
+#[tokio::test]
+async fn auth_matrix() {
+    let app = spawn_app().await;
+    let session = app.create_session(&app.app1, "sim-1").await;
+    let id = session["id"].as_str().expect("id").to_owned();
+    let bad_key = format!("tck_{}", "0".repeat(64));
+
+    let params_put = json!({"id": 999_999});
+    let calibration = json!({"name": "c", "table1_csv": include_str!("data/table1_paper.csv")});
+    // (method, uri, body, needs operator, is one of app1's sessions)
+    let routes: Vec<(Method, String, Option<Value>, bool, bool)> = vec![
+        (Method::POST, "/api/v1/sessions".into(), Some(session_body("sim-1")), false, false),
+        (Method::GET, "/api/v1/sessions".into(), None, false, false),
+        (Method::GET, format!("/api/v1/sessions/{id}"), None, false, true),
+        (Method::POST, format!("/api/v1/sessions/{id}/stop"), None, false, true),
+        (Method::GET, format!("/api/v1/sessions/{id}/telemetry?format=csv"), None, false, true),
+        (Method::GET, format!("/api/v1/sessions/{id}/telemetry?format=json"), None, false, true),
+        (Method::GET, "/api/v1/stations".into(), None, false, false),
+        (Method::GET, "/api/v1/stations/sim-1".into(), None, false, false),
+        (Method::POST, "/api/v1/stations/sim-1/estop".into(), None, false, false),
+        (Method::POST, "/api/v1/stations/sim-1/ack".into(), None, true, false),
+        (Method::GET, "/api/v1/stations/sim-1/live".into(), None, false, false),
+        (Method::GET, "/api/v1/controller/params".into(), None, true, false),
+        (Method::PUT, "/api/v1/controller/params".into(), Some(params_put), true, false),
+        (Method::POST, "/api/v1/calibrations".into(), Some(calibration), true, false),
+    ];
+    for (method, uri, body, operator_only, own_session) in &routes {
+        let what = format!("{method} {uri}");
+        // No key.
+        let r = app.call(method.clone(), uri, None, body.clone()).await;
+        r.problem(401, "unauthorized");
+        let challenge = r.headers[header::WWW_AUTHENTICATE].to_str().expect("ascii");
+        assert!(challenge.starts_with("Bearer"), "{what}: {challenge}");
+        // A well-formed key that is not in the store, and garbage.
+        for key in [bad_key.as_str(), "not-a-key"] {
+            let r = app.call(method.clone(), uri, Some(key), body.clone()).await;
+            r.problem(401, "unauthorized");
+            assert!(
+                r.headers[header::WWW_AUTHENTICATE]
+                    .to_str()
+                    .expect("ascii")
+                    .contains("invalid_token"),
+                "{what}"
+            );
+        }
+        // The other app: operator-only → 403; app1's session → 404 like a missing one.
+        let r = app.call(method.clone(), uri, Some(&app.app2), body.clone()).await;
+        if *operator_only {
+            r.problem(403, "forbidden");
+        } else if *own_session {
+            r.problem(404, "not-found");
+        } else {
+            assert!(
+                !matches!(r.status.as_u16(), 401 | 403 | 404) && !r.status.is_server_error(),
+                "{what} as another app: {}",
+                r.status
+            );
+        }
+        // The owner app.
+        let r = app.call(method.clone(), uri, Some(&app.app1), body.clone()).await;
+        if *operator_only {
+            r.problem(403, "forbidden");
+        } else {
+            assert!(
+                !matches!(r.status.as_u16(), 401 | 403 | 404) && !r.status.is_server_error(),
+                "{what} as its app: {} {}",
+                r.status,
+                String::from_utf8_lossy(&r.body)
+            );
+        }
+        // The operator may do everything (a 404 for the unknown parameter set id, a 400
+        // for a live stream that is not a WebSocket upgrade).
+        let r = app.call(method.clone(), uri, Some(&app.operator), body.clone()).await;
+        assert!(
+            !matches!(r.status.as_u16(), 401 | 403) && !r.status.is_server_error(),
+            "{what} as operator: {} {}",
+            r.status,
+            String::from_utf8_lossy(&r.body)
+        );
+    }
+
+    // An app's list holds only its own sessions; an operator's holds all.
+    let other = app.create_session(&app.app2, "sim-1").await;
+    let ids = |list: Value| -> Vec<String> {
+        list["sessions"]
+            .as_array()
+            .expect("array")
+            .iter()
+            .map(|s| s["id"].as_str().expect("id").to_owned())
+            .collect()
+    };
+    let mine = ids(app.call(Method::GET, "/api/v1/sessions", Some(&app.app2), None).await.json());
+    assert_eq!(mine, vec![other["id"].as_str().expect("id").to_owned()]);
+    let all = ids(app.call(Method::GET, "/api/v1/sessions?limit=500", Some(&app.operator), None).await.json());
+    assert!(all.contains(&id) && all.len() >= 3, "{all:?}");
+    // An unknown id and a malformed id answer exactly like another app's session.
+    let foreign = app.call(Method::GET, &format!("/api/v1/sessions/{id}"), Some(&app.app2), None).await;
+    let missing = app
+        .call(Method::GET, &format!("/api/v1/sessions/{}", "f".repeat(32)), Some(&app.app2), None)
+        .await;
+    assert_eq!(foreign.status, missing.status);
+    assert_eq!(
+        foreign.json()["title"],
+        missing.json()["title"],
+        "no existence leak"
+    );
+    app.call(Method::GET, "/api/v1/sessions/NOT-AN-ID", Some(&app.operator), None)
+        .await
+        .problem(404, "not-found");
+    app.shutdown().await;
+}
+
+#[tokio::test]
+async fn bad_input_is_a_4xx_problem_naming_the_field() {
+    let opts = ApiOptions {
+        body_limit_bytes: 64 * 1024,
+        ..ApiOptions::default()
+    };
+    let app = spawn_app_with(&opts, async |_| {}).await;
+    let key = app.app1.clone();
+    let post = |body: &'static [u8]| {
+        let app = &app;
+        let key = key.clone();
+        async move {
+            app.raw(Method::POST, "/api/v1/sessions", Some(&key), Some(body), Some("application/json"))
+                .await
+        }
+    };
+
+    // Not JSON: 400 with the line and column.
+    let p = post(b"{\n  \"station_id\": \"sim-1\",\n  oops\n}").await.problem(400, "malformed-json");
+    assert_eq!(p["line"], 3, "{p}");
+    assert!(p["column"].is_u64(), "{p}");
+    post(b"").await.problem(400, "malformed-json");
+    // JSON has no NaN: an overflowing number is refused, naming where it is.
+    let p = post(br#"{"station_id":"sim-1","vehicle_id":"v","socket_pose":{"position_m":[1e999,0,0],"rpy_rad":[0,0,0]}}"#)
+        .await
+        .problem(400, "malformed-json");
+    assert_eq!(p["field"], "socket_pose.position_m[0]", "{p}");
+    post(br#"{"station_id":"sim-1","vehicle_id":"v","socket_pose":{"position_m":[0,0,0],"rpy_rad":[NaN,0,0]}}"#)
+        .await
+        .problem(400, "malformed-json");
+    // Wrong types, missing and unknown fields: 422 naming the field.
+    let p = post(br#"{"station_id":"sim-1","vehicle_id":"v","socket_pose":{"position_m":[0,0,"x"],"rpy_rad":[0,0,0]}}"#)
+        .await
+        .problem(422, "invalid-body");
+    assert_eq!(p["field"], "socket_pose.position_m[2]", "{p}");
+    let p = post(br#"{"station_id":"sim-1","vehicle_id":"v","socket_pose":{"position_m":[0,0],"rpy_rad":[0,0,0]}}"#)
+        .await
+        .problem(422, "invalid-body");
+    assert_eq!(p["field"], "socket_pose.position_m", "{p}");
+    let p = post(br#"{"station_id":"sim-1","vehicle_id":"v"}"#).await.problem(422, "invalid-body");
+    assert!(p["detail"].as_str().expect("detail").contains("socket_pose"), "{p}");
+    let p = post(br#"{"station_id":"sim-1","vehicle_id":"v","socket_pose":{"position_m":[0,0,0],"rpy_rad":[0,0,0]},"colour":"red"}"#)
+        .await
+        .problem(422, "invalid-body");
+    assert!(p["detail"].as_str().expect("detail").contains("colour"), "{p}");
+    let p = post(br#"{"station_id":"sim-1","vehicle_id":7,"socket_pose":{"position_m":[0,0,0],"rpy_rad":[0,0,0]}}"#)
+        .await
+        .problem(422, "invalid-body");
+    assert_eq!(p["field"], "vehicle_id", "{p}");
+    post(br#"[1, 2]"#).await.problem(422, "invalid-body");
+
+    // Values out of bounds.
+    let with = |patch: Value| {
+        let mut body = session_body("sim-1");
+        for (k, v) in patch.as_object().expect("object") {
+            body[k] = v.clone();
+        }
+        body
+    };
+    for (patch, field) in [
+        (json!({"vehicle_id": ""}), "vehicle_id"),
+        (json!({"vehicle_id": "x".repeat(101)}), "vehicle_id"),
+        (json!({"socket_pose": {"position_m": [1000.0, 0, 0], "rpy_rad": [0, 0, 0]}}), "socket_pose.position_m[0]"),
+        (json!({"socket_pose": {"position_m": [0, 0, 0], "rpy_rad": [0, 90.0, 0]}}), "socket_pose.rpy_rad[1]"),
+        (json!({"scenario": {"angle_x_deg": 15.5}}), "scenario.angle_x_deg"),
+        (json!({"scenario": {"yaw_deg": -20}}), "scenario.yaw_deg"),
+        (json!({"scenario": {"offset_mm": [0, 10.5]}}), "scenario.offset_mm[1]"),
+        (json!({"scenario": {"charge_s": 4000}}), "scenario.charge_s"),
+        (json!({"scenario": {"charge_s": -1}}), "scenario.charge_s"),
+    ] {
+        let r = app.call(Method::POST, "/api/v1/sessions", Some(&key), Some(with(patch.clone()))).await;
+        let p = r.problem(422, "invalid-value");
+        assert_eq!(p["field"], field, "{patch}: {p}");
+    }
+    let p = app
+        .call(Method::POST, "/api/v1/sessions", Some(&key), Some(with(json!({"scenario": {"seed": -1}}))))
+        .await
+        .problem(422, "invalid-body");
+    assert_eq!(p["field"], "scenario.seed", "{p}");
+
+    // Unknown station; a scenario for a real station.
+    let p = app
+        .call(Method::POST, "/api/v1/sessions", Some(&key), Some(session_body("nowhere")))
+        .await
+        .problem(404, "not-found");
+    assert!(p["detail"].as_str().expect("detail").contains("nowhere"));
+    let mut body = session_body("real-1");
+    body["scenario"] = json!({});
+    let p = app
+        .call(Method::POST, "/api/v1/sessions", Some(&key), Some(body))
+        .await
+        .problem(422, "scenario-not-allowed");
+    assert_eq!(p["field"], "scenario");
+
+    // Oversized (declared and streamed), no content type, a wrong one.
+    let big = vec![b' '; 65 * 1024];
+    app.raw(Method::POST, "/api/v1/sessions", Some(&key), Some(&big), Some("application/json"))
+        .await
+        .problem(413, "payload-too-large");
+    let chunks = futures_util::stream::iter(
+        (0..80).map(|_| Ok::<_, std::io::Error>(bytes::Bytes::from(vec![b' '; 1024]))),
+    );
+    let request = Request::post("/api/v1/sessions")
+        .header(header::AUTHORIZATION, format!("Bearer {key}"))
+        .header(header::CONTENT_TYPE, "application/json")
+        .body(Body::from_stream(chunks))
+        .expect("request");
+    let response = app.router.clone().oneshot(request).await.expect("infallible");
+    assert_eq!(response.status(), StatusCode::PAYLOAD_TOO_LARGE);
+    assert_eq!(response.headers()[header::CONTENT_TYPE], "application/problem+json");
+    app.raw(Method::POST, "/api/v1/sessions", Some(&key), Some(b"{}"), None)
+        .await
+        .problem(415, "unsupported-media-type");
+    app.raw(Method::POST, "/api/v1/sessions", Some(&key), Some(b"{}"), Some("text/plain"))
+        .await
+        .problem(415, "unsupported-media-type");
+
+    // Query parameters.
+    let p = app.call(Method::GET, "/api/v1/sessions?limit=abc", Some(&key), None).await.problem(400, "invalid-query");
+    assert_eq!(p["field"], "limit");
+    let p = app.call(Method::GET, "/api/v1/sessions?state=flying", Some(&key), None).await.problem(400, "invalid-query");
+    assert_eq!(p["field"], "state");
+    let p = app.call(Method::GET, "/api/v1/sessions?limt=5", Some(&key), None).await.problem(400, "invalid-query");
+    assert!(p["detail"].as_str().expect("detail").contains("limt"), "{p}");
+    let p = app.call(Method::GET, "/api/v1/sessions?limit=0", Some(&key), None).await.problem(422, "invalid-value");
+    assert_eq!(p["field"], "limit");
+    app.call(Method::GET, "/api/v1/sessions?state=queued&station_id=sim-1&limit=5&offset=1", Some(&key), None)
+        .await;
+    let s = app.create_session(&key, "sim-1").await;
+    let uri = format!("/api/v1/sessions/{}/telemetry?format=xml", s["id"].as_str().expect("id"));
+    app.call(Method::GET, &uri, Some(&key), None).await.problem(400, "invalid-query");
+    app.call(Method::GET, "/api/v1/stations/sim-1/live?hz=0", Some(&key), None)
+        .await
+        .problem(422, "invalid-value");
+
+    // Unknown routes and methods are problems too.
+    app.call(Method::GET, "/api/v1/nothing", Some(&key), None).await.problem(404, "not-found");
+    let r = app.call(Method::DELETE, "/api/v1/sessions", Some(&key), None).await;
+    r.problem(405, "method-not-allowed");
+    app.call(Method::GET, "/api/v1/problems/no-such-type", None, None).await.problem(404, "not-found");
+    // Not a WebSocket upgrade.
+    app.call(Method::GET, "/api/v1/stations/sim-1/live", Some(&key), None)
+        .await
+        .problem(400, "bad-request");
+    app.shutdown().await;
+}
+
+#[tokio::test]
+async fn a_locked_station_refuses_before_storing() {
+    let app = spawn_app_with(&ApiOptions::default(), async |store: &Store| {
+        // A session that was plugging in when the service stopped.
+        store.ensure_station("sim-1").await.expect("station");
+        let row = store
+            .create_session(&NewSession {
+                station_id: "sim-1".into(),
+                vehicle_id: "car".into(),
+                owner_key_id: None,
+                socket_pose: json!({}),
+                scenario: None,
+            })
+            .await
+            .expect("session");
+        for to in [SessionState::Preparing, SessionState::Approaching, SessionState::PluggingIn] {
+            store.transition_session(&row.id, to, None).await.expect("transition");
+        }
+        store.mark_active_sessions_interrupted().await.expect("restart");
+    })
+    .await;
+    let before = app.store.count_sessions_by_state().await.expect("count");
+    let p = app
+        .call(Method::POST, "/api/v1/sessions", Some(&app.app1), Some(session_body("sim-1")))
+        .await
+        .problem(409, "station-locked");
+    assert_eq!(p["station_id"], "sim-1");
+    assert!(p["session_id"].is_string());
+    assert_eq!(app.store.count_sessions_by_state().await.expect("count"), before, "nothing stored");
+    // The interrupted session shows why.
+    let id = p["session_id"].as_str().expect("id");
+    let s = app.call(Method::GET, &format!("/api/v1/sessions/{id}"), Some(&app.operator), None).await.json();
+    assert_eq!(s["state"], "interrupted");
+    assert_eq!(s["failure"]["reason"], "service_restarted");
+    let station = app.call(Method::GET, "/api/v1/stations/sim-1", Some(&app.app1), None).await.json();
+    assert_eq!(station["status"]["locked_by"], id);
+    // Stopping a session that has ended is a conflict.
+    app.call(Method::POST, &format!("/api/v1/sessions/{id}/stop"), Some(&app.operator), None)
+        .await
+        .problem(409, "session-not-active");
+    app.shutdown().await;
+}
+
+#[tokio::test]
+async fn stations_show_config_status_and_the_simulated_bay() {
+    let app = spawn_app().await;
+    let list = app.call(Method::GET, "/api/v1/stations", Some(&app.app1), None).await.json();
+    let ids: Vec<&str> = list.as_array().expect("array").iter().map(|s| s["id"].as_str().expect("id")).collect();
+    assert_eq!(ids, ["real-1", "sim-1"]);
+    let sim = app.call(Method::GET, "/api/v1/stations/sim-1", Some(&app.app1), None).await.json();
+    assert_eq!(sim["simulated"], true);
+    assert_eq!(sim["queue_capacity"], 4);
+    assert_eq!(sim["limits"]["max_charge_s"], 3600.0);
+    assert!(sim["status"]["healthy"].is_boolean());
+    let pose = &sim["bay"]["socket_pose"];
+    let p: Vec<f64> = serde_json::from_value(pose["position_m"].clone()).expect("position");
+    assert_eq!(p, [0.8, 0.0, 0.6]);
+    // The bay's rpy turns back into the simulator's estimate.
+    let r: Vec<f64> = serde_json::from_value(pose["rpy_rad"].clone()).expect("rpy");
+    let q = nalgebra::UnitQuaternion::from_euler_angles(r[0], r[1], r[2]);
+    let expected = *teslacharge::evaluation::run::estimated_socket().isometry();
+    assert!(q.angle_to(&expected.rotation) < 1e-9);
+    let real = app.call(Method::GET, "/api/v1/stations/real-1", Some(&app.app1), None).await.json();
+    assert_eq!(real["simulated"], false);
+    assert!(real.get("bay").is_none());
+    app.call(Method::GET, "/api/v1/stations/nope", Some(&app.app1), None).await.problem(404, "not-found");
+    // E-stop: any key; ack: operators.
+    let r = app.call(Method::POST, "/api/v1/stations/sim-1/estop", Some(&app.app2), None).await;
+    assert_eq!(r.status, StatusCode::OK);
+    assert_eq!(r.json()["station_id"], "sim-1");
+    app.call(Method::POST, "/api/v1/stations/sim-1/ack", Some(&app.app2), None).await.problem(403, "forbidden");
+    let r = app.call(Method::POST, "/api/v1/stations/sim-1/ack", Some(&app.operator), None).await;
+    assert_eq!(r.status, StatusCode::OK, "{}", String::from_utf8_lossy(&r.body));
+    app.shutdown().await;
+}
+
+#[tokio::test]
+async fn telemetry_as_csv_and_json() {
+    let app = spawn_app().await;
+    let s = app.create_session(&app.app1, "sim-1").await;
+    let id_text = s["id"].as_str().expect("id").to_owned();
+    let id = teslacharge::store::SessionId::parse(&id_text).expect("id");
+    let row = |t_s: f64, fz: f64| TelemetrySample {
+        session_id: id,
+        row: TelemetryRow {
+            t_s,
+            state: SessionState::PluggingIn,
+            force_n: [0.5, -0.25, fz],
+            torque_nm: [0.0, 0.0, 0.0],
+            theta_x_rad: 0.01,
+            theta_y_rad: -0.02,
+            yaw_rad: 0.0,
+            depth_m: 0.0123,
+            twist: [0.0, 0.0, 0.01, 0.0, 0.0, f64::NAN],
+        },
+    };
+    app.store.insert_telemetry(&[row(0.0, -1.0), row(0.008, -75.6)]).await.expect("insert");
+    let r = app
+        .call(Method::GET, &format!("/api/v1/sessions/{id_text}/telemetry?format=csv"), Some(&app.app1), None)
+        .await;
+    assert_eq!(r.status, StatusCode::OK);
+    assert!(r.headers[header::CONTENT_TYPE].to_str().expect("ascii").starts_with("text/csv"));
+    assert_eq!(
+        r.headers[header::CONTENT_DISPOSITION],
+        format!("attachment; filename=\"session-{id_text}.csv\"")
+    );
+    let csv = String::from_utf8(r.body).expect("utf-8");
+    let mut lines = csv.lines();
+    assert!(lines.next().expect("header").starts_with("t_s,phase,fx_n,fy_n,fz_n,tx_nm,ty_nm,tz_nm,theta_x_deg,theta_y_deg,yaw_deg,depth_mm"));
+    assert!(lines.nth(1).expect("second row").contains("-75.6"));
+    let j = app
+        .call(Method::GET, &format!("/api/v1/sessions/{id_text}/telemetry"), Some(&app.app1), None)
+        .await
+        .json();
+    assert_eq!(j["session_id"], id_text);
+    assert_eq!(j["samples"].as_array().expect("samples").len(), 2);
+    let sample = &j["samples"][1];
+    assert_eq!(sample["phase"], "plugging_in");
+    assert_eq!(sample["force_n"], json!([0.5, -0.25, -75.6]));
+    assert_eq!(sample["depth_m"], 0.0123);
+    assert_eq!(sample["twist_linear_m_s"], json!([0.0, 0.0, 0.01]));
+    assert_eq!(sample["twist_angular_rad_s"][2], Value::Null, "NaN is null");
+    // The schema in the OpenAPI document names exactly these fields.
+    let doc = api::ops::openapi_document();
+    let props = doc["components"]["schemas"]["TelemetrySampleDoc"]["properties"]
+        .as_object()
+        .expect("schema");
+    let mut documented: Vec<&String> = props.keys().collect();
+    let mut served: Vec<&String> = sample.as_object().expect("object").keys().collect();
+    documented.sort();
+    served.sort();
+    assert_eq!(documented, served);
+    app.shutdown().await;
+}
+
+#[tokio::test]
+async fn controller_params_select_edit_and_validate() {
+    let app = spawn_app().await;
+    let key = Some(app.operator.as_str());
+    let r = app.call(Method::GET, "/api/v1/controller/params", key, None).await.json();
+    assert_eq!(r["active_id"], Value::Null);
+    assert_eq!(r["sets"], json!([]));
+    let paper = r["paper_default"]["config"].clone();
+    assert!((r["paper_default"]["params"]["rot_x"]["k"].as_f64().expect("k") - 196.61).abs() < 0.01);
+
+    // An edited set is stored (provenance operator) and becomes active.
+    let mut edited = paper.clone();
+    edited["limits"]["max_force_n"] = json!(100.0);
+    let r = app
+        .call(Method::PUT, "/api/v1/controller/params", key, Some(json!({"name": "gentler", "config": edited})))
+        .await;
+    assert_eq!(r.status, StatusCode::OK, "{}", String::from_utf8_lossy(&r.body));
+    let r = r.json();
+    let set = &r["sets"][0];
+    assert_eq!(set["provenance"], "operator");
+    assert_eq!(set["active"], true);
+    assert_eq!(r["active_id"], set["id"]);
+    assert_eq!(set["config"]["limits"]["max_force_n"], 100.0);
+
+    // Validated into the controller's types: the field is named.
+    let mut bad = paper.clone();
+    bad["params"]["z"]["k"] = json!(-5.0);
+    let p = app
+        .call(Method::PUT, "/api/v1/controller/params", key, Some(json!({"name": "bad", "config": bad})))
+        .await
+        .problem(422, "invalid-body");
+    assert!(p["field"].as_str().expect("field").starts_with("config.params.z"), "{p}");
+    let mut bad = paper.clone();
+    bad["limits"]["max_force_n"] = json!(0.0);
+    let p = app
+        .call(Method::PUT, "/api/v1/controller/params", key, Some(json!({"name": "bad", "config": bad})))
+        .await
+        .problem(422, "invalid-body");
+    assert_eq!(p["field"], "config.limits.max_force_n", "{p}");
+    app.call(Method::PUT, "/api/v1/controller/params", key, Some(json!({"name": "x"})))
+        .await
+        .problem(422, "invalid-value");
+    app.call(Method::PUT, "/api/v1/controller/params", key, Some(json!({"id": 1, "name": "x", "config": paper})))
+        .await
+        .problem(422, "invalid-value");
+    app.call(Method::PUT, "/api/v1/controller/params", key, Some(json!({"name": " ", "config": paper})))
+        .await
+        .problem(422, "invalid-value");
+    app.call(Method::PUT, "/api/v1/controller/params", key, Some(json!({"id": 42})))
+        .await
+        .problem(404, "not-found");
+    app.shutdown().await;
+}
+
+#[tokio::test]
+async fn calibrations_store_a_set_and_name_the_bad_line() {
+    let app = spawn_app().await;
+    let key = Some(app.operator.as_str());
+    let table = include_str!("data/table1_paper.csv");
+    let r = app
+        .call(Method::POST, "/api/v1/calibrations", key, Some(json!({"name": "paper again", "table1_csv": table})))
+        .await;
+    assert_eq!(r.status, StatusCode::CREATED, "{}", String::from_utf8_lossy(&r.body));
+    let c = r.json();
+    assert_eq!(c["parameter_set"]["provenance"], "calibration");
+    assert_eq!(c["parameter_set"]["active"], false);
+    for axis in ["rot_x", "rot_y", "z"] {
+        for p in ["k", "d", "m"] {
+            let derived = c["derived"][axis][p].as_f64().expect("derived");
+            let paper = c["paper"][axis][p].as_f64().expect("paper");
+            assert!((derived - paper).abs() <= 1e-9 * paper.abs(), "{axis}.{p}");
+        }
+    }
+    assert!((c["true_settle_time_s"].as_f64().expect("t") - 0.292).abs() < 0.001);
+    // Options change the design; a set may be activated at once.
+    let r = app
+        .call(
+            Method::POST,
+            "/api/v1/calibrations",
+            key,
+            Some(json!({"name": "slow", "table1_csv": table, "settle_time_s": 0.4, "settle_rule": "exact", "activate": true})),
+        )
+        .await;
+    assert_eq!(r.status, StatusCode::CREATED);
+    let c = r.json();
+    assert_eq!(c["parameter_set"]["active"], true);
+    assert!((c["true_settle_time_s"].as_f64().expect("t") - 0.4).abs() < 1e-6);
+
+    // A bad CSV: 422 naming the input and the line.
+    let broken = table.replace("27.7", "abc");
+    let p = app
+        .call(Method::POST, "/api/v1/calibrations", key, Some(json!({"name": "broken", "table1_csv": broken})))
+        .await
+        .problem(422, "calibration-input");
+    assert_eq!(p["field"], "table1_csv");
+    assert_eq!(p["line"], 4, "{p}");
+    let p = app
+        .call(
+            Method::POST,
+            "/api/v1/calibrations",
+            key,
+            Some(json!({"name": "r", "recordings": [{"name": "p1.csv", "csv": "t_s,fx_n\n0,x\n"}]})),
+        )
+        .await
+        .problem(422, "calibration-input");
+    assert_eq!(p["field"], "recordings[0].csv", "{p}");
+    let p = app
+        .call(Method::POST, "/api/v1/calibrations", key, Some(json!({"name": "z", "table1_csv": table, "zeta": 0})))
+        .await
+        .problem(422, "invalid-value");
+    assert_eq!(p["field"], "zeta");
+    let p = app
+        .call(Method::POST, "/api/v1/calibrations", key, Some(json!({"name": "d", "table1_csv": table, "depth_mm": -1})))
+        .await
+        .problem(422, "invalid-value");
+    assert_eq!(p["field"], "depth_mm");
+    app.call(Method::POST, "/api/v1/calibrations", key, Some(json!({"name": "none"})))
+        .await
+        .problem(422, "invalid-value");
+    app.call(Method::POST, "/api/v1/calibrations", key, Some(json!({"name": "both", "table1_csv": table, "recordings": []})))
+        .await
+        .problem(422, "invalid-value");
+    let listed = app.call(Method::GET, "/api/v1/controller/params", key, None).await.json();
+    assert_eq!(listed["sets"].as_array().expect("sets").len(), 2);
+    app.shutdown().await;
+}
+
+#[tokio::test]
+async fn openapi_lists_every_route_and_the_docs_page_needs_no_cdn() {
+    let app = spawn_app().await;
+    let r = app.call(Method::GET, "/api/v1/openapi.json", None, None).await;
+    assert_eq!(r.status, StatusCode::OK);
+    let doc = r.json();
+    assert!(doc["openapi"].as_str().expect("version").starts_with("3.1"), "{}", doc["openapi"]);
+    for (method, path) in [
+        ("post", "/api/v1/sessions"),
+        ("get", "/api/v1/sessions"),
+        ("get", "/api/v1/sessions/{id}"),
+        ("post", "/api/v1/sessions/{id}/stop"),
+        ("get", "/api/v1/sessions/{id}/telemetry"),
+        ("get", "/api/v1/stations"),
+        ("get", "/api/v1/stations/{id}"),
+        ("post", "/api/v1/stations/{id}/estop"),
+        ("post", "/api/v1/stations/{id}/ack"),
+        ("get", "/api/v1/stations/{id}/live"),
+        ("get", "/api/v1/controller/params"),
+        ("put", "/api/v1/controller/params"),
+        ("post", "/api/v1/calibrations"),
+        ("get", "/api/v1/openapi.json"),
+        ("get", "/healthz"),
+        ("get", "/readyz"),
+        ("get", "/metrics"),
+    ] {
+        let op = &doc["paths"][path][method];
+        assert!(op.is_object(), "{method} {path} missing");
+        assert!(op["responses"]["500"].is_object(), "{method} {path}: no 500");
+        if path.starts_with("/api/v1/s") || path.starts_with("/api/v1/c") {
+            assert!(op["responses"]["401"].is_object(), "{method} {path}: no 401");
+            assert!(!op["security"].as_array().expect("security").is_empty());
+        }
+    }
+    assert!(doc["components"]["securitySchemes"]["bearer"].is_object());
+    assert!(doc["components"]["schemas"]["Problem"].is_object());
+    let description = doc["info"]["description"].as_str().expect("description");
+    for t in api::ProblemType::ALL {
+        assert!(description.contains(&format!("`{}`", t.slug())), "{}", t.slug());
+        // Every type URI resolves to a page.
+        let page = app.call(Method::GET, &t.uri(), None, None).await;
+        assert_eq!(page.status, StatusCode::OK, "{}", t.uri());
+    }
+    assert!(description.contains("bearer."), "the browser WebSocket auth is documented");
+    let docs = app.call(Method::GET, "/api/v1/docs", None, None).await;
+    assert_eq!(docs.status, StatusCode::OK);
+    let html = String::from_utf8(docs.body).expect("utf-8");
+    assert!(html.contains("openapi.json"));
+    assert!(!html.contains("http://") && !html.contains("https://"), "no external asset");
+    let root = String::from_utf8(app.call(Method::GET, "/", None, None).await.body).expect("utf-8");
+    assert!(root.contains("not built yet"));
+    app.shutdown().await;
+}
+
+#[tokio::test]
+async fn probes_and_metrics() {
+    let app = spawn_app().await;
+    let r = app.call(Method::GET, "/healthz", None, None).await;
+    assert_eq!(r.status, StatusCode::OK);
+    // No station of these tests is healthy at once (real-1 never is).
+    let p = app.call(Method::GET, "/readyz", None, None).await.problem(503, "not-ready");
+    assert!(p["station_id"].is_string(), "{p}");
+    app.create_session(&app.app1, "sim-1").await;
+    let m = app.call(Method::GET, "/metrics", None, None).await;
+    assert_eq!(m.status, StatusCode::OK);
+    assert!(m.headers[header::CONTENT_TYPE].to_str().expect("ascii").starts_with("application/openmetrics-text"));
+    let text = String::from_utf8(m.body).expect("utf-8");
+    for name in [
+        "teslacharge_control_cycle_seconds",
+        "teslacharge_missed_cycles",
+        "teslacharge_telemetry_samples_written_total",
+        "teslacharge_telemetry_samples_dropped_total",
+        "teslacharge_websocket_clients",
+        "teslacharge_sessions{state=\"queued\"}",
+        "teslacharge_sessions{state=\"completed\"}",
+    ] {
+        assert!(text.contains(name), "{name} missing from\n{text}");
+    }
+    assert!(text.trim_end().ends_with("# EOF"));
+    // Every sample line is `name{labels} value`.
+    for line in text.lines().filter(|l| !l.starts_with('#')) {
+        let value = line.rsplit(' ').next().expect("value");
+        assert!(value.parse::<f64>().is_ok(), "{line}");
+    }
+    // The database gone: not ready, and a 503, not a 500.
+    app.store.close().await;
+    let p = app.call(Method::GET, "/readyz", None, None).await.problem(503, "not-ready");
+    assert!(p.get("station_id").is_none(), "{p}");
+    // An internal failure (here the key check) is a generic 500 problem that hides
+    // the cause.
+    let r = app.call(Method::GET, "/api/v1/sessions", Some(&app.operator), None).await;
+    let p = r.problem(500, "internal");
+    assert!(!p["detail"].as_str().expect("detail").contains("pool"), "{p}");
+    app.shutdown().await;
+}
+
+async fn ws_connect(
+    url: &str,
+    header_key: Option<&str>,
+    protocols: Option<&str>,
+) -> Result<
+    (
+        tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>,
+        tungstenite::http::Response<Option<Vec<u8>>>,
+    ),
+    tungstenite::Error,
+> {
+    let mut request = url.into_client_request().expect("request");
+    if let Some(key) = header_key {
+        request.headers_mut().insert(
+            header::AUTHORIZATION,
+            format!("Bearer {key}").parse().expect("header"),
+        );
+    }
+    if let Some(p) = protocols {
+        request
+            .headers_mut()
+            .insert(header::SEC_WEBSOCKET_PROTOCOL, p.parse().expect("header"));
+    }
+    tokio::time::timeout(WAIT, tokio_tungstenite::connect_async(request))
+        .await
+        .expect("in time")
+}
+
+async fn next_json(
+    ws: &mut tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>,
+) -> Value {
+    loop {
+        let message = tokio::time::timeout(WAIT, ws.next())
+            .await
+            .expect("a message in time")
+            .expect("open")
+            .expect("frame");
+        if let tungstenite::Message::Text(text) = message {
+            return serde_json::from_str(&text).expect("JSON");
+        }
+    }
+}
+
+/// The real server on 127.0.0.1:0: HTTP, the WebSocket's two ways to authenticate,
+/// its first message, the client gauge, and a graceful shutdown that closes streams.
+#[tokio::test]
+async fn real_port_websocket_and_graceful_shutdown() {
+    let app = spawn_app().await;
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.expect("bind");
+    let addr = listener.local_addr().expect("addr");
+    let closing = app.state.closing();
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let server = tokio::spawn(api::serve(listener, app.router.clone(), async move {
+        let _ = stop_rx.await;
+        closing.cancel();
+    }));
+
+    // Plain HTTP over the socket.
+    let mut tcp = tokio::net::TcpStream::connect(addr).await.expect("connect");
+    use tokio::io::{AsyncReadExt as _, AsyncWriteExt as _};
+    tcp.write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")
+        .await
+        .expect("write");
+    let mut text = String::new();
+    tokio::time::timeout(WAIT, tcp.read_to_string(&mut text))
+        .await
+        .expect("in time")
+        .expect("read");
+    assert!(text.starts_with("HTTP/1.1 200"), "{text}");
+    assert!(text.to_ascii_lowercase().contains("x-request-id:"), "{text}");
+
+    let url = format!("ws://{addr}/api/v1/stations/sim-1/live?hz=50");
+    // A program: the Authorization header.
+    let (mut ws, _) = ws_connect(&url, Some(&app.app1), None).await.expect("upgrade");
+    let first = next_json(&mut ws).await;
+    assert_eq!(first["type"], "state");
+    assert_eq!(first["snapshot"], true);
+    assert!(first["station"]["healthy"].is_boolean(), "{first}");
+    assert!(first.get("session").is_some(), "{first}");
+
+    // A browser: the key in the subprotocol offer, answered with teslacharge.v1.
+    let offer = format!("teslacharge.v1, bearer.{}", app.app2);
+    let (mut browser, response) = ws_connect(&url, None, Some(&offer)).await.expect("upgrade");
+    assert_eq!(response.headers()[header::SEC_WEBSOCKET_PROTOCOL], "teslacharge.v1");
+    assert_eq!(next_json(&mut browser).await["type"], "state");
+    let deadline = tokio::time::Instant::now() + WAIT;
+    while app.state.ws_clients() != 2 {
+        assert!(tokio::time::Instant::now() < deadline, "client gauge");
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+
+    // Refused: a wrong key (header or offer), no key, the offer without the version.
+    let bad = format!("tck_{}", "1".repeat(64));
+    for (key, offer) in [
+        (Some(bad.as_str()), None),
+        (None, Some(format!("teslacharge.v1, bearer.{bad}"))),
+        (None, None),
+    ] {
+        match ws_connect(&url, key, offer.as_deref()).await {
+            Err(tungstenite::Error::Http(r)) => assert_eq!(r.status(), 401),
+            other => panic!("expected 401, got {:?}", other.map(|(_, r)| r.status())),
+        }
+    }
+    match ws_connect(&url, None, Some(&format!("bearer.{}", app.app1))).await {
+        Err(tungstenite::Error::Http(r)) => assert_eq!(r.status(), 400),
+        other => panic!("expected 400, got {:?}", other.map(|(_, r)| r.status())),
+    }
+    match ws_connect(&format!("ws://{addr}/api/v1/stations/nope/live"), Some(&app.app1), None).await {
+        Err(tungstenite::Error::Http(r)) => assert_eq!(r.status(), 404),
+        other => panic!("expected 404, got {:?}", other.map(|(_, r)| r.status())),
+    }
+
+    // A client leaving is counted.
+    browser.close(None).await.expect("close");
+    let deadline = tokio::time::Instant::now() + WAIT;
+    while app.state.ws_clients() != 1 {
+        assert!(tokio::time::Instant::now() < deadline, "client gauge after close");
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+
+    // Shutdown: the stream is closed with 1001 and the server returns.
+    let _ = stop_tx.send(());
+    loop {
+        let message = tokio::time::timeout(WAIT, ws.next()).await.expect("closed in time");
+        match message {
+            Some(Ok(tungstenite::Message::Close(Some(frame)))) => {
+                assert_eq!(u16::from(frame.code), 1001);
+                break;
+            }
+            Some(Ok(_)) => {}
+            Some(Err(_)) | None => break,
+        }
+    }
+    let _ = ws.send(tungstenite::Message::Close(None)).await;
+    tokio::time::timeout(WAIT, server)
+        .await
+        .expect("server stopped in time")
+        .expect("join")
+        .expect("serve");
+    app.shutdown().await;
+}
