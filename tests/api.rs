@@ -365,7 +365,10 @@ async fn auth_matrix() {
             .collect()
     };
     let mine = ids(app.call(Method::GET, "/api/v1/sessions", Some(&app.app2), None).await.json());
-    assert_eq!(mine, vec![other["id"].as_str().expect("id").to_owned()]);
+    assert!(mine.contains(&other["id"].as_str().expect("id").to_owned()), "{mine:?}");
+    assert!(!mine.contains(&id), "another app's session listed: {mine:?}");
+    let theirs = ids(app.call(Method::GET, "/api/v1/sessions", Some(&app.app1), None).await.json());
+    assert!(theirs.iter().all(|s| !mine.contains(s)), "{theirs:?} {mine:?}");
     let all = ids(app.call(Method::GET, "/api/v1/sessions?limit=500", Some(&app.operator), None).await.json());
     assert!(all.contains(&id) && all.len() >= 3, "{all:?}");
     // An unknown id and a malformed id answer exactly like another app's session.

@@ -177,6 +177,14 @@ impl AppState {
     ) -> Self {
         let mut registry = Registry::default();
         loop_metrics.register(&mut registry);
+        // A family is only exported once it has a member: create each station's now, so
+        // that a station that has not run a cycle yet shows zeros, not nothing.
+        for station in supervisor.stations() {
+            let label = LoopMetrics::label(station.id().as_str());
+            let _ = loop_metrics.cycle_seconds.get_or_create(&label);
+            let _ = loop_metrics.missed_cycles.get_or_create(&label);
+            let _ = loop_metrics.cycles.get_or_create(&label);
+        }
         let ws_clients = Gauge::default();
         registry.register(
             "teslacharge_websocket_clients",
