@@ -18,7 +18,7 @@
 //! | [`sim`] | UR10 + FT-150 + Type 2 socket physics, seeded and deterministic | yes |
 //! | [`evaluation`] | the control core closed around [`sim`]: one simulated charge (`sim run`) | yes |
 //! | [`drivers`] | the devices' wire protocols, each a pure codec under a thin I/O layer: `drivers::ur::rtde` (an actor owns the RTDE socket and hands out a cloneable handle), `drivers::ur::script` (the URScript control script, rendered from the register layout), `drivers::ur::primary` (uploading it), `drivers::ur::dashboard` (dashboard client), `drivers::ft` (the FT-150's serial stream and the URCap's TCP stream, one handle type) | codecs and script yes, I/O no |
-//! | [`supervisor`] | the only owner of the robot and sensor handles: for now one plug phase, the control loop at the robot's rate over the real drivers | no (tokio) |
+//! | [`supervisor`] | the only owner of the robot and sensor handles: one task per station runs sessions through their states (`supervisor::run`), each motion a control loop at the robot's rate over the real drivers (`supervisor::plug`); the API holds a `StationHandle` (orders, controls, status, live stream) | no (tokio) |
 //! | [`store`] | the SQLite file (sqlx, WAL): sessions with the state machine's table and their event history, station locks, API keys (hashed), parameter sets (as `control` configs), and the batching telemetry writer that the control loop feeds with `try_send` | no (sqlx) |
 //! | [`simstation`] | the simulator served over the real protocols: the physics loop that owns the `World` (`simstation::station`), the controller's software and the script's semantics (`simstation::controller`), RTDE, primary/secondary and dashboard servers, the FT-150 on a pty and as Robotiq's URCap on TCP | sessions, devices and controller yes; servers no |
 //!
@@ -29,8 +29,14 @@
 //!   feeds the script's watchdog) and the FT actor (readings on a `watch`, zeroing on an
 //!   `mpsc`). The dashboard client and the script uploader are plain request/reply
 //!   clients with one owner.
-//! * **Supervisor**: the phase loop holds the RTDE and FT handles — the only code that
-//!   commands the arm — and is clocked by the RTDE state `watch`.
+//! * **Supervisor**: one task per station holds its RTDE and FT handles — the only code
+//!   that commands the arm. Orders (new sessions) reach it on a bounded `mpsc` (a place is
+//!   reserved before the session is stored), controls (stop, e-stop, acknowledge,
+//!   shutdown) on their own `mpsc` that it reads while a session runs; it publishes its
+//!   status on a `watch` and every control cycle and state change on a `broadcast` (a
+//!   slow WebSocket client lags and skips ahead, the loop never waits). Each motion's
+//!   loop is clocked by the RTDE state `watch` and hands telemetry to the store's writer
+//!   with `try_send`.
 //! * **Simulated station**: one physics task owns the `World` (and so the simulated arm)
 //!   and the controller software; the primary and dashboard servers forward requests to
 //!   it on an `mpsc`, and it publishes RTDE snapshots and FT samples on `watch` channels
@@ -39,9 +45,7 @@
 //! The binary (`server/main.rs`, `server/cli/`) parses arguments, reads and writes files,
 //! and maps errors to exit codes; it holds no logic of its own.
 //!
-//! Still to come (see the issues): the rest of `supervisor` (one task per station with
-//! the session state machine, using `store`) and `api` (REST, WebSocket,
-//! dashboard).
+//! Still to come (see the issues): `api` (REST, WebSocket, dashboard) and `serve`.
 
 pub mod calibration;
 pub mod control;

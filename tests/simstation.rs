@@ -114,6 +114,7 @@ impl Connected {
             ft: &self.ft,
             geometry: geometry(),
             options: LoopOptions::default(),
+            metrics: None,
         }
     }
 

@@ -5,9 +5,11 @@
 //! * [`integrator`] — the exact zero-order-hold integrator of one axis.
 //! * [`plug`] — the plug-in / plug-out controller: wrench in, twist out, with its limits,
 //!   its abort conditions and the end of each phase.
+//! * [`motion`] — free-space moves (approach, retract): a proportional Cartesian servo.
 //! * [`search`] — the improved mode's spiral search for a socket the plug has missed.
 
 pub mod integrator;
+pub mod motion;
 pub mod params;
 pub mod plug;
 pub mod search;

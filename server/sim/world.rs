@@ -691,6 +691,31 @@ impl World {
         (self.last_arm_force_b, self.last_arm_torque_b)
     }
 
+    /// A new car in the bay: the socket is now at `base_from_socket`. Refused while the
+    /// plug touches anything or is within [`World::PARK_CLEARANCE_M`] of the new
+    /// socket's mouth plane on the inside (a car cannot drive onto a plugged-in charger).
+    ///
+    /// # Errors
+    /// [`WorldError::Config`] when the plug is not clear.
+    pub fn park_socket(&mut self, base_from_socket: Pose<Base, Socket>) -> Result<(), WorldError> {
+        if !self.contacts.is_empty() || self.last_pins_engaged > 0 {
+            return Err(WorldError::Config("the plug is touching the socket"));
+        }
+        let plug_in_new = base_from_socket.isometry().inverse() * self.body_pose_b();
+        if plug_in_new.translation.vector.z > -Self::PARK_CLEARANCE_M {
+            return Err(WorldError::Config(
+                "the plug is not clear of where the new socket would be",
+            ));
+        }
+        self.base_from_socket = base_from_socket;
+        self.bristles.iter_mut().for_each(|b| *b = Vector3::zeros());
+        self.grip_bristles = [0.0; 7];
+        Ok(())
+    }
+
+    /// How far in front of a new socket's mouth the plug face must be to park a car (m).
+    pub const PARK_CLEARANCE_M: f64 = 0.005;
+
     /// Scales every friction coefficient from now on (fault injection: a jammed socket).
     pub fn set_friction_scale(&mut self, scale: f64) {
         if scale.is_finite() && scale >= 0.0 {

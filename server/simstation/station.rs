@@ -31,7 +31,7 @@ use serde::Serialize;
 use thiserror::Error;
 use tokio::io::{AsyncBufReadExt, AsyncReadExt, AsyncWriteExt, BufReader};
 use tokio::net::TcpListener;
-use tokio::sync::{Notify, mpsc, watch};
+use tokio::sync::{Notify, mpsc, oneshot, watch};
 use tokio::task::JoinHandle;
 use tokio_util::sync::CancellationToken;
 
@@ -42,6 +42,7 @@ use super::ft150::{Ft150, Ft150Config};
 use super::primary_server::primary_serve;
 use super::rtde_server::{self, ControllerKind, ControllerSnapshot, RegisterStore, ServerConfig};
 use crate::evaluation::run::{Scenario, estimated_socket, start_pose, true_socket};
+use crate::frames::{Base, Pose, Socket};
 use crate::sim::ft::FtSample;
 use crate::sim::robot::UrModel;
 use crate::sim::world::{Truth, World, WorldConfig, WorldError};
@@ -225,6 +226,7 @@ pub enum SimStationError {
 pub struct SimStation {
     addresses: Addresses,
     faults: mpsc::UnboundedSender<Fault>,
+    bay: mpsc::UnboundedSender<ParkRequest>,
     truth: watch::Receiver<Truth>,
     cancel: CancellationToken,
     tasks: Vec<JoinHandle<()>>,
@@ -284,6 +286,7 @@ impl SimStation {
         let (truth_tx, truth_rx) = watch::channel(world.truth());
         let (requests_tx, requests_rx) = mpsc::channel(64);
         let (faults_tx, faults_rx) = mpsc::unbounded_channel();
+        let (bay_tx, bay_rx) = mpsc::unbounded_channel();
 
         let serial = if cfg.ft.serial() {
             let device = Ft150::new(Ft150Config {
@@ -366,6 +369,7 @@ impl SimStation {
             truth_tx,
             requests: requests_rx,
             faults: faults_rx,
+            bay: bay_rx,
             devices,
             rtde_drop,
         };
@@ -373,6 +377,7 @@ impl SimStation {
         Ok(Self {
             addresses,
             faults: faults_tx,
+            bay: bay_tx,
             truth: truth_rx,
             cancel,
             tasks,
@@ -388,6 +393,29 @@ impl SimStation {
     /// Injects a fault; it takes effect at the next controller cycle.
     pub fn inject(&self, fault: Fault) {
         let _ = self.faults.send(fault);
+    }
+
+    /// A new car parks: its socket is where the camera estimates it (`estimate`, base
+    /// frame) with the scenario's true errors (`true_socket`). The arm stays where it
+    /// is; the supervisor approaches the new socket. The scenario's seed is not used (the
+    /// sensor's noise goes on from the station's start).
+    ///
+    /// # Errors
+    /// [`ParkError`] when the plug is not clear of the new socket, or the station stopped.
+    pub async fn park(
+        &self,
+        estimate: &Pose<Base, Socket>,
+        scenario: &Scenario,
+    ) -> Result<(), ParkError> {
+        let (reply, answer) = oneshot::channel();
+        let socket = true_socket(estimate, scenario);
+        self.bay
+            .send(ParkRequest { socket, reply })
+            .map_err(|_| ParkError::Stopped)?;
+        answer
+            .await
+            .map_err(|_| ParkError::Stopped)?
+            .map_err(ParkError::World)
     }
 
     /// What is physically true, updated every controller cycle: for tests to judge the
@@ -453,6 +481,24 @@ async fn control_serve(
             }
         });
     }
+}
+
+/// A car could not park.
+#[derive(Debug, Error)]
+pub enum ParkError {
+    /// The world refused (the plug is not clear).
+    #[error("cannot park a car: {0}")]
+    World(WorldError),
+    /// The station has stopped.
+    #[error("the simulated station has stopped")]
+    Stopped,
+}
+
+/// A new socket pose for the physics task.
+#[derive(Debug)]
+struct ParkRequest {
+    socket: Pose<Base, Socket>,
+    reply: oneshot::Sender<Result<(), WorldError>>,
 }
 
 /// The FT-150's servers, for fault injection.
@@ -522,6 +568,7 @@ struct Physics {
     truth_tx: watch::Sender<Truth>,
     requests: mpsc::Receiver<ControllerRequest>,
     faults: mpsc::UnboundedReceiver<Fault>,
+    bay: mpsc::UnboundedReceiver<ParkRequest>,
     devices: FtDevices,
     rtde_drop: Arc<Notify>,
 }
@@ -561,6 +608,9 @@ impl Physics {
         }
         while let Ok(fault) = self.faults.try_recv() {
             self.apply(fault);
+        }
+        while let Ok(ParkRequest { socket, reply }) = self.bay.try_recv() {
+            let _ = reply.send(self.world.park_socket(socket));
         }
         let outputs = self
             .software

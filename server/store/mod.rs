@@ -34,6 +34,8 @@ pub mod params;
 pub mod session;
 pub mod telemetry;
 
+pub use session::Ending;
+
 use std::path::Path;
 use std::str::FromStr;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};

@@ -404,6 +404,28 @@ impl Store {
             .transpose()
     }
 
+    /// Locks `station_id` for `session_id` until an operator acknowledges it: the
+    /// supervisor's choice when a session ends with the plug possibly in the car (an
+    /// e-stop or a lost link mid-insertion).
+    ///
+    /// # Errors
+    /// The database fails, or there is no such station or session.
+    pub async fn lock_station(
+        &self,
+        station_id: &str,
+        session_id: &SessionId,
+    ) -> Result<(), StoreError> {
+        let done = sqlx::query("UPDATE stations SET locked_by_session_id = ? WHERE id = ?")
+            .bind(session_id.to_string())
+            .bind(station_id)
+            .execute(self.pool())
+            .await?;
+        if done.rows_affected() == 0 {
+            return Err(StoreError::StationNotFound(station_id.to_owned()));
+        }
+        Ok(())
+    }
+
     /// An operator's acknowledgement: unlocks the station. Returns the session that had
     /// locked it (`None`: it was not locked).
     ///

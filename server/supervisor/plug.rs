@@ -21,14 +21,18 @@ use nalgebra::Vector3;
 use thiserror::Error;
 
 use crate::calibration::stats::plateau_median;
+use crate::control::motion::{MoveLimits, servo_step};
 use crate::control::plug::{
     ControlFault, ControlInput, ControllerConfig, Phase, PhaseStatus, PlugController,
 };
+use crate::drivers::ft::FtReading;
 use crate::drivers::ft::{FtError, FtHandle};
 use crate::drivers::ur::rtde::client::{RtdeError, RtdeHandle};
 use crate::drivers::ur::rtde::state::RobotState;
 use crate::drivers::ur::{tcp_pose_from_rtde, twist_charger_to_base};
-use crate::frames::{Base, Charger, Pose, Sensor, Socket, Wrench};
+use crate::evaluation::run::angles_rad;
+use crate::frames::{Base, Charger, Pose, Sensor, Socket, Twist, Wrench};
+use crate::supervisor::metrics::{LoopMetrics, StationLabel};
 
 /// What the station knows about where things are.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -47,6 +51,13 @@ impl StationGeometry {
         let est = self.estimated_socket.isometry();
         let tcp = tcp_base.isometry().translation.vector;
         (tcp - est.translation.vector).dot(&(est.rotation * Vector3::z()))
+    }
+
+    /// θx, θy and yaw of the charger against the estimated socket (rad).
+    #[must_use]
+    pub fn angles_rad(&self, tcp_base: &Pose<Base, Charger>) -> [f64; 3] {
+        let (x, y, yaw) = angles_rad(&self.estimated_socket.inverse().then(tcp_base));
+        [x, y, yaw]
     }
 }
 
@@ -79,6 +90,8 @@ pub struct CycleSample {
     pub wrench_c: Wrench<Charger>,
     /// The measured depth (m).
     pub depth_m: f64,
+    /// θx, θy and yaw of the charger against the estimated socket (rad).
+    pub angles_rad: [f64; 3],
     /// The commanded twist in the charger frame: vx, vy, vz (m/s), wx, wy, wz (rad/s).
     pub twist_c: [f64; 6],
 }
@@ -116,6 +129,42 @@ pub enum PhaseError {
     /// The robot reported a TCP pose that is not a pose (non-finite values).
     #[error("the robot reported a TCP pose that is not finite: {0:?}")]
     BadPose([f64; 6]),
+    /// A free-space move met a force: something is in the way.
+    #[error("the arm met {force_n:.1} N on a free-space move (limit {limit_n:.1} N)")]
+    Collision {
+        /// The largest force component measured (N).
+        force_n: f64,
+        /// The limit (N).
+        limit_n: f64,
+    },
+    /// A free-space move did not arrive in its time budget.
+    #[error("the move did not arrive within {timeout_s} s ({remaining_mm:.1} mm to go)")]
+    MoveTimeout {
+        /// The budget (s).
+        timeout_s: f64,
+        /// What was left (mm).
+        remaining_mm: f64,
+    },
+}
+
+impl PhaseError {
+    /// A stable machine-readable reason, for a session's failure.
+    #[must_use]
+    pub const fn reason(&self) -> &'static str {
+        use crate::control::plug::ControlFault as F;
+        match self {
+            Self::Ft(_) => "ft_fault",
+            Self::Rtde(_) => "robot_link_lost",
+            Self::Control(F::ForceLimit { .. }) => "force_limit",
+            Self::Control(F::TorqueLimit { .. }) => "torque_limit",
+            Self::Control(F::PhaseTimeout { .. }) => "phase_timeout",
+            Self::Control(_) => "controller_fault",
+            Self::RobotStopped(_) => "robot_stopped",
+            Self::BadPose(_) => "bad_robot_state",
+            Self::Collision { .. } => "collision",
+            Self::MoveTimeout { .. } => "move_timeout",
+        }
+    }
 }
 
 /// The TCP pose of a robot state, or the error naming the values.
@@ -152,6 +201,25 @@ pub struct PhaseLoop<'a> {
     pub geometry: StationGeometry,
     /// How commands are sent.
     pub options: LoopOptions,
+    /// Where to count cycles, their duration and missed ones (the station's label).
+    pub metrics: Option<(&'a LoopMetrics, &'a StationLabel)>,
+}
+
+/// What one cycle's step decides.
+enum Step<T> {
+    /// Send this base-frame twist.
+    Move(Twist<Base>),
+    /// Stop the arm and return this.
+    Done(T),
+}
+
+/// What a cycle's step is given.
+struct Cycle<'s> {
+    state: &'s RobotState,
+    reading: FtReading,
+    tcp: Pose<Base, Charger>,
+    dt_s: f64,
+    elapsed_s: f64,
 }
 
 impl PhaseLoop<'_> {
@@ -169,9 +237,103 @@ impl PhaseLoop<'_> {
         sequence: &mut i32,
         mut on_cycle: impl FnMut(&CycleSample),
     ) -> Result<PhaseSummary, PhaseError> {
-        let result = self
-            .control_loop(config, phase, sequence, &mut on_cycle)
-            .await;
+        let geometry = self.geometry;
+        let first = self.rtde.latest();
+        let mut ctl = PlugController::new(config, phase, geometry.depth_m(&tcp_pose(&first)?))?;
+        let mut fz = Vec::new();
+        let mut peak_force_n = 0.0_f64;
+        let mut cycles = 0;
+        self.cycles(sequence, |c: Cycle<'_>| {
+            let wrench_c = geometry
+                .charger_from_sensor
+                .transform_wrench(&c.reading.zeroed);
+            let depth_m = geometry.depth_m(&c.tcp);
+            if phase.is_own_reaction(wrench_c.force_n.z) {
+                fz.push(wrench_c.force_n.z);
+            }
+            peak_force_n = peak_force_n.max(wrench_c.force_n.norm());
+            let out = ctl.step(&ControlInput { wrench_c, depth_m }, c.dt_s)?;
+            cycles += 1;
+            on_cycle(&CycleSample {
+                controller_time_s: c.state.controller_time_s,
+                wrench_c,
+                depth_m,
+                angles_rad: geometry.angles_rad(&c.tcp),
+                twist_c: out.twist_c.to_array(),
+            });
+            Ok(if out.status == PhaseStatus::Done {
+                Step::Done(PhaseSummary {
+                    duration_s: c.elapsed_s,
+                    peak_force_n,
+                    fz_plateau_n: plateau_median(&fz),
+                    depth_m,
+                    cycles,
+                })
+            } else {
+                Step::Move(twist_charger_to_base(&out.twist_c, &c.tcp))
+            })
+        })
+        .await
+    }
+
+    /// Moves the charger in free air to `target` (approach, retract), watching the force:
+    /// any component of the zeroed force above `max_force_n` is a collision.
+    /// `on_cycle` sees every cycle, with the commanded twist in the charger frame.
+    ///
+    /// # Errors
+    /// [`PhaseError`]: what stopped the move (the arm has been asked to stop).
+    pub async fn move_to(
+        &self,
+        target: &Pose<Base, Charger>,
+        limits: &MoveLimits,
+        timeout_s: f64,
+        max_force_n: f64,
+        sequence: &mut i32,
+        mut on_cycle: impl FnMut(&CycleSample),
+    ) -> Result<(), PhaseError> {
+        let geometry = self.geometry;
+        self.cycles(sequence, |c: Cycle<'_>| {
+            let wrench_c = geometry
+                .charger_from_sensor
+                .transform_wrench(&c.reading.zeroed);
+            let force_n = wrench_c.force_n.abs().max();
+            if force_n > max_force_n {
+                return Err(PhaseError::Collision {
+                    force_n,
+                    limit_n: max_force_n,
+                });
+            }
+            let step = servo_step(&c.tcp, target, limits);
+            if !step.arrived && c.elapsed_s > timeout_s {
+                return Err(PhaseError::MoveTimeout {
+                    timeout_s,
+                    remaining_mm: step.distance_m * 1e3,
+                });
+            }
+            let twist_c = c.tcp.inverse().rotate_twist(&step.twist_b);
+            on_cycle(&CycleSample {
+                controller_time_s: c.state.controller_time_s,
+                wrench_c,
+                depth_m: geometry.depth_m(&c.tcp),
+                angles_rad: geometry.angles_rad(&c.tcp),
+                twist_c: twist_c.to_array(),
+            });
+            Ok(if step.arrived {
+                Step::Done(())
+            } else {
+                Step::Move(step.twist_b)
+            })
+        })
+        .await
+    }
+
+    /// The loop both share: one step per new robot state, stop first on any error.
+    async fn cycles<T>(
+        &self,
+        sequence: &mut i32,
+        step: impl FnMut(Cycle<'_>) -> Result<Step<T>, PhaseError>,
+    ) -> Result<T, PhaseError> {
+        let result = self.cycle_loop(sequence, step).await;
         if result.is_err() {
             // Stop first, explain second. A dead link cannot carry this; the script's
             // watchdog then stops the arm within its own bound.
@@ -184,25 +346,20 @@ impl PhaseLoop<'_> {
         result
     }
 
-    async fn control_loop(
+    async fn cycle_loop<T>(
         &self,
-        config: ControllerConfig,
-        phase: Phase,
         sequence: &mut i32,
-        on_cycle: &mut impl FnMut(&CycleSample),
-    ) -> Result<PhaseSummary, PhaseError> {
-        let (rtde, ft, geometry, options) = (self.rtde, self.ft, &self.geometry, &self.options);
+        mut step: impl FnMut(Cycle<'_>) -> Result<Step<T>, PhaseError>,
+    ) -> Result<T, PhaseError> {
+        let (rtde, ft, options) = (self.rtde, self.ft, &self.options);
         let mut states = rtde.state();
         let first = states.borrow_and_update().clone();
         if let Some(why) = why_stopped(&first) {
             return Err(PhaseError::RobotStopped(why));
         }
-        let mut ctl = PlugController::new(config, phase, geometry.depth_m(&tcp_pose(&first)?))?;
+        let period_s = 1.0 / rtde.info().frequency_hz;
         let t0 = first.controller_time_s;
         let mut last_t = t0;
-        let mut fz = Vec::new();
-        let mut peak_force_n = 0.0_f64;
-        let mut cycles = 0;
         loop {
             if states.changed().await.is_err() {
                 return Err(rtde.fault().map_or_else(
@@ -210,6 +367,7 @@ impl PhaseLoop<'_> {
                     PhaseError::Rtde,
                 ));
             }
+            let arrived = tokio::time::Instant::now();
             let state = states.borrow_and_update().clone();
             if let Some(why) = why_stopped(&state) {
                 return Err(PhaseError::RobotStopped(why));
@@ -220,37 +378,42 @@ impl PhaseLoop<'_> {
             }
             last_t = state.controller_time_s;
             let reading = ft.latest()?;
-            let wrench_c = geometry
-                .charger_from_sensor
-                .transform_wrench(&reading.zeroed);
             let tcp = tcp_pose(&state)?;
-            let depth_m = geometry.depth_m(&tcp);
-            if phase.is_own_reaction(wrench_c.force_n.z) {
-                fz.push(wrench_c.force_n.z);
-            }
-            peak_force_n = peak_force_n.max(wrench_c.force_n.norm());
-            let out = ctl.step(&ControlInput { wrench_c, depth_m }, dt_s)?;
-            cycles += 1;
-            on_cycle(&CycleSample {
-                controller_time_s: state.controller_time_s,
-                wrench_c,
-                depth_m,
-                twist_c: out.twist_c.to_array(),
-            });
+            let cycle = Cycle {
+                state: &state,
+                reading,
+                tcp,
+                dt_s,
+                elapsed_s: state.controller_time_s - t0,
+            };
             *sequence = sequence.wrapping_add(1);
-            if out.status == PhaseStatus::Done {
-                rtde.send_stop(*sequence, options.stop_decel_m_s2).await?;
-                return Ok(PhaseSummary {
-                    duration_s: state.controller_time_s - t0,
-                    peak_force_n,
-                    fz_plateau_n: plateau_median(&fz),
-                    depth_m,
-                    cycles,
-                });
+            match step(cycle)? {
+                Step::Done(value) => {
+                    rtde.send_stop(*sequence, options.stop_decel_m_s2).await?;
+                    return Ok(value);
+                }
+                Step::Move(twist_b) => {
+                    rtde.send_speed(*sequence, &twist_b, options.speedl_accel_m_s2)
+                        .await?;
+                }
             }
-            let twist_b = twist_charger_to_base(&out.twist_c, &tcp);
-            rtde.send_speed(*sequence, &twist_b, options.speedl_accel_m_s2)
-                .await?;
+            if let Some((metrics, label)) = self.metrics {
+                metrics
+                    .cycle_seconds
+                    .get_or_create(label)
+                    .observe(arrived.elapsed().as_secs_f64());
+                metrics.cycles.get_or_create(label).inc();
+                // A gap of more than 1.5 periods on the controller's clock: packages the
+                // loop never saw (the watch keeps only the newest).
+                let missed = (dt_s / period_s - 0.5).floor();
+                if missed >= 1.0 {
+                    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+                    metrics
+                        .missed_cycles
+                        .get_or_create(label)
+                        .inc_by(missed as u64);
+                }
+            }
         }
     }
 }

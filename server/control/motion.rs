@@ -1,0 +1,145 @@
+//! Free-space moves between poses (approach and retract): a proportional Cartesian servo,
+//! pure like the rest of `control`.
+//!
+//! The station moves the charger in free air with the same `speedl` stream the impedance
+//! phases use, so one control script does everything and every motion is watched by the
+//! same loop (force check, stale data, protective stop). Each cycle commands
+//! `v = clamp(k·e_p)`, `ω = clamp(k·e_R)`, with `e_p` the position error and `e_R` the
+//! rotation vector of `R_target·R_tcpᵀ`, both in the base frame. The error then decays as
+//! `e^{−k t}` until the speed cap takes over far away; with `k = 4 s⁻¹` and the robot's
+//! 8 ms (CB3) of command latency, `k·τ ≈ 0.03`: far from the gain at which a delayed
+//! proportional loop oscillates (`k·τ = π/2`).
+
+use nalgebra::Vector3;
+
+use crate::frames::{Base, Charger, Pose, Twist};
+
+/// How a free-space move goes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MoveLimits {
+    /// The servo gain (s⁻¹).
+    pub gain_per_s: f64,
+    /// Largest |v| (m/s).
+    pub max_linear_m_s: f64,
+    /// Largest |ω| (rad/s).
+    pub max_angular_rad_s: f64,
+    /// Arrived within this distance (m)…
+    pub arrive_position_m: f64,
+    /// …and this angle (rad).
+    pub arrive_angle_rad: f64,
+}
+
+impl Default for MoveLimits {
+    /// 4 s⁻¹, 100 mm/s and 0.3 rad/s (slow enough for a person beside the car to step
+    /// away), arrived within 0.2 mm and 0.05°.
+    fn default() -> Self {
+        Self {
+            gain_per_s: 4.0,
+            max_linear_m_s: 0.1,
+            max_angular_rad_s: 0.3,
+            arrive_position_m: 0.2e-3,
+            arrive_angle_rad: 0.05_f64.to_radians(),
+        }
+    }
+}
+
+/// One step of a move.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MoveStep {
+    /// The TCP twist to command, in the base frame (zero once arrived).
+    pub twist_b: Twist<Base>,
+    /// Within both tolerances.
+    pub arrived: bool,
+    /// The remaining distance (m).
+    pub distance_m: f64,
+    /// The remaining angle (rad).
+    pub angle_rad: f64,
+}
+
+fn clamp_norm(v: Vector3<f64>, max: f64) -> Vector3<f64> {
+    let n = v.norm();
+    if n > max { v * (max / n) } else { v }
+}
+
+/// The command that moves `tcp` towards `target`.
+#[must_use]
+pub fn servo_step(
+    tcp: &Pose<Base, Charger>,
+    target: &Pose<Base, Charger>,
+    limits: &MoveLimits,
+) -> MoveStep {
+    let (now, goal) = (tcp.isometry(), target.isometry());
+    let e_p = goal.translation.vector - now.translation.vector;
+    let e_r = (goal.rotation * now.rotation.inverse()).scaled_axis();
+    let (distance_m, angle_rad) = (e_p.norm(), e_r.norm());
+    let arrived = distance_m <= limits.arrive_position_m && angle_rad <= limits.arrive_angle_rad;
+    let twist_b = if arrived {
+        Twist::zero()
+    } else {
+        Twist::new(
+            clamp_norm(e_p * limits.gain_per_s, limits.max_linear_m_s),
+            clamp_norm(e_r * limits.gain_per_s, limits.max_angular_rad_s),
+        )
+    };
+    MoveStep {
+        twist_b,
+        arrived,
+        distance_m,
+        angle_rad,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+
+    fn pose(x: f64, y: f64, z: f64, rz: f64) -> Pose<Base, Charger> {
+        Pose::from_isometry(Isometry3::from_parts(
+            Translation3::new(x, y, z),
+            UnitQuaternion::from_euler_angles(0.0, 0.0, rz),
+        ))
+    }
+
+    #[test]
+    fn a_far_target_is_approached_at_the_speed_cap_along_the_straight_line() {
+        let l = MoveLimits::default();
+        let s = servo_step(&pose(0.0, 0.0, 0.0, 0.0), &pose(0.3, 0.4, 0.0, 0.0), &l);
+        assert!((s.twist_b.linear_m_s.norm() - l.max_linear_m_s).abs() < 1e-12);
+        let dir = s.twist_b.linear_m_s / s.twist_b.linear_m_s.norm();
+        assert!((dir - Vector3::new(0.6, 0.8, 0.0)).norm() < 1e-12);
+        assert!((s.distance_m - 0.5).abs() < 1e-12 && !s.arrived);
+    }
+
+    #[test]
+    fn the_rotation_command_turns_towards_the_target_about_the_shortest_axis() {
+        let l = MoveLimits::default();
+        let s = servo_step(&pose(0.0, 0.0, 0.0, 0.1), &pose(0.0, 0.0, 0.0, 0.15), &l);
+        let w = s.twist_b.angular_rad_s;
+        assert!((w.z - 0.05 * l.gain_per_s).abs() < 1e-9, "{w:?}");
+        assert!(w.x.abs() < 1e-12 && w.y.abs() < 1e-12);
+    }
+
+    #[test]
+    fn integrating_the_command_arrives_without_overshoot() {
+        let l = MoveLimits::default();
+        let target = pose(0.1, -0.05, 0.02, 0.2);
+        let mut p = pose(0.0, 0.0, 0.0, 0.0);
+        let dt = 0.008;
+        let mut last = f64::INFINITY;
+        for _ in 0..2000 {
+            let s = servo_step(&p, &target, &l);
+            if s.arrived {
+                assert_eq!(s.twist_b, Twist::zero());
+                return;
+            }
+            assert!(s.distance_m <= last + 1e-12, "the distance grew");
+            last = s.distance_m;
+            let iso = p.isometry();
+            let rot = UnitQuaternion::from_scaled_axis(s.twist_b.angular_rad_s * dt) * iso.rotation;
+            let pos = iso.translation.vector + s.twist_b.linear_m_s * dt;
+            p = Pose::from_isometry(Isometry3::from_parts(Translation3::from(pos), rot));
+        }
+        panic!("did not arrive in 16 s");
+    }
+}

@@ -1,0 +1,234 @@
+//! The supervisor over a simulated station: one task per station, the session state
+//! machine through the real drivers, telemetry in SQLite and on the live stream.
+//!
+//! These drive the supervisor directly (as the API does, through its `StationHandle`);
+//! the HTTP layer's own tests are in `tests/api*.rs`.
+
+use std::time::Duration;
+
+use teslacharge::evaluation::run::{Scenario, estimated_socket};
+use teslacharge::store::{NewSession, SessionId, SessionState, Store, TelemetryWriter};
+use teslacharge::supervisor::station::{LiveMessage, StopOutcome};
+use teslacharge::supervisor::{
+    LoopMetrics, Order, SimScenario, StationConfig, StationHandle, StationId, Supervisor,
+};
+use tokio::sync::broadcast::error::TryRecvError;
+use tokio::time::timeout;
+
+/// Every wait is bounded: a bug fails the test instead of hanging it.
+const BOUND: Duration = Duration::from_secs(60);
+
+/// One simulated station at a time: physics paced to the wall clock on a 2-core machine.
+static ONE_STATION: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+
+struct Service {
+    store: Store,
+    supervisor: Supervisor,
+    _dir: tempfile::TempDir,
+}
+
+async fn start() -> Service {
+    let dir = tempfile::tempdir().unwrap();
+    let store = Store::open(dir.path().join("t.db")).await.unwrap();
+    let (telemetry, _writer) =
+        TelemetryWriter::spawn(store.clone(), Duration::from_millis(50), 8192);
+    let station = StationConfig::simulated(StationId::parse("sim-1").unwrap());
+    let supervisor = Supervisor::start(
+        store.clone(),
+        vec![station],
+        telemetry,
+        LoopMetrics::default(),
+    )
+    .await
+    .unwrap();
+    Service {
+        store,
+        supervisor,
+        _dir: dir,
+    }
+}
+
+impl Service {
+    fn station(&self) -> &StationHandle {
+        self.supervisor.station("sim-1").unwrap()
+    }
+
+    async fn submit(&self, scenario: Scenario, charge_s: f64) -> SessionId {
+        let station = self.station();
+        let slot = station.reserve().unwrap();
+        let session = self
+            .store
+            .create_session(&NewSession {
+                station_id: "sim-1".to_owned(),
+                vehicle_id: "car-1".to_owned(),
+                owner_key_id: None,
+                socket_pose: serde_json::json!({}),
+                scenario: None,
+            })
+            .await
+            .unwrap();
+        let id = session.id;
+        slot.send(Order {
+            session,
+            socket_estimate: estimated_socket(),
+            sim: Some(SimScenario { scenario, charge_s }),
+        });
+        id
+    }
+
+    async fn wait_for(
+        &self,
+        id: &SessionId,
+        wanted: impl Fn(SessionState) -> bool,
+    ) -> SessionState {
+        timeout(BOUND, async {
+            loop {
+                let s = self.store.get_session(id).await.unwrap().unwrap();
+                if wanted(s.state) {
+                    return s.state;
+                }
+                tokio::time::sleep(Duration::from_millis(50)).await;
+            }
+        })
+        .await
+        .expect("the session reaches the state within the bound")
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_session_runs_through_every_state_to_completed_with_telemetry_and_live_samples() {
+    let _one = ONE_STATION.lock().await;
+    let svc = start().await;
+    let mut live = svc.station().subscribe();
+    let id = svc.submit(Scenario::default(), 0.5).await;
+    let state = svc.wait_for(&id, SessionState::is_terminal).await;
+    let session = svc.store.get_session(&id).await.unwrap().unwrap();
+    assert_eq!(
+        state,
+        SessionState::Completed,
+        "{:?} {:?}",
+        session.failure_reason,
+        session.failure_detail
+    );
+
+    // The history is the nominal path, in order.
+    let history: Vec<_> = svc
+        .store
+        .session_events(&id)
+        .await
+        .unwrap()
+        .into_iter()
+        .map(|e| e.to_state)
+        .collect();
+    use SessionState as S;
+    assert_eq!(
+        history,
+        [
+            S::Queued,
+            S::Preparing,
+            S::Approaching,
+            S::PluggingIn,
+            S::Charging,
+            S::PluggingOut,
+            S::Retracting,
+            S::Completed
+        ]
+    );
+
+    // The result carries the measures; the plateau holds the reference.
+    let result = session.result.unwrap();
+    let fz = result["plug_in"]["fz_plateau_n"].as_f64().unwrap();
+    assert!((fz + 75.6).abs() < 7.56, "plug-in plateau {fz} N");
+    let ax = result["plug_in"]["final_angle_error_deg"]["x"]
+        .as_f64()
+        .unwrap();
+    assert!(ax.abs() < 2.0, "final θx {ax}°");
+
+    // Telemetry: every phase's samples are stored, the plug-in plateau agrees.
+    tokio::time::sleep(Duration::from_millis(300)).await; // one batch interval and more
+    let rows = svc.store.telemetry(&id).await.unwrap();
+    let plug_in: Vec<_> = rows.iter().filter(|r| r.state == S::PluggingIn).collect();
+    assert!(plug_in.len() > 100, "{} plug-in rows", plug_in.len());
+    assert!(rows.iter().any(|r| r.state == S::PluggingOut));
+    assert!(rows.windows(2).all(|w| w[0].t_s <= w[1].t_s));
+
+    // The live stream saw state changes and samples of this session.
+    let (mut samples, mut states) = (0, Vec::new());
+    loop {
+        match live.try_recv() {
+            Ok(LiveMessage::Sample(s)) => {
+                assert_eq!(s.session_id, id);
+                samples += 1;
+            }
+            Ok(LiveMessage::State(c)) => states.push(c.to),
+            Err(TryRecvError::Lagged(_)) => {}
+            Err(_) => break,
+        }
+    }
+    assert!(samples > 0);
+    assert!(
+        states.contains(&S::PluggingIn) && states.contains(&S::Completed),
+        "{states:?}"
+    );
+    svc.supervisor.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stop_while_charging_plugs_out_and_ends_aborted_and_a_queued_stop_never_moves() {
+    let _one = ONE_STATION.lock().await;
+    let svc = start().await;
+    let first = svc.submit(Scenario::default(), 30.0).await;
+    let second = svc.submit(Scenario::default(), 0.5).await;
+    svc.wait_for(&first, |s| s == SessionState::Charging).await;
+    assert_eq!(
+        svc.station().stop(second).await.unwrap(),
+        StopOutcome::AbortedWhileQueued
+    );
+    assert_eq!(
+        svc.station().stop(first).await.unwrap(),
+        StopOutcome::Stopping
+    );
+    let state = svc.wait_for(&first, SessionState::is_terminal).await;
+    assert_eq!(state, SessionState::Aborted);
+    let history: Vec<_> = svc
+        .store
+        .session_events(&first)
+        .await
+        .unwrap()
+        .into_iter()
+        .map(|e| e.to_state)
+        .collect();
+    assert!(
+        history.contains(&SessionState::PluggingOut) && history.contains(&SessionState::Retracting)
+    );
+    let second_history = svc.store.session_events(&second).await.unwrap();
+    assert_eq!(
+        second_history
+            .iter()
+            .map(|e| e.to_state)
+            .collect::<Vec<_>>(),
+        [SessionState::Queued, SessionState::Aborted]
+    );
+    svc.supervisor.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_estop_while_plugging_in_aborts_at_once_and_locks_the_station_until_acknowledged() {
+    let _one = ONE_STATION.lock().await;
+    let svc = start().await;
+    let id = svc.submit(Scenario::default(), 0.5).await;
+    svc.wait_for(&id, |s| s == SessionState::PluggingIn).await;
+    let outcome = svc.station().estop().await.unwrap();
+    assert_eq!(outcome.aborted_session, Some(id));
+    let session = svc.store.get_session(&id).await.unwrap().unwrap();
+    assert_eq!(session.state, SessionState::Aborted);
+    assert_eq!(session.failure_reason.as_deref(), Some("emergency_stop"));
+    assert_eq!(svc.station().status().locked_by, Some(id));
+    assert!(
+        svc.station().reserve().is_err(),
+        "a locked station takes no order"
+    );
+    assert_eq!(svc.station().acknowledge().await.unwrap(), Some(id));
+    assert!(svc.station().reserve().is_ok());
+    svc.supervisor.shutdown().await;
+}
