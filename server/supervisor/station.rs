@@ -349,7 +349,7 @@ pub struct StationStatus {
     pub parameter_set: Option<(i64, String)>,
     /// The session in progress.
     pub current: Option<CurrentSession>,
-    /// Sessions waiting.
+    /// Sessions waiting (counted by [`StationHandle::status`]).
     pub queued: usize,
     /// The interrupted session that locks the station.
     pub locked_by: Option<SessionId>,
@@ -447,13 +447,22 @@ impl StationHandle {
         &self.config
     }
 
-    /// The newest status.
+    /// The newest status, with the number of sessions waiting counted now.
     #[must_use]
     pub fn status(&self) -> StationStatus {
-        self.status.borrow().clone()
+        let mut status = self.status.borrow().clone();
+        status.queued = self.queued();
+        status
     }
 
-    /// The status as it changes.
+    /// Sessions waiting in the queue (places reserved included).
+    #[must_use]
+    pub fn queued(&self) -> usize {
+        self.orders.max_capacity() - self.orders.capacity()
+    }
+
+    /// The status as it changes (its `queued` is not kept current: see
+    /// [`StationHandle::queued`]).
     #[must_use]
     pub fn watch_status(&self) -> watch::Receiver<StationStatus> {
         self.status.clone()
