@@ -180,7 +180,11 @@ async fn a_stop_while_charging_plugs_out_and_ends_aborted_and_a_queued_stop_neve
     let first = svc.submit(Scenario::default(), 30.0).await;
     let second = svc.submit(Scenario::default(), 0.5).await;
     svc.wait_for(&first, |s| s == SessionState::Charging).await;
-    assert_eq!(svc.station().status().queued, 1, "the second waits its turn");
+    assert_eq!(
+        svc.station().status().queued,
+        1,
+        "the second waits its turn"
+    );
     assert_eq!(
         svc.station().status().current.map(|c| c.session_id),
         Some(first)

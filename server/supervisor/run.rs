@@ -1074,9 +1074,8 @@ fn never_stopped() -> End {
     )
 }
 
-/// A phase's fault as a session's end.
-fn fault(error: &PhaseError, plug_may_be_in: bool) -> End {
-    let lock = plug_may_be_in && !matches!(error, PhaseError::Control(_));
+/// A phase's fault as a session's end; `lock`: the plug may be in the car.
+fn fault(error: &PhaseError, lock: bool) -> End {
     End::Failed {
         reason: error.reason(),
         detail: format!("{}.", capitalised(&error.to_string())),
