@@ -32,6 +32,10 @@ use tower::ServiceExt as _;
 /// Every wait in these tests is bounded by this.
 const WAIT: Duration = Duration::from_secs(20);
 
+/// One service (and so one simulated station, whose physics is paced to the wall
+/// clock) at a time: the machine has two cores.
+static ONE_SERVICE: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+
 struct TestApp {
     router: Router,
     state: AppState,
@@ -41,6 +45,7 @@ struct TestApp {
     app1: String,
     app2: String,
     _dir: tempfile::TempDir,
+    _one: tokio::sync::MutexGuard<'static, ()>,
 }
 
 fn real_station() -> StationConfig {
@@ -66,6 +71,7 @@ fn real_station() -> StationConfig {
 }
 
 async fn spawn_app_with(opts: &ApiOptions, prepare: impl AsyncFnOnce(&Store)) -> TestApp {
+    let one = ONE_SERVICE.lock().await;
     let dir = tempfile::tempdir().expect("temp dir");
     let store = Store::open(dir.path().join("api.db"))
         .await
@@ -113,6 +119,7 @@ async fn spawn_app_with(opts: &ApiOptions, prepare: impl AsyncFnOnce(&Store)) ->
         app1,
         app2,
         _dir: dir,
+        _one: one,
     }
 }
 

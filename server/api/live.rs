@@ -249,7 +249,9 @@ async fn stream(state: AppState, handle: StationHandle, mut socket: WebSocket, h
             }
             _ = status_tick.tick() => {
                 if status.has_changed().unwrap_or(false) {
-                    let current: StationStatusDto = (&*status.borrow_and_update()).into();
+                    status.mark_unchanged();
+                    // The handle's status, not the watch's: only it counts the queue.
+                    let current: StationStatusDto = (&handle.status()).into();
                     let message = StationMessage { kind: "station", status: current };
                     if send_json(&mut socket, &message).await.is_err() {
                         return;
