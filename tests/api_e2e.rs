@@ -1,0 +1,313 @@
+//! Sessions that move, through the HTTP API and the real station task over a simulated
+//! station (the real drivers on loopback): a full charge to `completed` with its
+//! telemetry and live samples over a WebSocket on a real port; stop while charging, a
+//! queue that fills up and the stops of queued sessions; an e-stop that locks the
+//! station until an operator acknowledges it; and a restart mid-session that leaves the
+//! session `interrupted` and the station locked.
+//!
+//! The simulated physics runs at the wall clock's pace, so these take seconds each and
+//! run one at a time (`ONE_SERVICE`).
+
+mod common;
+
+use std::time::Duration;
+
+use axum::http::{Method, StatusCode};
+use serde_json::{Value, json};
+use teslacharge::api::{self, ApiOptions};
+use teslacharge::calibration::stats::plateau_median;
+
+use common::*;
+
+/// The longest a session may take to reach a state (its physics runs in real time).
+const SESSION_WAIT: Duration = Duration::from_secs(90);
+
+impl TestApp {
+    async fn session(&self, id: &str) -> Value {
+        let r = self
+            .call(Method::GET, &format!("/api/v1/sessions/{id}"), Some(&self.operator), None)
+            .await;
+        assert_eq!(r.status, StatusCode::OK);
+        r.json()
+    }
+
+    async fn wait_for_state(&self, id: &str, wanted: &[&str]) -> Value {
+        let deadline = tokio::time::Instant::now() + SESSION_WAIT;
+        loop {
+            let s = self.session(id).await;
+            let state = s["state"].as_str().expect("state").to_owned();
+            if wanted.contains(&state.as_str()) {
+                return s;
+            }
+            assert!(
+                tokio::time::Instant::now() < deadline,
+                "session {id} still {state}, waiting for {wanted:?}: {s}"
+            );
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    }
+
+    async fn post_session(&self, key: &str, charge_s: f64) -> Value {
+        let mut body = session_body("sim-1");
+        body["socket_pose"] = serde_json::to_value(api::dto::simulated_bay_pose()).expect("pose");
+        body["scenario"] = json!({"charge_s": charge_s});
+        let r = self
+            .call(Method::POST, "/api/v1/sessions", Some(key), Some(body))
+            .await;
+        assert_eq!(r.status, StatusCode::CREATED, "{}", String::from_utf8_lossy(&r.body));
+        r.json()
+    }
+}
+
+fn states(session: &Value) -> Vec<String> {
+    session["history"]
+        .as_array()
+        .expect("history")
+        .iter()
+        .map(|e| e["to"].as_str().expect("to").to_owned())
+        .collect()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_charge_through_rest_completes_with_telemetry_and_live_samples() {
+    let app = spawn_app().await;
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.expect("bind");
+    let addr = listener.local_addr().expect("addr");
+    let closing = app.state.closing();
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let server = tokio::spawn(api::serve(listener, app.router.clone(), async move {
+        let _ = stop_rx.await;
+        closing.cancel();
+    }));
+    // Follow the station before the session exists, at 50 Hz.
+    let url = format!("ws://{addr}/api/v1/stations/sim-1/live?hz=50");
+    let (mut ws, _) = ws_connect(&url, Some(&app.app1), None).await.expect("upgrade");
+    assert_eq!(next_json(&mut ws).await["snapshot"], true);
+
+    let created = app.post_session(&app.app1, 0.5).await;
+    let id = created["id"].as_str().expect("id").to_owned();
+
+    // Read the stream until the session completes (or fails: then the test says why).
+    let (mut samples, mut seen_states, mut first_t, mut last_t) = (0_u32, Vec::new(), None, 0.0);
+    let mut joined_mid_session = None;
+    let deadline = tokio::time::Instant::now() + SESSION_WAIT;
+    loop {
+        assert!(tokio::time::Instant::now() < deadline, "no end of session on the stream");
+        let m = next_json(&mut ws).await;
+        match m["type"].as_str() {
+            Some("sample") if m["session_id"] == id.as_str() => {
+                samples += 1;
+                let t = m["t_s"].as_f64().expect("t_s");
+                if m["phase"] == "plugging_in" {
+                    first_t.get_or_insert(t);
+                    last_t = t;
+                }
+                assert_eq!(m["force_n"].as_array().expect("force").len(), 3);
+                // A second client joins mid-session: its first message names the session.
+                if joined_mid_session.is_none() && m["phase"] == "plugging_in" {
+                    let offer = format!("teslacharge.v1, bearer.{}", app.app2);
+                    let (mut late, _) = ws_connect(&url, None, Some(&offer)).await.expect("upgrade");
+                    joined_mid_session = Some(next_json(&mut late).await);
+                }
+            }
+            Some("state") if m["session_id"] == id.as_str() => {
+                let to = m["to"].as_str().expect("to").to_owned();
+                let end = matches!(to.as_str(), "completed" | "failed" | "aborted");
+                seen_states.push(to);
+                if end {
+                    break;
+                }
+            }
+            _ => {}
+        }
+    }
+    let session = app.session(&id).await;
+    assert_eq!(session["state"], "completed", "{session}");
+    assert_eq!(
+        states(&session),
+        ["queued", "preparing", "approaching", "plugging_in", "charging", "plugging_out", "retracting", "completed"]
+    );
+    assert!(seen_states.contains(&"plugging_in".to_owned()) && seen_states.contains(&"completed".to_owned()), "{seen_states:?}");
+    assert_eq!(session["failure"], Value::Null);
+    let fz_plateau = session["result"]["plug_in"]["fz_plateau_n"].as_f64().expect("plateau");
+    assert!((fz_plateau + 75.6).abs() < 7.56, "plug-in plateau {fz_plateau} N");
+
+    // About 50 samples per second of plug-in reached the client, not the full rate.
+    let plug_in_s = last_t - first_t.expect("plug-in samples");
+    assert!(samples > 10, "{samples} samples");
+    assert!(
+        f64::from(samples) < 60.0 * (plug_in_s + 30.0),
+        "{samples} samples: not thinned to 50 Hz"
+    );
+    let late = joined_mid_session.expect("a client joined during plug-in");
+    assert_eq!(late["type"], "state");
+    assert_eq!(late["session"]["id"], id.as_str(), "{late}");
+    assert_eq!(late["station"]["current"]["session_id"], id.as_str());
+
+    // The stored telemetry's plug-in plateau is the simulator's.
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let t = app
+        .call(Method::GET, &format!("/api/v1/sessions/{id}/telemetry?format=json"), Some(&app.app1), None)
+        .await
+        .json();
+    let fz: Vec<f64> = t["samples"]
+        .as_array()
+        .expect("samples")
+        .iter()
+        .filter(|s| s["phase"] == "plugging_in")
+        .map(|s| s["force_n"][2].as_f64().expect("fz"))
+        .collect();
+    assert!(fz.len() > 100, "{} plug-in samples", fz.len());
+    let stored = plateau_median(&fz).expect("a plateau");
+    assert!(
+        (stored - fz_plateau).abs() < 0.1 * fz_plateau.abs(),
+        "stored plateau {stored} N against the result's {fz_plateau} N"
+    );
+    let csv = app
+        .call(Method::GET, &format!("/api/v1/sessions/{id}/telemetry?format=csv"), Some(&app.app1), None)
+        .await;
+    let csv = String::from_utf8(csv.body).expect("utf-8");
+    assert!(csv.lines().filter(|l| l.contains(",plugging_in,")).count() == fz.len());
+
+    // The metrics saw the cycles and the completed session.
+    let m = String::from_utf8(app.call(Method::GET, "/metrics", None, None).await.body).expect("utf-8");
+    assert!(m.contains("teslacharge_sessions{state=\"completed\"} 1"), "{m}");
+    let cycles = m
+        .lines()
+        .find(|l| l.starts_with("teslacharge_control_cycles_total{station=\"sim-1\"}"))
+        .and_then(|l| l.rsplit(' ').next())
+        .and_then(|v| v.parse::<f64>().ok())
+        .expect("cycles");
+    assert!(cycles > 100.0, "{cycles}");
+    assert!(m.contains("teslacharge_telemetry_samples_written_total"));
+
+    let _ = stop_tx.send(());
+    drop(ws);
+    tokio::time::timeout(WAIT, server).await.expect("server stops").expect("join").expect("serve");
+    app.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn stop_while_charging_and_a_full_queue_over_rest() {
+    let app = spawn_app().await;
+    let first = app.post_session(&app.app1, 60.0).await;
+    let first_id = first["id"].as_str().expect("id").to_owned();
+    app.wait_for_state(&first_id, &["charging"]).await;
+
+    // The queue holds 4: four more wait, the fifth is refused and nothing is stored.
+    let mut queued = Vec::new();
+    for _ in 0..4 {
+        let s = app.post_session(&app.app2, 0.5).await;
+        assert_eq!(s["state"], "queued");
+        queued.push(s["id"].as_str().expect("id").to_owned());
+    }
+    let station = app.call(Method::GET, "/api/v1/stations/sim-1", Some(&app.app1), None).await.json();
+    assert_eq!(station["status"]["queued"], 4, "{station}");
+    assert_eq!(station["status"]["current"]["session_id"], first_id.as_str());
+    let before = app.call(Method::GET, "/api/v1/sessions?limit=500", Some(&app.operator), None).await.json();
+    let p = app
+        .call(Method::POST, "/api/v1/sessions", Some(&app.app2), Some(session_body("sim-1")))
+        .await
+        .problem(409, "queue-full");
+    assert_eq!(p["station_id"], "sim-1");
+    let after = app.call(Method::GET, "/api/v1/sessions?limit=500", Some(&app.operator), None).await.json();
+    assert_eq!(before["sessions"].as_array().map(Vec::len), after["sessions"].as_array().map(Vec::len));
+
+    // An app cannot stop another app's session; queued ones end at once.
+    app.call(Method::POST, &format!("/api/v1/sessions/{first_id}/stop"), Some(&app.app2), None)
+        .await
+        .problem(404, "not-found");
+    for id in &queued {
+        let r = app.call(Method::POST, &format!("/api/v1/sessions/{id}/stop"), Some(&app.app2), None).await;
+        assert_eq!(r.status, StatusCode::ACCEPTED);
+        assert_eq!(r.json()["outcome"], "aborted_while_queued");
+        assert_eq!(app.session(id).await["state"], "aborted");
+    }
+    // The running one plugs out and ends aborted.
+    let r = app.call(Method::POST, &format!("/api/v1/sessions/{first_id}/stop"), Some(&app.app1), None).await;
+    assert_eq!(r.status, StatusCode::ACCEPTED);
+    assert_eq!(r.json(), json!({"session_id": first_id, "outcome": "stopping"}));
+    let s = app.wait_for_state(&first_id, &["aborted", "failed", "completed"]).await;
+    assert_eq!(s["state"], "aborted", "{s}");
+    let h = states(&s);
+    assert!(h.contains(&"plugging_out".to_owned()) && h.contains(&"retracting".to_owned()), "{h:?}");
+    assert!(s["failure"]["reason"].is_string(), "{s}");
+    // Stopping it again is a conflict.
+    app.call(Method::POST, &format!("/api/v1/sessions/{first_id}/stop"), Some(&app.app1), None)
+        .await
+        .problem(409, "session-not-active");
+    // The queued ones never moved.
+    for id in &queued {
+        assert_eq!(states(&app.session(id).await), ["queued", "aborted"]);
+    }
+    app.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_estop_by_an_app_aborts_and_locks_until_an_operator_acknowledges() {
+    let app = spawn_app().await;
+    let s = app.post_session(&app.app1, 30.0).await;
+    let id = s["id"].as_str().expect("id").to_owned();
+    app.wait_for_state(&id, &["plugging_in"]).await;
+    // Any key may e-stop, even an app that does not own the session.
+    let r = app.call(Method::POST, "/api/v1/stations/sim-1/estop", Some(&app.app2), None).await;
+    assert_eq!(r.status, StatusCode::OK, "{}", String::from_utf8_lossy(&r.body));
+    let outcome = r.json();
+    assert_eq!(outcome["aborted_session"], id.as_str(), "{outcome}");
+    let s = app.session(&id).await;
+    assert_eq!(s["state"], "aborted");
+    assert_eq!(s["failure"]["reason"], "emergency_stop");
+    let station = app.call(Method::GET, "/api/v1/stations/sim-1", Some(&app.app1), None).await.json();
+    assert_eq!(station["status"]["locked_by"], id.as_str());
+    let p = app
+        .call(Method::POST, "/api/v1/sessions", Some(&app.app1), Some(session_body("sim-1")))
+        .await
+        .problem(409, "station-locked");
+    assert_eq!(p["session_id"], id.as_str());
+    // Only an operator unlocks it.
+    app.call(Method::POST, "/api/v1/stations/sim-1/ack", Some(&app.app1), None)
+        .await
+        .problem(403, "forbidden");
+    let r = app.call(Method::POST, "/api/v1/stations/sim-1/ack", Some(&app.operator), None).await;
+    assert_eq!(r.status, StatusCode::OK);
+    assert_eq!(r.json(), json!({"station_id": "sim-1", "unlocked_session": id}));
+    let next = app.post_session(&app.app1, 0.5).await;
+    assert_eq!(next["state"], "queued");
+    app.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_restart_mid_session_interrupts_it_and_locks_the_station() {
+    let first = spawn_app().await;
+    let dir = std::sync::Arc::clone(&first.dir);
+    let s = first.post_session(&first.app1, 60.0).await;
+    let id = s["id"].as_str().expect("id").to_owned();
+    first.wait_for_state(&id, &["charging"]).await;
+    // The service stops: the arm is brought to a safe stop; the session stays active in
+    // the store (the plug is in the car).
+    let store = first.store.clone();
+    first.shutdown().await;
+    store.close().await;
+
+    // The next start marks it interrupted (as `serve` does before the stations start).
+    let second = spawn_app_in(dir, &ApiOptions::default(), async |store| {
+        let locks = store.mark_active_sessions_interrupted().await.expect("restart");
+        assert_eq!(locks.len(), 1, "{locks:?}");
+    })
+    .await;
+    let s = second.session(&id).await;
+    assert_eq!(s["state"], "interrupted", "{s}");
+    assert_eq!(s["failure"]["reason"], "service_restarted");
+    let station = second.call(Method::GET, "/api/v1/stations/sim-1", Some(&second.app1), None).await.json();
+    assert_eq!(station["status"]["locked_by"], id.as_str());
+    second
+        .call(Method::POST, "/api/v1/sessions", Some(&second.app1), Some(session_body("sim-1")))
+        .await
+        .problem(409, "station-locked");
+    let r = second.call(Method::POST, "/api/v1/stations/sim-1/ack", Some(&second.operator), None).await;
+    assert_eq!(r.status, StatusCode::OK);
+    assert_eq!(r.json()["unlocked_session"], id.as_str());
+    let next = second.post_session(&second.app1, 0.5).await;
+    assert_eq!(next["state"], "queued");
+    second.shutdown().await;
+}

@@ -1,0 +1,287 @@
+//! What the API's test binaries share: a service over a fresh database (or a given
+//! one), keys of each role, requests through `oneshot`, problem assertions, and a
+//! WebSocket client. Each binary uses a part of it.
+#![allow(dead_code)]
+
+use std::net::{IpAddr, Ipv4Addr};
+use std::path::Path;
+use std::time::Duration;
+
+use axum::Router;
+use axum::body::Body;
+use axum::http::{HeaderMap, Method, Request, StatusCode, header};
+use futures_util::StreamExt as _;
+use serde_json::{Value, json};
+use teslacharge::api::{self, ApiOptions, AppState};
+use teslacharge::simstation::rtde_server::ControllerKind;
+use teslacharge::store::{KeyName, Role, Store, TelemetryWriter};
+use teslacharge::supervisor::station::{FtLink, RobotLink, StationBackend};
+use teslacharge::supervisor::{LoopMetrics, StationConfig, StationId, Supervisor};
+use tokio_tungstenite::tungstenite;
+use tokio_tungstenite::tungstenite::client::IntoClientRequest as _;
+use tower::ServiceExt as _;
+
+/// Every wait in these tests is bounded by this.
+pub const WAIT: Duration = Duration::from_secs(20);
+
+/// One service (and so one simulated station, whose physics is paced to the wall
+/// clock) at a time: the machine has two cores.
+pub static ONE_SERVICE: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+
+pub struct TestApp {
+    pub router: Router,
+    pub state: AppState,
+    pub supervisor: Supervisor,
+    pub store: Store,
+    pub operator: String,
+    pub app1: String,
+    pub app2: String,
+    pub dir: std::sync::Arc<tempfile::TempDir>,
+    _one: tokio::sync::MutexGuard<'static, ()>,
+}
+
+pub fn real_station() -> StationConfig {
+    let localhost = IpAddr::V4(Ipv4Addr::LOCALHOST);
+    StationConfig {
+        backend: StationBackend::Real {
+            // Port 9 (discard) on loopback: nothing listens, the drivers never connect.
+            robot: RobotLink {
+                host: localhost,
+                rtde_port: 9,
+                secondary_port: 9,
+                dashboard_port: 9,
+                kind: ControllerKind::ESeries,
+            },
+            ft: FtLink::Urcap {
+                host: localhost,
+                stream_port: 9,
+                command_port: 9,
+            },
+        },
+        ..StationConfig::simulated(StationId::parse("real-1").expect("id"))
+    }
+}
+
+pub async fn spawn_app_with(opts: &ApiOptions, prepare: impl AsyncFnOnce(&Store)) -> TestApp {
+    let dir = std::sync::Arc::new(tempfile::tempdir().expect("temp dir"));
+    spawn_app_in(dir, opts, prepare).await
+}
+
+/// A service over the database in `dir` (kept alive by the app), e.g. a second start
+/// after a first on the same file.
+pub async fn spawn_app_in(
+    dir: std::sync::Arc<tempfile::TempDir>,
+    opts: &ApiOptions,
+    prepare: impl AsyncFnOnce(&Store),
+) -> TestApp {
+    let one = ONE_SERVICE.lock().await;
+    let store = Store::open(db_path(dir.path()))
+        .await
+        .expect("open store");
+    prepare(&store).await;
+    let (telemetry, _writer) =
+        TelemetryWriter::spawn(store.clone(), Duration::from_millis(20), 4096);
+    let metrics = LoopMetrics::default();
+    let supervisor = Supervisor::start(
+        store.clone(),
+        vec![
+            StationConfig::simulated(StationId::parse("sim-1").expect("id")),
+            real_station(),
+        ],
+        telemetry.clone(),
+        metrics.clone(),
+    )
+    .await
+    .expect("supervisor");
+    let key = |name: &'static str, role| {
+        let store = store.clone();
+        async move {
+            store
+                .create_key(&KeyName::parse(name).expect("name"), role)
+                .await
+                .expect("key")
+                .plaintext
+        }
+    };
+    let operator = key("operator", Role::Operator).await;
+    let app1 = key("app one", Role::App).await;
+    let app2 = key("app two", Role::App).await;
+    let state = AppState::new(
+        store.clone(),
+        supervisor.clone(),
+        &metrics,
+        telemetry.counters(),
+    );
+    TestApp {
+        router: api::router(state.clone(), opts),
+        state,
+        supervisor,
+        store,
+        operator,
+        app1,
+        app2,
+        dir,
+        _one: one,
+    }
+}
+
+/// The database file of a service in `dir`.
+pub fn db_path(dir: &Path) -> std::path::PathBuf {
+    dir.join("api.db")
+}
+
+pub async fn spawn_app() -> TestApp {
+    spawn_app_with(&ApiOptions::default(), async |_| {}).await
+}
+
+pub struct Reply {
+    pub status: StatusCode,
+    pub headers: HeaderMap,
+    pub body: Vec<u8>,
+}
+
+impl Reply {
+    pub fn json(&self) -> Value {
+        serde_json::from_slice(&self.body).unwrap_or_else(|e| {
+            panic!(
+                "not JSON ({e}): {:?}",
+                String::from_utf8_lossy(&self.body)
+            )
+        })
+    }
+
+    /// Asserts a problem document of this status and type slug; returns it.
+    pub fn problem(&self, status: u16, slug: &str) -> Value {
+        assert_eq!(
+            self.status.as_u16(),
+            status,
+            "{}",
+            String::from_utf8_lossy(&self.body)
+        );
+        let ct = self.headers[header::CONTENT_TYPE].to_str().expect("ascii");
+        assert_eq!(ct, "application/problem+json");
+        let p = self.json();
+        assert_eq!(p["type"], format!("/api/v1/problems/{slug}"), "{p}");
+        assert_eq!(p["status"], status);
+        assert!(p["title"].is_string() && p["detail"].is_string(), "{p}");
+        p
+    }
+}
+
+impl TestApp {
+    pub async fn call(&self, method: Method, uri: &str, key: Option<&str>, body: Option<Value>) -> Reply {
+        let body = body.map(|b| b.to_string().into_bytes());
+        self.raw(method, uri, key, body.as_deref(), Some("application/json"))
+            .await
+    }
+
+    pub async fn raw(
+        &self,
+        method: Method,
+        uri: &str,
+        key: Option<&str>,
+        body: Option<&[u8]>,
+        content_type: Option<&str>,
+    ) -> Reply {
+        let mut request = Request::builder().method(method).uri(uri);
+        if let Some(key) = key {
+            request = request.header(header::AUTHORIZATION, format!("Bearer {key}"));
+        }
+        let request = match body {
+            Some(bytes) => {
+                // As a real client does; the body limit refuses a declared length at once.
+                request = request.header(header::CONTENT_LENGTH, bytes.len());
+                if let Some(ct) = content_type {
+                    request = request.header(header::CONTENT_TYPE, ct);
+                }
+                request.body(Body::from(bytes.to_vec()))
+            }
+            None => request.body(Body::empty()),
+        }
+        .expect("request");
+        let response = tokio::time::timeout(WAIT, self.router.clone().oneshot(request))
+            .await
+            .expect("in time")
+            .expect("infallible");
+        let status = response.status();
+        let headers = response.headers().clone();
+        let body = axum::body::to_bytes(response.into_body(), 64 * 1024 * 1024)
+            .await
+            .expect("body")
+            .to_vec();
+        Reply {
+            status,
+            headers,
+            body,
+        }
+    }
+
+    pub async fn create_session(&self, key: &str, station: &str) -> Value {
+        let r = self
+            .call(Method::POST, "/api/v1/sessions", Some(key), Some(session_body(station)))
+            .await;
+        assert_eq!(
+            r.status,
+            StatusCode::CREATED,
+            "{}",
+            String::from_utf8_lossy(&r.body)
+        );
+        r.json()
+    }
+
+    pub async fn shutdown(self) {
+        let _ = tokio::time::timeout(WAIT, self.supervisor.shutdown()).await;
+    }
+}
+
+pub fn session_body(station: &str) -> Value {
+    json!({
+        "station_id": station,
+        "vehicle_id": "WVW-1",
+        "socket_pose": {"position_m": [0.8, 0.0, 0.6], "rpy_rad": [1.5707963, 0.0, 1.5707963]},
+    })
+}
+
+pub async fn ws_connect(
+    url: &str,
+    header_key: Option<&str>,
+    protocols: Option<&str>,
+) -> Result<
+    (
+        tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>,
+        tungstenite::http::Response<Option<Vec<u8>>>,
+    ),
+    tungstenite::Error,
+> {
+    let mut request = url.into_client_request().expect("request");
+    if let Some(key) = header_key {
+        request.headers_mut().insert(
+            header::AUTHORIZATION,
+            format!("Bearer {key}").parse().expect("header"),
+        );
+    }
+    if let Some(p) = protocols {
+        request
+            .headers_mut()
+            .insert(header::SEC_WEBSOCKET_PROTOCOL, p.parse().expect("header"));
+    }
+    tokio::time::timeout(WAIT, tokio_tungstenite::connect_async(request))
+        .await
+        .expect("in time")
+}
+
+pub async fn next_json(
+    ws: &mut tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>,
+) -> Value {
+    loop {
+        let message = tokio::time::timeout(WAIT, ws.next())
+            .await
+            .expect("a message in time")
+            .expect("open")
+            .expect("frame");
+        if let tungstenite::Message::Text(text) = message {
+            return serde_json::from_str(&text).expect("JSON");
+        }
+    }
+}
+
