@@ -788,3 +788,42 @@ async fn in_memory_store_works() {
         Some(SessionState::Preparing)
     );
 }
+
+#[tokio::test]
+async fn sessions_are_counted_by_state_and_the_database_answers_a_ping() {
+    let (store, _dir) = temp_store().await;
+    store.ping().await.expect("ping");
+    assert!(store.count_sessions_by_state().await.expect("count").is_empty());
+    let a = station_and_session(&store).await;
+    station_and_session(&store).await;
+    store
+        .end_session(&a.id, Ending::Aborted, "stopped", "Stopped.")
+        .await
+        .expect("end");
+    let mut counts = store.count_sessions_by_state().await.expect("count");
+    counts.sort();
+    assert_eq!(
+        counts,
+        [(SessionState::Queued, 1), (SessionState::Aborted, 1)]
+    );
+    store.close().await;
+    assert!(store.ping().await.is_err(), "a closed pool does not answer");
+}
+
+#[tokio::test]
+async fn telemetry_json_is_si_with_the_twist_split_and_nan_as_null() {
+    let (store, _dir) = temp_store().await;
+    let session = station_and_session(&store).await;
+    let mut s = sample(session.id, 0.5);
+    s.row.twist = [0.1, 0.2, 0.3, 0.4, 0.5, f64::NAN];
+    store.insert_telemetry(&[s]).await.expect("insert");
+    let rows = store.telemetry(&session.id).await.expect("read");
+    let json = serde_json::to_value(super::telemetry::telemetry_json(session.id, &rows))
+        .expect("json");
+    assert_eq!(json["session_id"], session.id.to_string());
+    let first = &json["samples"][0];
+    assert_eq!(first["t_s"], 0.5);
+    assert_eq!(first["twist_linear_m_s"], json!([0.1, 0.2, 0.3]));
+    assert_eq!(first["twist_angular_rad_s"], json!([0.4, 0.5, null]));
+    assert!(first.get("state").is_none() && first["phase"].is_string());
+}
