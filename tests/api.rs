@@ -43,7 +43,10 @@ async fn create_answers_201_with_location_history_and_links() {
     assert_eq!(r.status, StatusCode::CREATED);
     let s = r.json();
     let id = s["id"].as_str().expect("id");
-    assert_eq!(r.headers[header::LOCATION], format!("/api/v1/sessions/{id}"));
+    assert_eq!(
+        r.headers[header::LOCATION],
+        format!("/api/v1/sessions/{id}")
+    );
     assert!(r.headers.contains_key("x-request-id"));
     assert_eq!(s["state"], "queued");
     assert_eq!(s["station_id"], "sim-1");
@@ -80,20 +83,92 @@ async fn auth_matrix() {
     let calibration = json!({"name": "c", "table1_csv": include_str!("data/table1_paper.csv")});
     // (method, uri, body, needs operator, is one of app1's sessions)
     let routes: Vec<(Method, String, Option<Value>, bool, bool)> = vec![
-        (Method::POST, "/api/v1/sessions".into(), Some(session_body("sim-1")), false, false),
+        (
+            Method::POST,
+            "/api/v1/sessions".into(),
+            Some(session_body("sim-1")),
+            false,
+            false,
+        ),
         (Method::GET, "/api/v1/sessions".into(), None, false, false),
-        (Method::GET, format!("/api/v1/sessions/{id}"), None, false, true),
-        (Method::POST, format!("/api/v1/sessions/{id}/stop"), None, false, true),
-        (Method::GET, format!("/api/v1/sessions/{id}/telemetry?format=csv"), None, false, true),
-        (Method::GET, format!("/api/v1/sessions/{id}/telemetry?format=json"), None, false, true),
+        (
+            Method::GET,
+            format!("/api/v1/sessions/{id}"),
+            None,
+            false,
+            true,
+        ),
+        (
+            Method::POST,
+            format!("/api/v1/sessions/{id}/stop"),
+            None,
+            false,
+            true,
+        ),
+        (
+            Method::GET,
+            format!("/api/v1/sessions/{id}/telemetry?format=csv"),
+            None,
+            false,
+            true,
+        ),
+        (
+            Method::GET,
+            format!("/api/v1/sessions/{id}/telemetry?format=json"),
+            None,
+            false,
+            true,
+        ),
         (Method::GET, "/api/v1/stations".into(), None, false, false),
-        (Method::GET, "/api/v1/stations/sim-1".into(), None, false, false),
-        (Method::POST, "/api/v1/stations/sim-1/estop".into(), None, false, false),
-        (Method::POST, "/api/v1/stations/sim-1/ack".into(), None, true, false),
-        (Method::GET, "/api/v1/stations/sim-1/live".into(), None, false, false),
-        (Method::GET, "/api/v1/controller/params".into(), None, true, false),
-        (Method::PUT, "/api/v1/controller/params".into(), Some(params_put), true, false),
-        (Method::POST, "/api/v1/calibrations".into(), Some(calibration), true, false),
+        (
+            Method::GET,
+            "/api/v1/stations/sim-1".into(),
+            None,
+            false,
+            false,
+        ),
+        (
+            Method::POST,
+            "/api/v1/stations/sim-1/estop".into(),
+            None,
+            false,
+            false,
+        ),
+        (
+            Method::POST,
+            "/api/v1/stations/sim-1/ack".into(),
+            None,
+            true,
+            false,
+        ),
+        (
+            Method::GET,
+            "/api/v1/stations/sim-1/live".into(),
+            None,
+            false,
+            false,
+        ),
+        (
+            Method::GET,
+            "/api/v1/controller/params".into(),
+            None,
+            true,
+            false,
+        ),
+        (
+            Method::PUT,
+            "/api/v1/controller/params".into(),
+            Some(params_put),
+            true,
+            false,
+        ),
+        (
+            Method::POST,
+            "/api/v1/calibrations".into(),
+            Some(calibration),
+            true,
+            false,
+        ),
     ];
     for (method, uri, body, operator_only, own_session) in &routes {
         let what = format!("{method} {uri}");
@@ -115,7 +190,9 @@ async fn auth_matrix() {
             );
         }
         // The other app: operator-only → 403; app1's session → 404 like a missing one.
-        let r = app.call(method.clone(), uri, Some(&app.app2), body.clone()).await;
+        let r = app
+            .call(method.clone(), uri, Some(&app.app2), body.clone())
+            .await;
         if *operator_only {
             r.problem(403, "forbidden");
         } else if *own_session {
@@ -128,7 +205,9 @@ async fn auth_matrix() {
             );
         }
         // The owner app.
-        let r = app.call(method.clone(), uri, Some(&app.app1), body.clone()).await;
+        let r = app
+            .call(method.clone(), uri, Some(&app.app1), body.clone())
+            .await;
         if *operator_only {
             r.problem(403, "forbidden");
         } else {
@@ -141,7 +220,9 @@ async fn auth_matrix() {
         }
         // The operator may do everything (a 404 for the unknown parameter set id, a 400
         // for a live stream that is not a WebSocket upgrade).
-        let r = app.call(method.clone(), uri, Some(&app.operator), body.clone()).await;
+        let r = app
+            .call(method.clone(), uri, Some(&app.operator), body.clone())
+            .await;
         assert!(
             !matches!(r.status.as_u16(), 401 | 403) && !r.status.is_server_error(),
             "{what} as operator: {} {}",
@@ -160,17 +241,52 @@ async fn auth_matrix() {
             .map(|s| s["id"].as_str().expect("id").to_owned())
             .collect()
     };
-    let mine = ids(app.call(Method::GET, "/api/v1/sessions", Some(&app.app2), None).await.json());
-    assert!(mine.contains(&other["id"].as_str().expect("id").to_owned()), "{mine:?}");
-    assert!(!mine.contains(&id), "another app's session listed: {mine:?}");
-    let theirs = ids(app.call(Method::GET, "/api/v1/sessions", Some(&app.app1), None).await.json());
-    assert!(theirs.iter().all(|s| !mine.contains(s)), "{theirs:?} {mine:?}");
-    let all = ids(app.call(Method::GET, "/api/v1/sessions?limit=500", Some(&app.operator), None).await.json());
+    let mine = ids(app
+        .call(Method::GET, "/api/v1/sessions", Some(&app.app2), None)
+        .await
+        .json());
+    assert!(
+        mine.contains(&other["id"].as_str().expect("id").to_owned()),
+        "{mine:?}"
+    );
+    assert!(
+        !mine.contains(&id),
+        "another app's session listed: {mine:?}"
+    );
+    let theirs = ids(app
+        .call(Method::GET, "/api/v1/sessions", Some(&app.app1), None)
+        .await
+        .json());
+    assert!(
+        theirs.iter().all(|s| !mine.contains(s)),
+        "{theirs:?} {mine:?}"
+    );
+    let all = ids(app
+        .call(
+            Method::GET,
+            "/api/v1/sessions?limit=500",
+            Some(&app.operator),
+            None,
+        )
+        .await
+        .json());
     assert!(all.contains(&id) && all.len() >= 3, "{all:?}");
     // An unknown id and a malformed id answer exactly like another app's session.
-    let foreign = app.call(Method::GET, &format!("/api/v1/sessions/{id}"), Some(&app.app2), None).await;
+    let foreign = app
+        .call(
+            Method::GET,
+            &format!("/api/v1/sessions/{id}"),
+            Some(&app.app2),
+            None,
+        )
+        .await;
     let missing = app
-        .call(Method::GET, &format!("/api/v1/sessions/{}", "f".repeat(32)), Some(&app.app2), None)
+        .call(
+            Method::GET,
+            &format!("/api/v1/sessions/{}", "f".repeat(32)),
+            Some(&app.app2),
+            None,
+        )
         .await;
     assert_eq!(foreign.status, missing.status);
     assert_eq!(
@@ -178,9 +294,14 @@ async fn auth_matrix() {
         missing.json()["title"],
         "no existence leak"
     );
-    app.call(Method::GET, "/api/v1/sessions/NOT-AN-ID", Some(&app.operator), None)
-        .await
-        .problem(404, "not-found");
+    app.call(
+        Method::GET,
+        "/api/v1/sessions/NOT-AN-ID",
+        Some(&app.operator),
+        None,
+    )
+    .await
+    .problem(404, "not-found");
     app.shutdown().await;
 }
 
@@ -196,13 +317,21 @@ async fn bad_input_is_a_4xx_problem_naming_the_field() {
         let app = &app;
         let key = key.clone();
         async move {
-            app.raw(Method::POST, "/api/v1/sessions", Some(&key), Some(body), Some("application/json"))
-                .await
+            app.raw(
+                Method::POST,
+                "/api/v1/sessions",
+                Some(&key),
+                Some(body),
+                Some("application/json"),
+            )
+            .await
         }
     };
 
     // Not JSON: 400 with the line and column.
-    let p = post(b"{\n  \"station_id\": \"sim-1\",\n  oops\n}").await.problem(400, "malformed-json");
+    let p = post(b"{\n  \"station_id\": \"sim-1\",\n  oops\n}")
+        .await
+        .problem(400, "malformed-json");
     assert_eq!(p["line"], 3, "{p}");
     assert!(p["column"].is_u64(), "{p}");
     post(b"").await.problem(400, "malformed-json");
@@ -223,12 +352,23 @@ async fn bad_input_is_a_4xx_problem_naming_the_field() {
         .await
         .problem(422, "invalid-body");
     assert_eq!(p["field"], "socket_pose.position_m", "{p}");
-    let p = post(br#"{"station_id":"sim-1","vehicle_id":"v"}"#).await.problem(422, "invalid-body");
-    assert!(p["detail"].as_str().expect("detail").contains("socket_pose"), "{p}");
+    let p = post(br#"{"station_id":"sim-1","vehicle_id":"v"}"#)
+        .await
+        .problem(422, "invalid-body");
+    assert!(
+        p["detail"]
+            .as_str()
+            .expect("detail")
+            .contains("socket_pose"),
+        "{p}"
+    );
     let p = post(br#"{"station_id":"sim-1","vehicle_id":"v","socket_pose":{"position_m":[0,0,0],"rpy_rad":[0,0,0]},"colour":"red"}"#)
         .await
         .problem(422, "invalid-body");
-    assert!(p["detail"].as_str().expect("detail").contains("colour"), "{p}");
+    assert!(
+        p["detail"].as_str().expect("detail").contains("colour"),
+        "{p}"
+    );
     let p = post(br#"{"station_id":"sim-1","vehicle_id":7,"socket_pose":{"position_m":[0,0,0],"rpy_rad":[0,0,0]}}"#)
         .await
         .problem(422, "invalid-body");
@@ -246,27 +386,56 @@ async fn bad_input_is_a_4xx_problem_naming_the_field() {
     for (patch, field) in [
         (json!({"vehicle_id": ""}), "vehicle_id"),
         (json!({"vehicle_id": "x".repeat(101)}), "vehicle_id"),
-        (json!({"socket_pose": {"position_m": [1000.0, 0, 0], "rpy_rad": [0, 0, 0]}}), "socket_pose.position_m[0]"),
-        (json!({"socket_pose": {"position_m": [0, 0, 0], "rpy_rad": [0, 90.0, 0]}}), "socket_pose.rpy_rad[1]"),
-        (json!({"scenario": {"angle_x_deg": 15.5}}), "scenario.angle_x_deg"),
+        (
+            json!({"socket_pose": {"position_m": [1000.0, 0, 0], "rpy_rad": [0, 0, 0]}}),
+            "socket_pose.position_m[0]",
+        ),
+        (
+            json!({"socket_pose": {"position_m": [0, 0, 0], "rpy_rad": [0, 90.0, 0]}}),
+            "socket_pose.rpy_rad[1]",
+        ),
+        (
+            json!({"scenario": {"angle_x_deg": 15.5}}),
+            "scenario.angle_x_deg",
+        ),
         (json!({"scenario": {"yaw_deg": -20}}), "scenario.yaw_deg"),
-        (json!({"scenario": {"offset_mm": [0, 10.5]}}), "scenario.offset_mm[1]"),
+        (
+            json!({"scenario": {"offset_mm": [0, 10.5]}}),
+            "scenario.offset_mm[1]",
+        ),
         (json!({"scenario": {"charge_s": 4000}}), "scenario.charge_s"),
         (json!({"scenario": {"charge_s": -1}}), "scenario.charge_s"),
     ] {
-        let r = app.call(Method::POST, "/api/v1/sessions", Some(&key), Some(with(patch.clone()))).await;
+        let r = app
+            .call(
+                Method::POST,
+                "/api/v1/sessions",
+                Some(&key),
+                Some(with(patch.clone())),
+            )
+            .await;
         let p = r.problem(422, "invalid-value");
         assert_eq!(p["field"], field, "{patch}: {p}");
     }
     let p = app
-        .call(Method::POST, "/api/v1/sessions", Some(&key), Some(with(json!({"scenario": {"seed": -1}}))))
+        .call(
+            Method::POST,
+            "/api/v1/sessions",
+            Some(&key),
+            Some(with(json!({"scenario": {"seed": -1}}))),
+        )
         .await
         .problem(422, "invalid-body");
     assert_eq!(p["field"], "scenario.seed", "{p}");
 
     // Unknown station; a scenario for a real station.
     let p = app
-        .call(Method::POST, "/api/v1/sessions", Some(&key), Some(session_body("nowhere")))
+        .call(
+            Method::POST,
+            "/api/v1/sessions",
+            Some(&key),
+            Some(session_body("nowhere")),
+        )
         .await
         .problem(404, "not-found");
     assert!(p["detail"].as_str().expect("detail").contains("nowhere"));
@@ -280,9 +449,15 @@ async fn bad_input_is_a_4xx_problem_naming_the_field() {
 
     // Oversized (declared and streamed), no content type, a wrong one.
     let big = vec![b' '; 65 * 1024];
-    app.raw(Method::POST, "/api/v1/sessions", Some(&key), Some(&big), Some("application/json"))
-        .await
-        .problem(413, "payload-too-large");
+    app.raw(
+        Method::POST,
+        "/api/v1/sessions",
+        Some(&key),
+        Some(&big),
+        Some("application/json"),
+    )
+    .await
+    .problem(413, "payload-too-large");
     let chunks = futures_util::stream::iter(
         (0..80).map(|_| Ok::<_, std::io::Error>(bytes::Bytes::from(vec![b' '; 1024]))),
     );
@@ -291,39 +466,100 @@ async fn bad_input_is_a_4xx_problem_naming_the_field() {
         .header(header::CONTENT_TYPE, "application/json")
         .body(Body::from_stream(chunks))
         .expect("request");
-    let response = app.router.clone().oneshot(request).await.expect("infallible");
+    let response = app
+        .router
+        .clone()
+        .oneshot(request)
+        .await
+        .expect("infallible");
     assert_eq!(response.status(), StatusCode::PAYLOAD_TOO_LARGE);
-    assert_eq!(response.headers()[header::CONTENT_TYPE], "application/problem+json");
-    app.raw(Method::POST, "/api/v1/sessions", Some(&key), Some(b"{}"), None)
-        .await
-        .problem(415, "unsupported-media-type");
-    app.raw(Method::POST, "/api/v1/sessions", Some(&key), Some(b"{}"), Some("text/plain"))
-        .await
-        .problem(415, "unsupported-media-type");
+    assert_eq!(
+        response.headers()[header::CONTENT_TYPE],
+        "application/problem+json"
+    );
+    app.raw(
+        Method::POST,
+        "/api/v1/sessions",
+        Some(&key),
+        Some(b"{}"),
+        None,
+    )
+    .await
+    .problem(415, "unsupported-media-type");
+    app.raw(
+        Method::POST,
+        "/api/v1/sessions",
+        Some(&key),
+        Some(b"{}"),
+        Some("text/plain"),
+    )
+    .await
+    .problem(415, "unsupported-media-type");
 
     // Query parameters.
-    let p = app.call(Method::GET, "/api/v1/sessions?limit=abc", Some(&key), None).await.problem(400, "invalid-query");
+    let p = app
+        .call(Method::GET, "/api/v1/sessions?limit=abc", Some(&key), None)
+        .await
+        .problem(400, "invalid-query");
     assert_eq!(p["field"], "limit");
-    let p = app.call(Method::GET, "/api/v1/sessions?state=flying", Some(&key), None).await.problem(400, "invalid-query");
+    let p = app
+        .call(
+            Method::GET,
+            "/api/v1/sessions?state=flying",
+            Some(&key),
+            None,
+        )
+        .await
+        .problem(400, "invalid-query");
     assert_eq!(p["field"], "state");
-    let p = app.call(Method::GET, "/api/v1/sessions?limt=5", Some(&key), None).await.problem(400, "invalid-query");
-    assert!(p["detail"].as_str().expect("detail").contains("limt"), "{p}");
-    let p = app.call(Method::GET, "/api/v1/sessions?limit=0", Some(&key), None).await.problem(422, "invalid-value");
-    assert_eq!(p["field"], "limit");
-    app.call(Method::GET, "/api/v1/sessions?state=queued&station_id=sim-1&limit=5&offset=1", Some(&key), None)
-        .await;
-    let s = app.create_session(&key, "sim-1").await;
-    let uri = format!("/api/v1/sessions/{}/telemetry?format=xml", s["id"].as_str().expect("id"));
-    app.call(Method::GET, &uri, Some(&key), None).await.problem(400, "invalid-query");
-    app.call(Method::GET, "/api/v1/stations/sim-1/live?hz=0", Some(&key), None)
+    let p = app
+        .call(Method::GET, "/api/v1/sessions?limt=5", Some(&key), None)
+        .await
+        .problem(400, "invalid-query");
+    assert!(
+        p["detail"].as_str().expect("detail").contains("limt"),
+        "{p}"
+    );
+    let p = app
+        .call(Method::GET, "/api/v1/sessions?limit=0", Some(&key), None)
         .await
         .problem(422, "invalid-value");
+    assert_eq!(p["field"], "limit");
+    app.call(
+        Method::GET,
+        "/api/v1/sessions?state=queued&station_id=sim-1&limit=5&offset=1",
+        Some(&key),
+        None,
+    )
+    .await;
+    let s = app.create_session(&key, "sim-1").await;
+    let uri = format!(
+        "/api/v1/sessions/{}/telemetry?format=xml",
+        s["id"].as_str().expect("id")
+    );
+    app.call(Method::GET, &uri, Some(&key), None)
+        .await
+        .problem(400, "invalid-query");
+    app.call(
+        Method::GET,
+        "/api/v1/stations/sim-1/live?hz=0",
+        Some(&key),
+        None,
+    )
+    .await
+    .problem(422, "invalid-value");
 
     // Unknown routes and methods are problems too.
-    app.call(Method::GET, "/api/v1/nothing", Some(&key), None).await.problem(404, "not-found");
-    let r = app.call(Method::DELETE, "/api/v1/sessions", Some(&key), None).await;
+    app.call(Method::GET, "/api/v1/nothing", Some(&key), None)
+        .await
+        .problem(404, "not-found");
+    let r = app
+        .call(Method::DELETE, "/api/v1/sessions", Some(&key), None)
+        .await;
     r.problem(405, "method-not-allowed");
-    app.call(Method::GET, "/api/v1/problems/no-such-type", None, None).await.problem(404, "not-found");
+    app.call(Method::GET, "/api/v1/problems/no-such-type", None, None)
+        .await
+        .problem(404, "not-found");
     // Not a WebSocket upgrade.
     app.call(Method::GET, "/api/v1/stations/sim-1/live", Some(&key), None)
         .await
@@ -346,41 +582,87 @@ async fn a_locked_station_refuses_before_storing() {
             })
             .await
             .expect("session");
-        for to in [SessionState::Preparing, SessionState::Approaching, SessionState::PluggingIn] {
-            store.transition_session(&row.id, to, None).await.expect("transition");
+        for to in [
+            SessionState::Preparing,
+            SessionState::Approaching,
+            SessionState::PluggingIn,
+        ] {
+            store
+                .transition_session(&row.id, to, None)
+                .await
+                .expect("transition");
         }
-        store.mark_active_sessions_interrupted().await.expect("restart");
+        store
+            .mark_active_sessions_interrupted()
+            .await
+            .expect("restart");
     })
     .await;
     let before = app.store.count_sessions_by_state().await.expect("count");
     let p = app
-        .call(Method::POST, "/api/v1/sessions", Some(&app.app1), Some(session_body("sim-1")))
+        .call(
+            Method::POST,
+            "/api/v1/sessions",
+            Some(&app.app1),
+            Some(session_body("sim-1")),
+        )
         .await
         .problem(409, "station-locked");
     assert_eq!(p["station_id"], "sim-1");
     assert!(p["session_id"].is_string());
-    assert_eq!(app.store.count_sessions_by_state().await.expect("count"), before, "nothing stored");
+    assert_eq!(
+        app.store.count_sessions_by_state().await.expect("count"),
+        before,
+        "nothing stored"
+    );
     // The interrupted session shows why.
     let id = p["session_id"].as_str().expect("id");
-    let s = app.call(Method::GET, &format!("/api/v1/sessions/{id}"), Some(&app.operator), None).await.json();
+    let s = app
+        .call(
+            Method::GET,
+            &format!("/api/v1/sessions/{id}"),
+            Some(&app.operator),
+            None,
+        )
+        .await
+        .json();
     assert_eq!(s["state"], "interrupted");
     assert_eq!(s["failure"]["reason"], "service_restarted");
-    let station = app.call(Method::GET, "/api/v1/stations/sim-1", Some(&app.app1), None).await.json();
+    let station = app
+        .call(Method::GET, "/api/v1/stations/sim-1", Some(&app.app1), None)
+        .await
+        .json();
     assert_eq!(station["status"]["locked_by"], id);
     // Stopping a session that has ended is a conflict.
-    app.call(Method::POST, &format!("/api/v1/sessions/{id}/stop"), Some(&app.operator), None)
-        .await
-        .problem(409, "session-not-active");
+    app.call(
+        Method::POST,
+        &format!("/api/v1/sessions/{id}/stop"),
+        Some(&app.operator),
+        None,
+    )
+    .await
+    .problem(409, "session-not-active");
     app.shutdown().await;
 }
 
 #[tokio::test]
 async fn stations_show_config_status_and_the_simulated_bay() {
     let app = spawn_app().await;
-    let list = app.call(Method::GET, "/api/v1/stations", Some(&app.app1), None).await.json();
-    let ids: Vec<&str> = list.as_array().expect("array").iter().map(|s| s["id"].as_str().expect("id")).collect();
+    let list = app
+        .call(Method::GET, "/api/v1/stations", Some(&app.app1), None)
+        .await
+        .json();
+    let ids: Vec<&str> = list
+        .as_array()
+        .expect("array")
+        .iter()
+        .map(|s| s["id"].as_str().expect("id"))
+        .collect();
     assert_eq!(ids, ["real-1", "sim-1"]);
-    let sim = app.call(Method::GET, "/api/v1/stations/sim-1", Some(&app.app1), None).await.json();
+    let sim = app
+        .call(Method::GET, "/api/v1/stations/sim-1", Some(&app.app1), None)
+        .await
+        .json();
     assert_eq!(sim["simulated"], true);
     assert_eq!(sim["queue_capacity"], 4);
     assert_eq!(sim["limits"]["max_charge_s"], 3600.0);
@@ -393,17 +675,53 @@ async fn stations_show_config_status_and_the_simulated_bay() {
     let q = nalgebra::UnitQuaternion::from_euler_angles(r[0], r[1], r[2]);
     let expected = *teslacharge::evaluation::run::estimated_socket().isometry();
     assert!(q.angle_to(&expected.rotation) < 1e-9);
-    let real = app.call(Method::GET, "/api/v1/stations/real-1", Some(&app.app1), None).await.json();
+    let real = app
+        .call(
+            Method::GET,
+            "/api/v1/stations/real-1",
+            Some(&app.app1),
+            None,
+        )
+        .await
+        .json();
     assert_eq!(real["simulated"], false);
     assert!(real.get("bay").is_none());
-    app.call(Method::GET, "/api/v1/stations/nope", Some(&app.app1), None).await.problem(404, "not-found");
+    app.call(Method::GET, "/api/v1/stations/nope", Some(&app.app1), None)
+        .await
+        .problem(404, "not-found");
     // E-stop: any key; ack: operators.
-    let r = app.call(Method::POST, "/api/v1/stations/sim-1/estop", Some(&app.app2), None).await;
+    let r = app
+        .call(
+            Method::POST,
+            "/api/v1/stations/sim-1/estop",
+            Some(&app.app2),
+            None,
+        )
+        .await;
     assert_eq!(r.status, StatusCode::OK);
     assert_eq!(r.json()["station_id"], "sim-1");
-    app.call(Method::POST, "/api/v1/stations/sim-1/ack", Some(&app.app2), None).await.problem(403, "forbidden");
-    let r = app.call(Method::POST, "/api/v1/stations/sim-1/ack", Some(&app.operator), None).await;
-    assert_eq!(r.status, StatusCode::OK, "{}", String::from_utf8_lossy(&r.body));
+    app.call(
+        Method::POST,
+        "/api/v1/stations/sim-1/ack",
+        Some(&app.app2),
+        None,
+    )
+    .await
+    .problem(403, "forbidden");
+    let r = app
+        .call(
+            Method::POST,
+            "/api/v1/stations/sim-1/ack",
+            Some(&app.operator),
+            None,
+        )
+        .await;
+    assert_eq!(
+        r.status,
+        StatusCode::OK,
+        "{}",
+        String::from_utf8_lossy(&r.body)
+    );
     app.shutdown().await;
 }
 
@@ -427,22 +745,42 @@ async fn telemetry_as_csv_and_json() {
             twist: [0.0, 0.0, 0.01, 0.0, 0.0, f64::NAN],
         },
     };
-    app.store.insert_telemetry(&[row(0.0, -1.0), row(0.008, -75.6)]).await.expect("insert");
+    app.store
+        .insert_telemetry(&[row(0.0, -1.0), row(0.008, -75.6)])
+        .await
+        .expect("insert");
     let r = app
-        .call(Method::GET, &format!("/api/v1/sessions/{id_text}/telemetry?format=csv"), Some(&app.app1), None)
+        .call(
+            Method::GET,
+            &format!("/api/v1/sessions/{id_text}/telemetry?format=csv"),
+            Some(&app.app1),
+            None,
+        )
         .await;
     assert_eq!(r.status, StatusCode::OK);
-    assert!(r.headers[header::CONTENT_TYPE].to_str().expect("ascii").starts_with("text/csv"));
+    assert!(
+        r.headers[header::CONTENT_TYPE]
+            .to_str()
+            .expect("ascii")
+            .starts_with("text/csv")
+    );
     assert_eq!(
         r.headers[header::CONTENT_DISPOSITION],
         format!("attachment; filename=\"session-{id_text}.csv\"")
     );
     let csv = String::from_utf8(r.body).expect("utf-8");
     let mut lines = csv.lines();
-    assert!(lines.next().expect("header").starts_with("t_s,phase,fx_n,fy_n,fz_n,tx_nm,ty_nm,tz_nm,theta_x_deg,theta_y_deg,yaw_deg,depth_mm"));
+    assert!(lines.next().expect("header").starts_with(
+        "t_s,phase,fx_n,fy_n,fz_n,tx_nm,ty_nm,tz_nm,theta_x_deg,theta_y_deg,yaw_deg,depth_mm"
+    ));
     assert!(lines.nth(1).expect("second row").contains("-75.6"));
     let j = app
-        .call(Method::GET, &format!("/api/v1/sessions/{id_text}/telemetry"), Some(&app.app1), None)
+        .call(
+            Method::GET,
+            &format!("/api/v1/sessions/{id_text}/telemetry"),
+            Some(&app.app1),
+            None,
+        )
         .await
         .json();
     assert_eq!(j["session_id"], id_text);
@@ -470,19 +808,39 @@ async fn telemetry_as_csv_and_json() {
 async fn controller_params_select_edit_and_validate() {
     let app = spawn_app().await;
     let key = Some(app.operator.as_str());
-    let r = app.call(Method::GET, "/api/v1/controller/params", key, None).await.json();
+    let r = app
+        .call(Method::GET, "/api/v1/controller/params", key, None)
+        .await
+        .json();
     assert_eq!(r["active_id"], Value::Null);
     assert_eq!(r["sets"], json!([]));
     let paper = r["paper_default"]["config"].clone();
-    assert!((r["paper_default"]["params"]["rot_x"]["k"].as_f64().expect("k") - 196.61).abs() < 0.01);
+    assert!(
+        (r["paper_default"]["params"]["rot_x"]["k"]
+            .as_f64()
+            .expect("k")
+            - 196.61)
+            .abs()
+            < 0.01
+    );
 
     // An edited set is stored (provenance operator) and becomes active.
     let mut edited = paper.clone();
     edited["limits"]["max_force_n"] = json!(100.0);
     let r = app
-        .call(Method::PUT, "/api/v1/controller/params", key, Some(json!({"name": "gentler", "config": edited})))
+        .call(
+            Method::PUT,
+            "/api/v1/controller/params",
+            key,
+            Some(json!({"name": "gentler", "config": edited})),
+        )
         .await;
-    assert_eq!(r.status, StatusCode::OK, "{}", String::from_utf8_lossy(&r.body));
+    assert_eq!(
+        r.status,
+        StatusCode::OK,
+        "{}",
+        String::from_utf8_lossy(&r.body)
+    );
     let r = r.json();
     let set = &r["sets"][0];
     assert_eq!(set["provenance"], "operator");
@@ -494,29 +852,65 @@ async fn controller_params_select_edit_and_validate() {
     let mut bad = paper.clone();
     bad["params"]["z"]["k"] = json!(-5.0);
     let p = app
-        .call(Method::PUT, "/api/v1/controller/params", key, Some(json!({"name": "bad", "config": bad})))
+        .call(
+            Method::PUT,
+            "/api/v1/controller/params",
+            key,
+            Some(json!({"name": "bad", "config": bad})),
+        )
         .await
         .problem(422, "invalid-body");
-    assert!(p["field"].as_str().expect("field").starts_with("config.params.z"), "{p}");
+    assert!(
+        p["field"]
+            .as_str()
+            .expect("field")
+            .starts_with("config.params.z"),
+        "{p}"
+    );
     let mut bad = paper.clone();
     bad["limits"]["max_force_n"] = json!(0.0);
     let p = app
-        .call(Method::PUT, "/api/v1/controller/params", key, Some(json!({"name": "bad", "config": bad})))
+        .call(
+            Method::PUT,
+            "/api/v1/controller/params",
+            key,
+            Some(json!({"name": "bad", "config": bad})),
+        )
         .await
         .problem(422, "invalid-body");
     assert_eq!(p["field"], "config.limits.max_force_n", "{p}");
-    app.call(Method::PUT, "/api/v1/controller/params", key, Some(json!({"name": "x"})))
-        .await
-        .problem(422, "invalid-value");
-    app.call(Method::PUT, "/api/v1/controller/params", key, Some(json!({"id": 1, "name": "x", "config": paper})))
-        .await
-        .problem(422, "invalid-value");
-    app.call(Method::PUT, "/api/v1/controller/params", key, Some(json!({"name": " ", "config": paper})))
-        .await
-        .problem(422, "invalid-value");
-    app.call(Method::PUT, "/api/v1/controller/params", key, Some(json!({"id": 42})))
-        .await
-        .problem(404, "not-found");
+    app.call(
+        Method::PUT,
+        "/api/v1/controller/params",
+        key,
+        Some(json!({"name": "x"})),
+    )
+    .await
+    .problem(422, "invalid-value");
+    app.call(
+        Method::PUT,
+        "/api/v1/controller/params",
+        key,
+        Some(json!({"id": 1, "name": "x", "config": paper})),
+    )
+    .await
+    .problem(422, "invalid-value");
+    app.call(
+        Method::PUT,
+        "/api/v1/controller/params",
+        key,
+        Some(json!({"name": " ", "config": paper})),
+    )
+    .await
+    .problem(422, "invalid-value");
+    app.call(
+        Method::PUT,
+        "/api/v1/controller/params",
+        key,
+        Some(json!({"id": 42})),
+    )
+    .await
+    .problem(404, "not-found");
     app.shutdown().await;
 }
 
@@ -526,9 +920,19 @@ async fn calibrations_store_a_set_and_name_the_bad_line() {
     let key = Some(app.operator.as_str());
     let table = include_str!("data/table1_paper.csv");
     let r = app
-        .call(Method::POST, "/api/v1/calibrations", key, Some(json!({"name": "paper again", "table1_csv": table})))
+        .call(
+            Method::POST,
+            "/api/v1/calibrations",
+            key,
+            Some(json!({"name": "paper again", "table1_csv": table})),
+        )
         .await;
-    assert_eq!(r.status, StatusCode::CREATED, "{}", String::from_utf8_lossy(&r.body));
+    assert_eq!(
+        r.status,
+        StatusCode::CREATED,
+        "{}",
+        String::from_utf8_lossy(&r.body)
+    );
     let c = r.json();
     assert_eq!(c["parameter_set"]["provenance"], "calibration");
     assert_eq!(c["parameter_set"]["active"], false);
@@ -557,7 +961,12 @@ async fn calibrations_store_a_set_and_name_the_bad_line() {
     // A bad CSV: 422 naming the input and the line.
     let broken = table.replace("27.7", "abc");
     let p = app
-        .call(Method::POST, "/api/v1/calibrations", key, Some(json!({"name": "broken", "table1_csv": broken})))
+        .call(
+            Method::POST,
+            "/api/v1/calibrations",
+            key,
+            Some(json!({"name": "broken", "table1_csv": broken})),
+        )
         .await
         .problem(422, "calibration-input");
     assert_eq!(p["field"], "table1_csv");
@@ -567,28 +976,53 @@ async fn calibrations_store_a_set_and_name_the_bad_line() {
             Method::POST,
             "/api/v1/calibrations",
             key,
-            Some(json!({"name": "r", "recordings": [{"name": "p1.csv", "csv": "t_s,fx_n\n0,x\n"}]})),
+            Some(
+                json!({"name": "r", "recordings": [{"name": "p1.csv", "csv": "t_s,fx_n\n0,x\n"}]}),
+            ),
         )
         .await
         .problem(422, "calibration-input");
     assert_eq!(p["field"], "recordings[0].csv", "{p}");
     let p = app
-        .call(Method::POST, "/api/v1/calibrations", key, Some(json!({"name": "z", "table1_csv": table, "zeta": 0})))
+        .call(
+            Method::POST,
+            "/api/v1/calibrations",
+            key,
+            Some(json!({"name": "z", "table1_csv": table, "zeta": 0})),
+        )
         .await
         .problem(422, "invalid-value");
     assert_eq!(p["field"], "zeta");
     let p = app
-        .call(Method::POST, "/api/v1/calibrations", key, Some(json!({"name": "d", "table1_csv": table, "depth_mm": -1})))
+        .call(
+            Method::POST,
+            "/api/v1/calibrations",
+            key,
+            Some(json!({"name": "d", "table1_csv": table, "depth_mm": -1})),
+        )
         .await
         .problem(422, "invalid-value");
     assert_eq!(p["field"], "depth_mm");
-    app.call(Method::POST, "/api/v1/calibrations", key, Some(json!({"name": "none"})))
+    app.call(
+        Method::POST,
+        "/api/v1/calibrations",
+        key,
+        Some(json!({"name": "none"})),
+    )
+    .await
+    .problem(422, "invalid-value");
+    app.call(
+        Method::POST,
+        "/api/v1/calibrations",
+        key,
+        Some(json!({"name": "both", "table1_csv": table, "recordings": []})),
+    )
+    .await
+    .problem(422, "invalid-value");
+    let listed = app
+        .call(Method::GET, "/api/v1/controller/params", key, None)
         .await
-        .problem(422, "invalid-value");
-    app.call(Method::POST, "/api/v1/calibrations", key, Some(json!({"name": "both", "table1_csv": table, "recordings": []})))
-        .await
-        .problem(422, "invalid-value");
-    let listed = app.call(Method::GET, "/api/v1/controller/params", key, None).await.json();
+        .json();
     assert_eq!(listed["sets"].as_array().expect("sets").len(), 2);
     app.shutdown().await;
 }
@@ -596,10 +1030,16 @@ async fn calibrations_store_a_set_and_name_the_bad_line() {
 #[tokio::test]
 async fn openapi_lists_every_route_and_the_docs_page_needs_no_cdn() {
     let app = spawn_app().await;
-    let r = app.call(Method::GET, "/api/v1/openapi.json", None, None).await;
+    let r = app
+        .call(Method::GET, "/api/v1/openapi.json", None, None)
+        .await;
     assert_eq!(r.status, StatusCode::OK);
     let doc = r.json();
-    assert!(doc["openapi"].as_str().expect("version").starts_with("3.1"), "{}", doc["openapi"]);
+    assert!(
+        doc["openapi"].as_str().expect("version").starts_with("3.1"),
+        "{}",
+        doc["openapi"]
+    );
     for (method, path) in [
         ("post", "/api/v1/sessions"),
         ("get", "/api/v1/sessions"),
@@ -621,9 +1061,15 @@ async fn openapi_lists_every_route_and_the_docs_page_needs_no_cdn() {
     ] {
         let op = &doc["paths"][path][method];
         assert!(op.is_object(), "{method} {path} missing");
-        assert!(op["responses"]["500"].is_object(), "{method} {path}: no 500");
+        assert!(
+            op["responses"]["500"].is_object(),
+            "{method} {path}: no 500"
+        );
         if path.starts_with("/api/v1/s") || path.starts_with("/api/v1/c") {
-            assert!(op["responses"]["401"].is_object(), "{method} {path}: no 401");
+            assert!(
+                op["responses"]["401"].is_object(),
+                "{method} {path}: no 401"
+            );
             assert!(!op["security"].as_array().expect("security").is_empty());
         }
     }
@@ -631,17 +1077,27 @@ async fn openapi_lists_every_route_and_the_docs_page_needs_no_cdn() {
     assert!(doc["components"]["schemas"]["Problem"].is_object());
     let description = doc["info"]["description"].as_str().expect("description");
     for t in api::ProblemType::ALL {
-        assert!(description.contains(&format!("`{}`", t.slug())), "{}", t.slug());
+        assert!(
+            description.contains(&format!("`{}`", t.slug())),
+            "{}",
+            t.slug()
+        );
         // Every type URI resolves to a page.
         let page = app.call(Method::GET, &t.uri(), None, None).await;
         assert_eq!(page.status, StatusCode::OK, "{}", t.uri());
     }
-    assert!(description.contains("bearer."), "the browser WebSocket auth is documented");
+    assert!(
+        description.contains("bearer."),
+        "the browser WebSocket auth is documented"
+    );
     let docs = app.call(Method::GET, "/api/v1/docs", None, None).await;
     assert_eq!(docs.status, StatusCode::OK);
     let html = String::from_utf8(docs.body).expect("utf-8");
     assert!(html.contains("openapi.json"));
-    assert!(!html.contains("http://") && !html.contains("https://"), "no external asset");
+    assert!(
+        !html.contains("http://") && !html.contains("https://"),
+        "no external asset"
+    );
     let root = String::from_utf8(app.call(Method::GET, "/", None, None).await.body).expect("utf-8");
     assert!(root.contains("not built yet"));
     app.shutdown().await;
@@ -653,12 +1109,20 @@ async fn probes_and_metrics() {
     let r = app.call(Method::GET, "/healthz", None, None).await;
     assert_eq!(r.status, StatusCode::OK);
     // No station of these tests is healthy at once (real-1 never is).
-    let p = app.call(Method::GET, "/readyz", None, None).await.problem(503, "not-ready");
+    let p = app
+        .call(Method::GET, "/readyz", None, None)
+        .await
+        .problem(503, "not-ready");
     assert!(p["station_id"].is_string(), "{p}");
     app.create_session(&app.app1, "sim-1").await;
     let m = app.call(Method::GET, "/metrics", None, None).await;
     assert_eq!(m.status, StatusCode::OK);
-    assert!(m.headers[header::CONTENT_TYPE].to_str().expect("ascii").starts_with("application/openmetrics-text"));
+    assert!(
+        m.headers[header::CONTENT_TYPE]
+            .to_str()
+            .expect("ascii")
+            .starts_with("application/openmetrics-text")
+    );
     let text = String::from_utf8(m.body).expect("utf-8");
     for name in [
         "teslacharge_control_cycle_seconds",
@@ -679,13 +1143,21 @@ async fn probes_and_metrics() {
     }
     // The database gone: not ready, and a 503, not a 500.
     app.store.close().await;
-    let p = app.call(Method::GET, "/readyz", None, None).await.problem(503, "not-ready");
+    let p = app
+        .call(Method::GET, "/readyz", None, None)
+        .await
+        .problem(503, "not-ready");
     assert!(p.get("station_id").is_none(), "{p}");
     // An internal failure (here the key check) is a generic 500 problem that hides
     // the cause.
-    let r = app.call(Method::GET, "/api/v1/sessions", Some(&app.operator), None).await;
+    let r = app
+        .call(Method::GET, "/api/v1/sessions", Some(&app.operator), None)
+        .await;
     let p = r.problem(500, "internal");
-    assert!(!p["detail"].as_str().expect("detail").contains("pool"), "{p}");
+    assert!(
+        !p["detail"].as_str().expect("detail").contains("pool"),
+        "{p}"
+    );
     app.shutdown().await;
 }
 
@@ -694,7 +1166,9 @@ async fn probes_and_metrics() {
 #[tokio::test]
 async fn real_port_websocket_and_graceful_shutdown() {
     let app = spawn_app().await;
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.expect("bind");
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
+        .await
+        .expect("bind");
     let addr = listener.local_addr().expect("addr");
     let closing = app.state.closing();
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
@@ -715,11 +1189,16 @@ async fn real_port_websocket_and_graceful_shutdown() {
         .expect("in time")
         .expect("read");
     assert!(text.starts_with("HTTP/1.1 200"), "{text}");
-    assert!(text.to_ascii_lowercase().contains("x-request-id:"), "{text}");
+    assert!(
+        text.to_ascii_lowercase().contains("x-request-id:"),
+        "{text}"
+    );
 
     let url = format!("ws://{addr}/api/v1/stations/sim-1/live?hz=50");
     // A program: the Authorization header.
-    let (mut ws, _) = ws_connect(&url, Some(&app.app1), None).await.expect("upgrade");
+    let (mut ws, _) = ws_connect(&url, Some(&app.app1), None)
+        .await
+        .expect("upgrade");
     let first = next_json(&mut ws).await;
     assert_eq!(first["type"], "state");
     assert_eq!(first["snapshot"], true);
@@ -729,7 +1208,10 @@ async fn real_port_websocket_and_graceful_shutdown() {
     // A browser: the key in the subprotocol offer, answered with teslacharge.v1.
     let offer = format!("teslacharge.v1, bearer.{}", app.app2);
     let (mut browser, response) = ws_connect(&url, None, Some(&offer)).await.expect("upgrade");
-    assert_eq!(response.headers()[header::SEC_WEBSOCKET_PROTOCOL], "teslacharge.v1");
+    assert_eq!(
+        response.headers()[header::SEC_WEBSOCKET_PROTOCOL],
+        "teslacharge.v1"
+    );
     assert_eq!(next_json(&mut browser).await["type"], "state");
     let deadline = tokio::time::Instant::now() + WAIT;
     while app.state.ws_clients() != 2 {
@@ -753,7 +1235,13 @@ async fn real_port_websocket_and_graceful_shutdown() {
         Err(tungstenite::Error::Http(r)) => assert_eq!(r.status(), 400),
         other => panic!("expected 400, got {:?}", other.map(|(_, r)| r.status())),
     }
-    match ws_connect(&format!("ws://{addr}/api/v1/stations/nope/live"), Some(&app.app1), None).await {
+    match ws_connect(
+        &format!("ws://{addr}/api/v1/stations/nope/live"),
+        Some(&app.app1),
+        None,
+    )
+    .await
+    {
         Err(tungstenite::Error::Http(r)) => assert_eq!(r.status(), 404),
         other => panic!("expected 404, got {:?}", other.map(|(_, r)| r.status())),
     }
@@ -762,14 +1250,19 @@ async fn real_port_websocket_and_graceful_shutdown() {
     browser.close(None).await.expect("close");
     let deadline = tokio::time::Instant::now() + WAIT;
     while app.state.ws_clients() != 1 {
-        assert!(tokio::time::Instant::now() < deadline, "client gauge after close");
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "client gauge after close"
+        );
         tokio::time::sleep(Duration::from_millis(10)).await;
     }
 
     // Shutdown: the stream is closed with 1001 and the server returns.
     let _ = stop_tx.send(());
     loop {
-        let message = tokio::time::timeout(WAIT, ws.next()).await.expect("closed in time");
+        let message = tokio::time::timeout(WAIT, ws.next())
+            .await
+            .expect("closed in time");
         match message {
             Some(Ok(tungstenite::Message::Close(Some(frame)))) => {
                 assert_eq!(u16::from(frame.code), 1001);

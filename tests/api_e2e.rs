@@ -25,7 +25,12 @@ const SESSION_WAIT: Duration = Duration::from_secs(90);
 impl TestApp {
     async fn session(&self, id: &str) -> Value {
         let r = self
-            .call(Method::GET, &format!("/api/v1/sessions/{id}"), Some(&self.operator), None)
+            .call(
+                Method::GET,
+                &format!("/api/v1/sessions/{id}"),
+                Some(&self.operator),
+                None,
+            )
             .await;
         assert_eq!(r.status, StatusCode::OK);
         r.json()
@@ -54,7 +59,12 @@ impl TestApp {
         let r = self
             .call(Method::POST, "/api/v1/sessions", Some(key), Some(body))
             .await;
-        assert_eq!(r.status, StatusCode::CREATED, "{}", String::from_utf8_lossy(&r.body));
+        assert_eq!(
+            r.status,
+            StatusCode::CREATED,
+            "{}",
+            String::from_utf8_lossy(&r.body)
+        );
         r.json()
     }
 }
@@ -71,7 +81,9 @@ fn states(session: &Value) -> Vec<String> {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_charge_through_rest_completes_with_telemetry_and_live_samples() {
     let app = spawn_app().await;
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.expect("bind");
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
+        .await
+        .expect("bind");
     let addr = listener.local_addr().expect("addr");
     let closing = app.state.closing();
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
@@ -81,7 +93,9 @@ async fn a_charge_through_rest_completes_with_telemetry_and_live_samples() {
     }));
     // Follow the station before the session exists, at 50 Hz.
     let url = format!("ws://{addr}/api/v1/stations/sim-1/live?hz=50");
-    let (mut ws, _) = ws_connect(&url, Some(&app.app1), None).await.expect("upgrade");
+    let (mut ws, _) = ws_connect(&url, Some(&app.app1), None)
+        .await
+        .expect("upgrade");
     assert_eq!(next_json(&mut ws).await["snapshot"], true);
 
     let created = app.post_session(&app.app1, 0.5).await;
@@ -92,7 +106,10 @@ async fn a_charge_through_rest_completes_with_telemetry_and_live_samples() {
     let mut joined_mid_session = None;
     let deadline = tokio::time::Instant::now() + SESSION_WAIT;
     loop {
-        assert!(tokio::time::Instant::now() < deadline, "no end of session on the stream");
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "no end of session on the stream"
+        );
         let m = next_json(&mut ws).await;
         match m["type"].as_str() {
             Some("sample") if m["session_id"] == id.as_str() => {
@@ -106,7 +123,8 @@ async fn a_charge_through_rest_completes_with_telemetry_and_live_samples() {
                 // A second client joins mid-session: its first message names the session.
                 if joined_mid_session.is_none() && m["phase"] == "plugging_in" {
                     let offer = format!("teslacharge.v1, bearer.{}", app.app2);
-                    let (mut late, _) = ws_connect(&url, None, Some(&offer)).await.expect("upgrade");
+                    let (mut late, _) =
+                        ws_connect(&url, None, Some(&offer)).await.expect("upgrade");
                     joined_mid_session = Some(next_json(&mut late).await);
                 }
             }
@@ -125,12 +143,30 @@ async fn a_charge_through_rest_completes_with_telemetry_and_live_samples() {
     assert_eq!(session["state"], "completed", "{session}");
     assert_eq!(
         states(&session),
-        ["queued", "preparing", "approaching", "plugging_in", "charging", "plugging_out", "retracting", "completed"]
+        [
+            "queued",
+            "preparing",
+            "approaching",
+            "plugging_in",
+            "charging",
+            "plugging_out",
+            "retracting",
+            "completed"
+        ]
     );
-    assert!(seen_states.contains(&"plugging_in".to_owned()) && seen_states.contains(&"completed".to_owned()), "{seen_states:?}");
+    assert!(
+        seen_states.contains(&"plugging_in".to_owned())
+            && seen_states.contains(&"completed".to_owned()),
+        "{seen_states:?}"
+    );
     assert_eq!(session["failure"], Value::Null);
-    let fz_plateau = session["result"]["plug_in"]["fz_plateau_n"].as_f64().expect("plateau");
-    assert!((fz_plateau + 75.6).abs() < 7.56, "plug-in plateau {fz_plateau} N");
+    let fz_plateau = session["result"]["plug_in"]["fz_plateau_n"]
+        .as_f64()
+        .expect("plateau");
+    assert!(
+        (fz_plateau + 75.6).abs() < 7.56,
+        "plug-in plateau {fz_plateau} N"
+    );
 
     // About 50 samples per second of plug-in reached the client, not the full rate.
     let plug_in_s = last_t - first_t.expect("plug-in samples");
@@ -147,7 +183,12 @@ async fn a_charge_through_rest_completes_with_telemetry_and_live_samples() {
     // The stored telemetry's plug-in plateau is the simulator's.
     tokio::time::sleep(Duration::from_millis(300)).await;
     let t = app
-        .call(Method::GET, &format!("/api/v1/sessions/{id}/telemetry?format=json"), Some(&app.app1), None)
+        .call(
+            Method::GET,
+            &format!("/api/v1/sessions/{id}/telemetry?format=json"),
+            Some(&app.app1),
+            None,
+        )
         .await
         .json();
     let fz: Vec<f64> = t["samples"]
@@ -164,14 +205,23 @@ async fn a_charge_through_rest_completes_with_telemetry_and_live_samples() {
         "stored plateau {stored} N against the result's {fz_plateau} N"
     );
     let csv = app
-        .call(Method::GET, &format!("/api/v1/sessions/{id}/telemetry?format=csv"), Some(&app.app1), None)
+        .call(
+            Method::GET,
+            &format!("/api/v1/sessions/{id}/telemetry?format=csv"),
+            Some(&app.app1),
+            None,
+        )
         .await;
     let csv = String::from_utf8(csv.body).expect("utf-8");
     assert!(csv.lines().filter(|l| l.contains(",plugging_in,")).count() == fz.len());
 
     // The metrics saw the cycles and the completed session.
-    let m = String::from_utf8(app.call(Method::GET, "/metrics", None, None).await.body).expect("utf-8");
-    assert!(m.contains("teslacharge_sessions{state=\"completed\"} 1"), "{m}");
+    let m =
+        String::from_utf8(app.call(Method::GET, "/metrics", None, None).await.body).expect("utf-8");
+    assert!(
+        m.contains("teslacharge_sessions{state=\"completed\"} 1"),
+        "{m}"
+    );
     let cycles = m
         .lines()
         .find(|l| l.starts_with("teslacharge_control_cycles_total{station=\"sim-1\"}"))
@@ -183,7 +233,11 @@ async fn a_charge_through_rest_completes_with_telemetry_and_live_samples() {
 
     let _ = stop_tx.send(());
     drop(ws);
-    tokio::time::timeout(WAIT, server).await.expect("server stops").expect("join").expect("serve");
+    tokio::time::timeout(WAIT, server)
+        .await
+        .expect("server stops")
+        .expect("join")
+        .expect("serve");
     app.shutdown().await;
 }
 
@@ -201,41 +255,103 @@ async fn stop_while_charging_and_a_full_queue_over_rest() {
         assert_eq!(s["state"], "queued");
         queued.push(s["id"].as_str().expect("id").to_owned());
     }
-    let station = app.call(Method::GET, "/api/v1/stations/sim-1", Some(&app.app1), None).await.json();
+    let station = app
+        .call(Method::GET, "/api/v1/stations/sim-1", Some(&app.app1), None)
+        .await
+        .json();
     assert_eq!(station["status"]["queued"], 4, "{station}");
-    assert_eq!(station["status"]["current"]["session_id"], first_id.as_str());
-    let before = app.call(Method::GET, "/api/v1/sessions?limit=500", Some(&app.operator), None).await.json();
+    assert_eq!(
+        station["status"]["current"]["session_id"],
+        first_id.as_str()
+    );
+    let before = app
+        .call(
+            Method::GET,
+            "/api/v1/sessions?limit=500",
+            Some(&app.operator),
+            None,
+        )
+        .await
+        .json();
     let p = app
-        .call(Method::POST, "/api/v1/sessions", Some(&app.app2), Some(session_body("sim-1")))
+        .call(
+            Method::POST,
+            "/api/v1/sessions",
+            Some(&app.app2),
+            Some(session_body("sim-1")),
+        )
         .await
         .problem(409, "queue-full");
     assert_eq!(p["station_id"], "sim-1");
-    let after = app.call(Method::GET, "/api/v1/sessions?limit=500", Some(&app.operator), None).await.json();
-    assert_eq!(before["sessions"].as_array().map(Vec::len), after["sessions"].as_array().map(Vec::len));
+    let after = app
+        .call(
+            Method::GET,
+            "/api/v1/sessions?limit=500",
+            Some(&app.operator),
+            None,
+        )
+        .await
+        .json();
+    assert_eq!(
+        before["sessions"].as_array().map(Vec::len),
+        after["sessions"].as_array().map(Vec::len)
+    );
 
     // An app cannot stop another app's session; queued ones end at once.
-    app.call(Method::POST, &format!("/api/v1/sessions/{first_id}/stop"), Some(&app.app2), None)
-        .await
-        .problem(404, "not-found");
+    app.call(
+        Method::POST,
+        &format!("/api/v1/sessions/{first_id}/stop"),
+        Some(&app.app2),
+        None,
+    )
+    .await
+    .problem(404, "not-found");
     for id in &queued {
-        let r = app.call(Method::POST, &format!("/api/v1/sessions/{id}/stop"), Some(&app.app2), None).await;
+        let r = app
+            .call(
+                Method::POST,
+                &format!("/api/v1/sessions/{id}/stop"),
+                Some(&app.app2),
+                None,
+            )
+            .await;
         assert_eq!(r.status, StatusCode::ACCEPTED);
         assert_eq!(r.json()["outcome"], "aborted_while_queued");
         assert_eq!(app.session(id).await["state"], "aborted");
     }
     // The running one plugs out and ends aborted.
-    let r = app.call(Method::POST, &format!("/api/v1/sessions/{first_id}/stop"), Some(&app.app1), None).await;
+    let r = app
+        .call(
+            Method::POST,
+            &format!("/api/v1/sessions/{first_id}/stop"),
+            Some(&app.app1),
+            None,
+        )
+        .await;
     assert_eq!(r.status, StatusCode::ACCEPTED);
-    assert_eq!(r.json(), json!({"session_id": first_id, "outcome": "stopping"}));
-    let s = app.wait_for_state(&first_id, &["aborted", "failed", "completed"]).await;
+    assert_eq!(
+        r.json(),
+        json!({"session_id": first_id, "outcome": "stopping"})
+    );
+    let s = app
+        .wait_for_state(&first_id, &["aborted", "failed", "completed"])
+        .await;
     assert_eq!(s["state"], "aborted", "{s}");
     let h = states(&s);
-    assert!(h.contains(&"plugging_out".to_owned()) && h.contains(&"retracting".to_owned()), "{h:?}");
+    assert!(
+        h.contains(&"plugging_out".to_owned()) && h.contains(&"retracting".to_owned()),
+        "{h:?}"
+    );
     assert!(s["failure"]["reason"].is_string(), "{s}");
     // Stopping it again is a conflict.
-    app.call(Method::POST, &format!("/api/v1/sessions/{first_id}/stop"), Some(&app.app1), None)
-        .await
-        .problem(409, "session-not-active");
+    app.call(
+        Method::POST,
+        &format!("/api/v1/sessions/{first_id}/stop"),
+        Some(&app.app1),
+        None,
+    )
+    .await
+    .problem(409, "session-not-active");
     // The queued ones never moved.
     for id in &queued {
         assert_eq!(states(&app.session(id).await), ["queued", "aborted"]);
@@ -250,27 +366,62 @@ async fn an_estop_by_an_app_aborts_and_locks_until_an_operator_acknowledges() {
     let id = s["id"].as_str().expect("id").to_owned();
     app.wait_for_state(&id, &["plugging_in"]).await;
     // Any key may e-stop, even an app that does not own the session.
-    let r = app.call(Method::POST, "/api/v1/stations/sim-1/estop", Some(&app.app2), None).await;
-    assert_eq!(r.status, StatusCode::OK, "{}", String::from_utf8_lossy(&r.body));
+    let r = app
+        .call(
+            Method::POST,
+            "/api/v1/stations/sim-1/estop",
+            Some(&app.app2),
+            None,
+        )
+        .await;
+    assert_eq!(
+        r.status,
+        StatusCode::OK,
+        "{}",
+        String::from_utf8_lossy(&r.body)
+    );
     let outcome = r.json();
     assert_eq!(outcome["aborted_session"], id.as_str(), "{outcome}");
     let s = app.session(&id).await;
     assert_eq!(s["state"], "aborted");
     assert_eq!(s["failure"]["reason"], "emergency_stop");
-    let station = app.call(Method::GET, "/api/v1/stations/sim-1", Some(&app.app1), None).await.json();
+    let station = app
+        .call(Method::GET, "/api/v1/stations/sim-1", Some(&app.app1), None)
+        .await
+        .json();
     assert_eq!(station["status"]["locked_by"], id.as_str());
     let p = app
-        .call(Method::POST, "/api/v1/sessions", Some(&app.app1), Some(session_body("sim-1")))
+        .call(
+            Method::POST,
+            "/api/v1/sessions",
+            Some(&app.app1),
+            Some(session_body("sim-1")),
+        )
         .await
         .problem(409, "station-locked");
     assert_eq!(p["session_id"], id.as_str());
     // Only an operator unlocks it.
-    app.call(Method::POST, "/api/v1/stations/sim-1/ack", Some(&app.app1), None)
-        .await
-        .problem(403, "forbidden");
-    let r = app.call(Method::POST, "/api/v1/stations/sim-1/ack", Some(&app.operator), None).await;
+    app.call(
+        Method::POST,
+        "/api/v1/stations/sim-1/ack",
+        Some(&app.app1),
+        None,
+    )
+    .await
+    .problem(403, "forbidden");
+    let r = app
+        .call(
+            Method::POST,
+            "/api/v1/stations/sim-1/ack",
+            Some(&app.operator),
+            None,
+        )
+        .await;
     assert_eq!(r.status, StatusCode::OK);
-    assert_eq!(r.json(), json!({"station_id": "sim-1", "unlocked_session": id}));
+    assert_eq!(
+        r.json(),
+        json!({"station_id": "sim-1", "unlocked_session": id})
+    );
     let next = app.post_session(&app.app1, 0.5).await;
     assert_eq!(next["state"], "queued");
     app.shutdown().await;
@@ -291,20 +442,43 @@ async fn a_restart_mid_session_interrupts_it_and_locks_the_station() {
 
     // The next start marks it interrupted (as `serve` does before the stations start).
     let second = spawn_app_in(dir, &ApiOptions::default(), async |store| {
-        let locks = store.mark_active_sessions_interrupted().await.expect("restart");
+        let locks = store
+            .mark_active_sessions_interrupted()
+            .await
+            .expect("restart");
         assert_eq!(locks.len(), 1, "{locks:?}");
     })
     .await;
     let s = second.session(&id).await;
     assert_eq!(s["state"], "interrupted", "{s}");
     assert_eq!(s["failure"]["reason"], "service_restarted");
-    let station = second.call(Method::GET, "/api/v1/stations/sim-1", Some(&second.app1), None).await.json();
+    let station = second
+        .call(
+            Method::GET,
+            "/api/v1/stations/sim-1",
+            Some(&second.app1),
+            None,
+        )
+        .await
+        .json();
     assert_eq!(station["status"]["locked_by"], id.as_str());
     second
-        .call(Method::POST, "/api/v1/sessions", Some(&second.app1), Some(session_body("sim-1")))
+        .call(
+            Method::POST,
+            "/api/v1/sessions",
+            Some(&second.app1),
+            Some(session_body("sim-1")),
+        )
         .await
         .problem(409, "station-locked");
-    let r = second.call(Method::POST, "/api/v1/stations/sim-1/ack", Some(&second.operator), None).await;
+    let r = second
+        .call(
+            Method::POST,
+            "/api/v1/stations/sim-1/ack",
+            Some(&second.operator),
+            None,
+        )
+        .await;
     assert_eq!(r.status, StatusCode::OK);
     assert_eq!(r.json()["unlocked_session"], id.as_str());
     let next = second.post_session(&second.app1, 0.5).await;

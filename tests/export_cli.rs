@@ -62,12 +62,22 @@ fn csv_and_json_to_stdout_and_to_a_file() {
         .args(["export", &id, "--format", "csv", "--db", db])
         .output()
         .expect("run");
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let csv = String::from_utf8(out.stdout).expect("utf-8");
     let lines: Vec<&str> = csv.lines().collect();
     assert_eq!(lines.len(), 3);
-    assert!(lines[0].starts_with("t_s,phase,fx_n,fy_n,fz_n,tx_nm,ty_nm,tz_nm,theta_x_deg,theta_y_deg,yaw_deg,depth_mm"));
-    assert!(lines[2].starts_with("0.008,plugging_in,0,0,-74.25,"), "{}", lines[2]);
+    assert!(lines[0].starts_with(
+        "t_s,phase,fx_n,fy_n,fz_n,tx_nm,ty_nm,tz_nm,theta_x_deg,theta_y_deg,yaw_deg,depth_mm"
+    ));
+    assert!(
+        lines[2].starts_with("0.008,plugging_in,0,0,-74.25,"),
+        "{}",
+        lines[2]
+    );
 
     let out = teslacharge()
         .args(["export", &id, "--format", "json", "--db", db])
@@ -76,7 +86,10 @@ fn csv_and_json_to_stdout_and_to_a_file() {
     assert!(out.status.success());
     let json: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
     assert_eq!(json["session_id"], id.as_str());
-    assert_eq!(json["samples"][1]["force_n"], serde_json::json!([0.0, 0.0, -74.25]));
+    assert_eq!(
+        json["samples"][1]["force_n"],
+        serde_json::json!([0.0, 0.0, -74.25])
+    );
     assert_eq!(json["samples"][1]["phase"], "plugging_in");
     assert_eq!(json["samples"][0]["twist_linear_m_s"][2], 0.02);
 

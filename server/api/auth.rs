@@ -100,9 +100,10 @@ fn bearer(headers: &HeaderMap) -> Result<Option<&str>, ApiError> {
     };
     let refused = ApiError::Unauthorized { presented: true };
     let text = value.to_str().map_err(|_| refused)?;
-    let (scheme, key) = text.trim().split_once(' ').ok_or(ApiError::Unauthorized {
-        presented: true,
-    })?;
+    let (scheme, key) = text
+        .trim()
+        .split_once(' ')
+        .ok_or(ApiError::Unauthorized { presented: true })?;
     if !scheme.eq_ignore_ascii_case("bearer") {
         return Err(ApiError::Unauthorized { presented: true });
     }
@@ -208,7 +209,10 @@ mod tests {
     #[test]
     fn the_bearer_entry_needs_the_version() {
         let mut h = HeaderMap::new();
-        h.insert(SEC_WEBSOCKET_PROTOCOL, HeaderValue::from_static("bearer.tck_abc"));
+        h.insert(
+            SEC_WEBSOCKET_PROTOCOL,
+            HeaderValue::from_static("bearer.tck_abc"),
+        );
         assert!(ws_protocol_key(&h).is_err());
     }
 

@@ -109,7 +109,7 @@ pub struct PoseDto {
     #[schema(example = json!([0.8, 0.0, 0.6]))]
     pub position_m: [f64; 3],
     /// Roll, pitch, yaw (rad), fixed axes x, y, z.
-    #[schema(example = json!([1.5707963, 0.0, 1.5707963]))]
+    #[schema(example = json!([1.571, 0.0, 1.571]))]
     pub rpy_rad: [f64; 3],
 }
 

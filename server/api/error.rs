@@ -321,10 +321,9 @@ impl Problem {
         // empty problem body still carries the status and the media type.
         let body = serde_json::to_vec(&self).unwrap_or_default();
         let mut response = (status, body).into_response();
-        response.headers_mut().insert(
-            header::CONTENT_TYPE,
-            HeaderValue::from_static(PROBLEM_JSON),
-        );
+        response
+            .headers_mut()
+            .insert(header::CONTENT_TYPE, HeaderValue::from_static(PROBLEM_JSON));
         response
     }
 }
@@ -384,8 +383,8 @@ pub enum ApiError {
     Calibration {
         /// Which input (`table1_csv`, `recordings[1].csv`).
         field: String,
-        /// What the calibration said.
-        error: CalibrationError,
+        /// What the calibration said (boxed: it is the largest case by far).
+        error: Box<CalibrationError>,
     },
     /// Any other malformed request.
     BadRequest(String),
@@ -533,10 +532,9 @@ impl ApiError {
                 column: Some(*column),
                 ..Problem::new(t, format!("{field}: {message}")).field(field.clone())
             },
-            Self::UnsupportedMediaType => Problem::new(
-                t,
-                "Expected a body with Content-Type: application/json.",
-            ),
+            Self::UnsupportedMediaType => {
+                Problem::new(t, "Expected a body with Content-Type: application/json.")
+            }
             Self::PayloadTooLarge => Problem::new(t, "The body exceeds the service's limit."),
             Self::BadBody(message) => {
                 Problem::new(t, format!("The body could not be read: {message}"))
@@ -560,10 +558,9 @@ impl ApiError {
                 line: error.line(),
                 ..Problem::new(t, error.to_string()).field(field.clone())
             },
-            Self::Unauthorized { presented: false } => Problem::new(
-                t,
-                "No API key: send Authorization: Bearer KEY.",
-            ),
+            Self::Unauthorized { presented: false } => {
+                Problem::new(t, "No API key: send Authorization: Bearer KEY.")
+            }
             Self::Unauthorized { presented: true } => {
                 Problem::new(t, "The API key is malformed, unknown or revoked.")
             }
@@ -738,6 +735,9 @@ mod tests {
         let p = ApiError::from(SupervisorError::Locked { station, session }).problem();
         assert_eq!(p.status, 409);
         assert_eq!(p.type_uri, "/api/v1/problems/station-locked");
-        assert_eq!(p.session_id.as_deref(), Some("00112233445566778899aabbccddeeff"));
+        assert_eq!(
+            p.session_id.as_deref(),
+            Some("00112233445566778899aabbccddeeff")
+        );
     }
 }

@@ -27,14 +27,14 @@ pub fn from_json_bytes<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError>
     let mut de = serde_json::Deserializer::from_slice(bytes);
     let value: T = serde_path_to_error::deserialize(&mut de).map_err(|e| {
         let path = e.path().to_string();
-        json_error(e.into_inner(), path)
+        json_error(e.inner(), path)
     })?;
     // Trailing characters after the value are a syntax error like any other.
-    de.end().map_err(|e| json_error(e, ".".to_owned()))?;
+    de.end().map_err(|e| json_error(&e, ".".to_owned()))?;
     Ok(value)
 }
 
-fn json_error(e: serde_json::Error, path: String) -> ApiError {
+fn json_error(e: &serde_json::Error, path: String) -> ApiError {
     let line = u64::try_from(e.line()).unwrap_or(u64::MAX);
     let column = u64::try_from(e.column()).unwrap_or(u64::MAX);
     match e.classify() {
@@ -184,7 +184,10 @@ mod tests {
     #[test]
     fn syntax_is_malformed() {
         let e = from_json_bytes::<Body>(b"{\n\"a\": ").unwrap_err();
-        assert!(matches!(e, ApiError::MalformedJson { line: 2, .. }), "{e:?}");
+        assert!(
+            matches!(e, ApiError::MalformedJson { line: 2, .. }),
+            "{e:?}"
+        );
         let e = from_json_bytes::<Body>(br#"{"a": {"xs": [1, 2, 3]}} x"#).unwrap_err();
         assert!(matches!(e, ApiError::MalformedJson { .. }), "{e:?}");
     }

@@ -271,23 +271,23 @@ async fn stream(state: AppState, handle: StationHandle, mut socket: WebSocket, h
 mod tests {
     use super::Decimator;
 
-    fn count(hz: u32, control_hz: f64, seconds: f64) -> usize {
+    /// How many of `cycles` samples at `control_hz` pass a decimator at `hz`.
+    fn count(hz: u32, control_hz: f64, cycles: u32) -> usize {
         let mut d = Decimator::new(Some(hz));
-        let n = (seconds * control_hz) as usize;
-        (0..n)
-            .filter(|&i| d.admit(i as f64 / control_hz))
+        (0..cycles)
+            .filter(|&i| d.admit(f64::from(i) / control_hz))
             .count()
     }
 
     #[test]
     fn decimates_to_the_rate_asked() {
         // 125 Hz control thinned to 50 Hz: 8 ms samples against a 20 ms period.
-        let n = count(50, 125.0, 10.0);
+        let n = count(50, 125.0, 1250);
         assert!((495..=505).contains(&n), "{n}");
-        let n = count(10, 500.0, 10.0);
+        let n = count(10, 500.0, 5000);
         assert!((99..=101).contains(&n), "{n}");
         // Asking for more than the control rate passes everything.
-        assert_eq!(count(500, 125.0, 1.0), 125);
+        assert_eq!(count(500, 125.0, 125), 125);
     }
 
     #[test]

@@ -90,7 +90,8 @@ impl Collector for TelemetryCollector {
             ),
         ] {
             let metric = ConstCounter::new(value);
-            let metric_encoder = encoder.encode_descriptor(name, help, None, metric.metric_type())?;
+            let metric_encoder =
+                encoder.encode_descriptor(name, help, None, metric.metric_type())?;
             metric.encode(metric_encoder)?;
         }
         Ok(())

@@ -134,8 +134,7 @@ pub async fn put(
         _ => {
             return Err(ApiError::InvalidValue {
                 field: "id".to_owned(),
-                message: "give either id (select a set) or name and config (a new set)"
-                    .to_owned(),
+                message: "give either id (select a set) or name and config (a new set)".to_owned(),
             });
         }
     };
@@ -187,9 +186,9 @@ fn derive(body: &CreateCalibration, options: &DesignOptions) -> Result<Derived, 
         (Some(csv), None) => {
             let (_table, calibration) = calibration::calibrate_table1(csv, "table1_csv", options)
                 .map_err(|error| ApiError::Calibration {
-                    field: "table1_csv".to_owned(),
-                    error,
-                })?;
+                field: "table1_csv".to_owned(),
+                error: Box::new(error),
+            })?;
             Ok(Derived {
                 calibration,
                 recordings: None,
@@ -227,7 +226,10 @@ fn derive(body: &CreateCalibration, options: &DesignOptions) -> Result<Derived, 
                             .map(|i| format!("recordings[{i}].csv"))
                     })
                     .unwrap_or_else(|| "recordings".to_owned());
-                ApiError::Calibration { field, error }
+                ApiError::Calibration {
+                    field,
+                    error: Box::new(error),
+                }
             })?;
             Ok(Derived {
                 recordings: serde_json::to_value(result.report()).ok(),

@@ -409,11 +409,9 @@ pub async fn telemetry(
     let rows = state.store().telemetry(&row.id).await?;
     Ok(match query.format.unwrap_or_default() {
         TelemetryFormat::Csv => {
-            let disposition = HeaderValue::from_str(&format!(
-                "attachment; filename=\"session-{}.csv\"",
-                row.id
-            ))
-            .map_err(|e| ApiError::Internal(format!("content-disposition: {e}")))?;
+            let disposition =
+                HeaderValue::from_str(&format!("attachment; filename=\"session-{}.csv\"", row.id))
+                    .map_err(|e| ApiError::Internal(format!("content-disposition: {e}")))?;
             (
                 [
                     (

@@ -793,7 +793,13 @@ async fn in_memory_store_works() {
 async fn sessions_are_counted_by_state_and_the_database_answers_a_ping() {
     let (store, _dir) = temp_store().await;
     store.ping().await.expect("ping");
-    assert!(store.count_sessions_by_state().await.expect("count").is_empty());
+    assert!(
+        store
+            .count_sessions_by_state()
+            .await
+            .expect("count")
+            .is_empty()
+    );
     let a = station_and_session(&store).await;
     station_and_session(&store).await;
     store
@@ -818,8 +824,8 @@ async fn telemetry_json_is_si_with_the_twist_split_and_nan_as_null() {
     s.row.twist = [0.1, 0.2, 0.3, 0.4, 0.5, f64::NAN];
     store.insert_telemetry(&[s]).await.expect("insert");
     let rows = store.telemetry(&session.id).await.expect("read");
-    let json = serde_json::to_value(super::telemetry::telemetry_json(session.id, &rows))
-        .expect("json");
+    let json =
+        serde_json::to_value(super::telemetry::telemetry_json(session.id, &rows)).expect("json");
     assert_eq!(json["session_id"], session.id.to_string());
     let first = &json["samples"][0];
     assert_eq!(first["t_s"], 0.5);

@@ -75,9 +75,7 @@ pub async fn spawn_app_in(
     prepare: impl AsyncFnOnce(&Store),
 ) -> TestApp {
     let one = ONE_SERVICE.lock().await;
-    let store = Store::open(db_path(dir.path()))
-        .await
-        .expect("open store");
+    let store = Store::open(db_path(dir.path())).await.expect("open store");
     prepare(&store).await;
     let (telemetry, _writer) =
         TelemetryWriter::spawn(store.clone(), Duration::from_millis(20), 4096);
@@ -142,12 +140,8 @@ pub struct Reply {
 
 impl Reply {
     pub fn json(&self) -> Value {
-        serde_json::from_slice(&self.body).unwrap_or_else(|e| {
-            panic!(
-                "not JSON ({e}): {:?}",
-                String::from_utf8_lossy(&self.body)
-            )
-        })
+        serde_json::from_slice(&self.body)
+            .unwrap_or_else(|e| panic!("not JSON ({e}): {:?}", String::from_utf8_lossy(&self.body)))
     }
 
     /// Asserts a problem document of this status and type slug; returns it.
@@ -169,7 +163,13 @@ impl Reply {
 }
 
 impl TestApp {
-    pub async fn call(&self, method: Method, uri: &str, key: Option<&str>, body: Option<Value>) -> Reply {
+    pub async fn call(
+        &self,
+        method: Method,
+        uri: &str,
+        key: Option<&str>,
+        body: Option<Value>,
+    ) -> Reply {
         let body = body.map(|b| b.to_string().into_bytes());
         self.raw(method, uri, key, body.as_deref(), Some("application/json"))
             .await
@@ -218,7 +218,12 @@ impl TestApp {
 
     pub async fn create_session(&self, key: &str, station: &str) -> Value {
         let r = self
-            .call(Method::POST, "/api/v1/sessions", Some(key), Some(session_body(station)))
+            .call(
+                Method::POST,
+                "/api/v1/sessions",
+                Some(key),
+                Some(session_body(station)),
+            )
             .await;
         assert_eq!(
             r.status,
@@ -238,7 +243,7 @@ pub fn session_body(station: &str) -> Value {
     json!({
         "station_id": station,
         "vehicle_id": "WVW-1",
-        "socket_pose": {"position_m": [0.8, 0.0, 0.6], "rpy_rad": [1.5707963, 0.0, 1.5707963]},
+        "socket_pose": {"position_m": [0.8, 0.0, 0.6], "rpy_rad": [std::f64::consts::FRAC_PI_2, 0.0, std::f64::consts::FRAC_PI_2]},
     })
 }
 
@@ -248,7 +253,9 @@ pub async fn ws_connect(
     protocols: Option<&str>,
 ) -> Result<
     (
-        tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>,
+        tokio_tungstenite::WebSocketStream<
+            tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>,
+        >,
         tungstenite::http::Response<Option<Vec<u8>>>,
     ),
     tungstenite::Error,
@@ -271,7 +278,9 @@ pub async fn ws_connect(
 }
 
 pub async fn next_json(
-    ws: &mut tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>,
+    ws: &mut tokio_tungstenite::WebSocketStream<
+        tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>,
+    >,
 ) -> Value {
     loop {
         let message = tokio::time::timeout(WAIT, ws.next())
@@ -284,4 +293,3 @@ pub async fn next_json(
         }
     }
 }
-
