@@ -1280,3 +1280,72 @@ async fn real_port_websocket_and_graceful_shutdown() {
         .expect("serve");
     app.shutdown().await;
 }
+
+/// The layers: a client's request id is echoed, responses are compressed when asked,
+/// CORS answers only for configured origins (the timeout's problem is a unit test of
+/// `api::error`).
+#[tokio::test]
+async fn layers_request_id_compression_cors_and_timeout() {
+    let origin = "https://dashboard.example";
+    let opts = ApiOptions {
+        cors_origins: vec![origin.parse().expect("origin")],
+        ..ApiOptions::default()
+    };
+    let app = spawn_app_with(&opts, async |_| {}).await;
+    let request = Request::get("/api/v1/openapi.json")
+        .header("x-request-id", "trace-me-42")
+        .header(header::ACCEPT_ENCODING, "gzip")
+        .header(header::ORIGIN, origin)
+        .body(Body::empty())
+        .expect("request");
+    let response = app
+        .router
+        .clone()
+        .oneshot(request)
+        .await
+        .expect("infallible");
+    assert_eq!(response.status(), StatusCode::OK);
+    assert_eq!(response.headers()["x-request-id"], "trace-me-42");
+    assert_eq!(response.headers()[header::CONTENT_ENCODING], "gzip");
+    assert_eq!(
+        response.headers()[header::ACCESS_CONTROL_ALLOW_ORIGIN],
+        origin
+    );
+    // A preflight from an origin that is not configured gets no CORS grant.
+    let request = Request::options("/api/v1/sessions")
+        .header(header::ORIGIN, "https://elsewhere.example")
+        .header(header::ACCESS_CONTROL_REQUEST_METHOD, "POST")
+        .body(Body::empty())
+        .expect("request");
+    let response = app
+        .router
+        .clone()
+        .oneshot(request)
+        .await
+        .expect("infallible");
+    assert!(
+        !response
+            .headers()
+            .contains_key(header::ACCESS_CONTROL_ALLOW_ORIGIN)
+    );
+    app.shutdown().await;
+
+    // Without CORS origins there is no CORS layer at all.
+    let app = spawn_app().await;
+    let request = Request::get("/healthz")
+        .header(header::ORIGIN, origin)
+        .body(Body::empty())
+        .expect("request");
+    let response = app
+        .router
+        .clone()
+        .oneshot(request)
+        .await
+        .expect("infallible");
+    assert!(
+        !response
+            .headers()
+            .contains_key(header::ACCESS_CONTROL_ALLOW_ORIGIN)
+    );
+    app.shutdown().await;
+}

@@ -716,6 +716,51 @@ mod tests {
         }
     }
 
+    /// The layers' bare errors become problems: a timeout (the router's own
+    /// `TimeoutLayer` answers 503), a panic, an unknown route, a wrong method.
+    #[tokio::test]
+    async fn bare_layer_errors_become_problems() {
+        use axum::routing::get;
+        use tower::ServiceExt as _;
+        async fn slow() -> &'static str {
+            tokio::time::sleep(std::time::Duration::from_secs(5)).await;
+            "late"
+        }
+        async fn boom() -> &'static str {
+            panic!("a handler bug")
+        }
+        let app = axum::Router::new()
+            .route("/slow", get(slow))
+            .route("/boom", get(boom))
+            .layer(tower_http::catch_panic::CatchPanicLayer::new())
+            .layer(tower_http::timeout::TimeoutLayer::with_status_code(
+                StatusCode::SERVICE_UNAVAILABLE,
+                std::time::Duration::from_millis(10),
+            ))
+            .layer(axum::middleware::from_fn(problem_middleware));
+        for (method, path, status, slug) in [
+            ("GET", "/slow", 503, "timeout"),
+            ("GET", "/boom", 500, "internal"),
+            ("GET", "/nothing", 404, "not-found"),
+            ("POST", "/slow", 405, "method-not-allowed"),
+        ] {
+            let request = axum::http::Request::builder()
+                .method(method)
+                .uri(path)
+                .body(Body::empty())
+                .unwrap();
+            let response = app.clone().oneshot(request).await.unwrap();
+            assert_eq!(response.status().as_u16(), status, "{path}");
+            assert_eq!(response.headers()[header::CONTENT_TYPE], PROBLEM_JSON);
+            let body = axum::body::to_bytes(response.into_body(), 1 << 16)
+                .await
+                .unwrap();
+            let p: serde_json::Value = serde_json::from_slice(&body).unwrap();
+            assert_eq!(p["type"], format!("{PROBLEM_BASE}{slug}"), "{path}: {p}");
+            assert!(!p["detail"].as_str().unwrap().contains("a handler bug"));
+        }
+    }
+
     #[test]
     fn internal_errors_are_hidden() {
         let e = ApiError::Store(StoreError::Corrupt {
