@@ -61,7 +61,10 @@ impl Supervisor {
     /// One station.
     #[must_use]
     pub fn station(&self, id: &str) -> Option<&StationHandle> {
-        self.stations.iter().find(|(k, _)| k.as_str() == id).map(|(_, v)| v)
+        self.stations
+            .iter()
+            .find(|(k, _)| k.as_str() == id)
+            .map(|(_, v)| v)
     }
 
     /// Every station, by id.

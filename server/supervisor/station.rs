@@ -540,7 +540,12 @@ impl StationHandle {
     /// Brings the arm to a safe stop and ends the station's task; waits for both.
     pub async fn shutdown(&self) {
         let (reply, done) = oneshot::channel();
-        if self.controls.send(Control::Shutdown { reply }).await.is_ok() {
+        if self
+            .controls
+            .send(Control::Shutdown { reply })
+            .await
+            .is_ok()
+        {
             let _ = done.await;
         }
     }
