@@ -1008,6 +1008,14 @@ fn from_pairs_keeps_only_the_prefixed_variables() {
     assert_eq!(env, Env::from_pairs([("TESLACHARGE_DB", "x.db")]));
 }
 
+#[test]
+fn from_process_reads_only_the_prefixed_variables() {
+    // Reads, never writes, the process's environment: whatever it holds, only
+    // TESLACHARGE_ names come back.
+    let env = Env::from_process().expect("UTF-8 values");
+    assert!(env.vars.keys().all(|k| k.starts_with(ENV_PREFIX)));
+}
+
 // ----------------------------------------------------------------------------------------
 // Flags and --sim
 
