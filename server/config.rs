@@ -18,7 +18,7 @@
 //! db = "/data/teslacharge.db"    # default "teslacharge.db" (relative to the working directory)
 //!
 //! [api]
-//! body_limit_bytes = 65536       # default 64 KiB; 1 to 256 MiB
+//! body_limit_bytes = 4194304     # default 4 MiB (a calibration upload of recordings); 1 to 256 MiB
 //! request_timeout_s = 30         # default 30; 1 to 3600
 //! cors_allowed_origins = []      # default none; origins as a browser sends them
 //!
@@ -224,10 +224,11 @@ pub struct ApiSettings {
 }
 
 impl Default for ApiSettings {
-    /// 64 KiB, 30 s, no CORS origins.
+    /// 4 MiB (calibration uploads of recordings are the largest bodies: a 30 s recording
+    /// at 100 Hz is about 250 kB), 30 s, no CORS origins.
     fn default() -> Self {
         Self {
-            body_limit_bytes: 64 * 1024,
+            body_limit_bytes: 4 * 1024 * 1024,
             request_timeout: Duration::from_secs(30),
             cors_allowed_origins: Vec::new(),
         }

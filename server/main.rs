@@ -31,6 +31,9 @@ enum Command {
     /// Manage the API keys in the station's database (default `teslacharge.db`).
     #[command(subcommand)]
     Keys(cli::keys::KeysCommand),
+    /// Run the station service: the REST/WebSocket API and the dashboard over the stations'
+    /// supervisors (`--sim` adds a simulated station).
+    Serve(cli::service::ServiceArgs),
     /// Export a session's telemetry (CSV or JSON) from the station's database.
     Export(cli::export::ExportArgs),
 }
@@ -47,5 +50,6 @@ fn main() -> ExitCode {
         Command::Sim(cmd) => cli::sim::run_command(cmd),
         Command::Keys(cmd) => cli::keys::run(cmd),
         Command::Export(args) => cli::export::run(&args),
+        Command::Serve(args) => cli::service::run(&args),
     }
 }

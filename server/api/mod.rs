@@ -137,6 +137,24 @@ impl Default for ApiOptions {
     }
 }
 
+impl TryFrom<&crate::config::ApiSettings> for ApiOptions {
+    type Error = axum::http::header::InvalidHeaderValue;
+
+    /// The configuration's settings as the layers take them (a configured origin is
+    /// already checked to be a valid header value; this cannot fail for one that parsed).
+    fn try_from(s: &crate::config::ApiSettings) -> Result<Self, Self::Error> {
+        Ok(Self {
+            body_limit_bytes: s.body_limit_bytes,
+            request_timeout: s.request_timeout,
+            cors_origins: s
+                .cors_allowed_origins
+                .iter()
+                .map(|o| HeaderValue::from_str(o.as_str()))
+                .collect::<Result<_, _>>()?,
+        })
+    }
+}
+
 type StateLabel = Vec<(String, String)>;
 
 #[derive(Debug)]

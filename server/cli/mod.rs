@@ -5,4 +5,5 @@ pub mod export;
 pub mod keys;
 pub mod report;
 pub mod serve;
+pub mod service;
 pub mod sim;

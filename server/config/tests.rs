@@ -333,7 +333,7 @@ fn no_file_is_the_defaults() {
         SocketAddr::new(IpAddr::V4(Ipv4Addr::LOCALHOST), 8080)
     );
     assert_eq!(cfg.db, PathBuf::from("teslacharge.db"));
-    assert_eq!(cfg.api.body_limit_bytes, 65536);
+    assert_eq!(cfg.api.body_limit_bytes, 4 * 1024 * 1024);
     assert_eq!(cfg.api.request_timeout, Duration::from_secs(30));
     assert!(cfg.api.cors_allowed_origins.is_empty());
     assert_eq!(cfg.telemetry.batch_interval, Duration::from_millis(100));

@@ -1,0 +1,200 @@
+//! `teslacharge serve`: the station service — the API and the dashboard over the stations'
+//! supervisors, on one SQLite file.
+//!
+//! Start-up, in this order: the configuration is parsed and validated (a bad one is one
+//! error naming the key, exit 2, nothing started); the database is opened (migrations
+//! run); sessions left active by an earlier process are marked `interrupted` and their
+//! stations locked; on a database without an operator key one is created; the telemetry
+//! writer and each station's task start; the API listens; and one JSON line goes to
+//! standard output with the addresses (and the new key, which is shown only this once).
+//! Logs go to standard error.
+//!
+//! Shutdown (Ctrl-C or SIGTERM): every station brings its arm to a safe stop first; then
+//! live streams close and the HTTP server drains; the telemetry writer commits what it
+//! holds.
+
+use std::io::Write as _;
+use std::net::{IpAddr, Ipv4Addr, SocketAddr};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::Context as _;
+use teslacharge::api::{self, ApiOptions, AppState};
+use teslacharge::config::{ConfigError, Env, ServiceConfig};
+use teslacharge::store::{KeyName, Role, Store, TelemetryWriter};
+use teslacharge::supervisor::{LoopMetrics, Supervisor};
+
+/// `serve` arguments.
+#[derive(Debug, clap::Args)]
+pub struct ServiceArgs {
+    /// Add the simulated station `sim-1`: started in-process on loopback and reached
+    /// through the real drivers.
+    #[arg(long)]
+    pub sim: bool,
+    /// The TOML configuration (see README, "Configuration").
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// The API's address (port 0: any free port, printed on start).
+    #[arg(long, value_name = "ADDR")]
+    pub listen: Option<SocketAddr>,
+    /// The SQLite file (created if missing).
+    #[arg(long, value_name = "PATH")]
+    pub db: Option<PathBuf>,
+}
+
+fn config(args: &ServiceArgs) -> Result<ServiceConfig, ConfigError> {
+    let env = Env::from_process()?;
+    let config = ServiceConfig::load(args.config.as_deref(), &env)?
+        .with_flags(args.listen, args.db.clone())?;
+    if args.sim {
+        config.with_sim_station()
+    } else {
+        Ok(config)
+    }
+}
+
+/// Runs the service until Ctrl-C or SIGTERM.
+pub fn run(args: &ServiceArgs) -> ExitCode {
+    let config = match config(args) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("teslacharge serve: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    if config.stations.is_empty() {
+        tracing::warn!(
+            "no stations configured: the API serves history only (add --sim or a [[stations]] table)"
+        );
+    }
+    let runtime = match tokio::runtime::Runtime::new() {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("teslacharge serve: cannot start the runtime: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    match runtime.block_on(serve(config)) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("teslacharge serve: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// The first line on standard output.
+#[derive(Debug, serde::Serialize)]
+struct Ready {
+    url: String,
+    dashboard: String,
+    api: String,
+    docs: String,
+    db: PathBuf,
+    stations: Vec<String>,
+    /// Only when this start created it: shown once, never again.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    operator_key: Option<String>,
+}
+
+async fn serve(config: ServiceConfig) -> anyhow::Result<()> {
+    let store = Store::open(&config.db)
+        .await
+        .with_context(|| format!("opening the database {}", config.db.display()))?;
+    for lock in store.mark_active_sessions_interrupted().await? {
+        tracing::warn!(
+            station = %lock.station_id,
+            session = %lock.session_id,
+            "session was {} when the service stopped: interrupted; the station stays locked until an operator acknowledges it",
+            lock.was.as_str()
+        );
+    }
+    let operator_key = if store.has_operator_key().await? {
+        None
+    } else {
+        let name = KeyName::parse("first operator")?;
+        Some(store.create_key(&name, Role::Operator).await?.plaintext)
+    };
+    let (telemetry, writer) = TelemetryWriter::spawn_with(store.clone(), config.telemetry);
+    let counters = telemetry.counters();
+    let metrics = LoopMetrics::default();
+    let supervisor = Supervisor::start(
+        store.clone(),
+        config.stations.clone(),
+        telemetry,
+        metrics.clone(),
+    )
+    .await?;
+    let state = AppState::new(store.clone(), supervisor.clone(), &metrics, counters);
+    let router = api::router(state.clone(), &ApiOptions::try_from(&config.api)?);
+    let listener = tokio::net::TcpListener::bind(config.listen)
+        .await
+        .with_context(|| format!("listening on {}", config.listen))?;
+    let local = listener.local_addr()?;
+    // A wildcard address is reachable on loopback; print that one.
+    let shown = if local.ip().is_unspecified() {
+        SocketAddr::new(IpAddr::V4(Ipv4Addr::LOCALHOST), local.port())
+    } else {
+        local
+    };
+    let url = format!("http://{shown}");
+    let ready = Ready {
+        dashboard: format!("{url}/"),
+        api: format!("{url}/api/v1"),
+        docs: format!("{url}/api/v1/docs"),
+        url,
+        db: config.db.clone(),
+        stations: supervisor.stations().map(|s| s.id().to_string()).collect(),
+        operator_key,
+    };
+    let mut out = std::io::stdout().lock();
+    writeln!(out, "{}", serde_json::to_string(&ready)?)?;
+    out.flush()?;
+    drop(out);
+    tracing::info!("serving on {local}");
+
+    let closing = state.closing();
+    let stopping = supervisor.clone();
+    api::serve(listener, router, async move {
+        shutdown_signal().await;
+        tracing::info!("shutting down: stopping the arms first");
+        stopping.shutdown().await;
+        closing.cancel();
+    })
+    .await
+    .context("serving HTTP")?;
+    drop(supervisor);
+    drop(state);
+    // The writer ends once every sender is gone (the station tasks have ended).
+    match tokio::time::timeout(Duration::from_secs(5), writer).await {
+        Ok(Ok(stats)) => tracing::info!(?stats, "telemetry writer finished"),
+        Ok(Err(e)) => tracing::warn!("telemetry writer: {e}"),
+        Err(_) => tracing::warn!("telemetry writer still busy after 5 s; leaving it"),
+    }
+    store.close().await;
+    Ok(())
+}
+
+async fn shutdown_signal() {
+    let ctrl_c = async {
+        if tokio::signal::ctrl_c().await.is_err() {
+            std::future::pending::<()>().await;
+        }
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        () = ctrl_c => {},
+        () = term => {},
+    }
+}
