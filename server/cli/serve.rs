@@ -112,7 +112,7 @@ pub fn run(args: &ServeArgs) -> ExitCode {
             Err(e) => tracing::error!("cannot print the addresses: {e}"),
         }
         tracing::info!("simulated station serving; Ctrl-C or SIGTERM stops it");
-        shutdown_signal().await;
+        super::shutdown_signal().await;
         tracing::info!("shutting down");
         station.shutdown().await;
         ExitCode::SUCCESS
@@ -161,26 +161,4 @@ fn config(args: &ServeArgs) -> Result<SimStationConfig, String> {
         cfg.faults.push(Fault::Latch(false));
     }
     Ok(cfg)
-}
-
-/// Ctrl-C, or SIGTERM on Unix.
-async fn shutdown_signal() {
-    let ctrl_c = async {
-        let _ = tokio::signal::ctrl_c().await;
-    };
-    #[cfg(unix)]
-    let term = async {
-        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            Ok(mut s) => {
-                s.recv().await;
-            }
-            Err(_) => std::future::pending::<()>().await,
-        }
-    };
-    #[cfg(not(unix))]
-    let term = std::future::pending::<()>();
-    tokio::select! {
-        () = ctrl_c => {}
-        () = term => {}
-    }
 }

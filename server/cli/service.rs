@@ -157,7 +157,7 @@ async fn serve(config: ServiceConfig) -> anyhow::Result<()> {
     let closing = state.closing();
     let stopping = supervisor.clone();
     api::serve(listener, router, async move {
-        shutdown_signal().await;
+        super::shutdown_signal().await;
         tracing::info!("shutting down: stopping the arms first");
         stopping.shutdown().await;
         closing.cancel();
@@ -174,27 +174,4 @@ async fn serve(config: ServiceConfig) -> anyhow::Result<()> {
     }
     store.close().await;
     Ok(())
-}
-
-async fn shutdown_signal() {
-    let ctrl_c = async {
-        if tokio::signal::ctrl_c().await.is_err() {
-            std::future::pending::<()>().await;
-        }
-    };
-    #[cfg(unix)]
-    let term = async {
-        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            Ok(mut s) => {
-                s.recv().await;
-            }
-            Err(_) => std::future::pending::<()>().await,
-        }
-    };
-    #[cfg(not(unix))]
-    let term = std::future::pending::<()>();
-    tokio::select! {
-        () = ctrl_c => {},
-        () = term => {},
-    }
 }
