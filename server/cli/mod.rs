@@ -10,8 +10,11 @@ pub mod sim;
 
 /// Ctrl-C, or SIGTERM on Unix.
 pub async fn shutdown_signal() {
+    // A handler that cannot be installed must not read as a signal: wait forever instead.
     let ctrl_c = async {
-        let _ = tokio::signal::ctrl_c().await;
+        if tokio::signal::ctrl_c().await.is_err() {
+            std::future::pending::<()>().await;
+        }
     };
     #[cfg(unix)]
     let term = async {
