@@ -44,7 +44,7 @@
 //!   stop/e-stop/ack through its control channel with a `oneshot` reply. Each live
 //!   WebSocket client has its own task with its own receiver of the station's
 //!   `broadcast`, so a slow client lags (and is told how far) without touching the loop.
-//! * **Simulated station**: one physics task owns the `World` (and so the simulated arm)
+//! * **Simulated station**: one physics thread owns the `World` (and so the simulated arm)
 //!   and the controller software; the primary and dashboard servers forward requests to
 //!   it on an `mpsc`, and it publishes RTDE snapshots and FT samples on `watch` channels
 //!   that the RTDE, FT-150 pty and URCap servers read.

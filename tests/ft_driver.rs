@@ -280,6 +280,28 @@ async fn serial_silence_becomes_a_stale_fault_within_the_bound() {
 }
 
 #[tokio::test]
+async fn a_stale_reading_is_given_its_grace_for_a_fresh_one_and_is_a_fault_after_it() {
+    let rig = SerialRig::start(Ft150::new(Ft150Config::default()), [1; 6]);
+    let ft = rig.connect(&serial_config(&rig.sim)).await.unwrap();
+    wait_measured(&ft, [1; 6]).await;
+    rig.sim.device().set_silent(true);
+    wait_status(&ft, "stale", |s| matches!(s, FtStatus::Stale(_))).await;
+    // Still silent: the grace runs out, then the fault.
+    let asked = tokio::time::Instant::now();
+    let grace = Duration::from_millis(20);
+    assert!(matches!(
+        ft.latest_within(grace).await,
+        Err(FtError::Device(DeviceFault::Stale { .. }))
+    ));
+    assert!(asked.elapsed() >= grace);
+    // The sensor resumes while a reader waits: the fresh reading is returned.
+    let waiting = ft.latest_within(Duration::from_secs(5));
+    rig.sim.device().set_silent(false);
+    let reading = waiting.await.expect("a fresh reading within the grace");
+    assert!(reading.received_at > asked);
+}
+
+#[tokio::test]
 async fn serial_zeroing_subtracts_the_offset() {
     let at_rest = [1000, -500, 2500, 100, -50, 20];
     let rig = SerialRig::start(Ft150::new(Ft150Config::default()), at_rest);

@@ -3,8 +3,9 @@
 //!
 //! # Tasks and who owns what
 //!
-//! * **The physics task** owns the [`World`] (and with it the simulated UR10) and the
-//!   controller's software ([`ControllerSoftware`]: the program, the control script's
+//! * **The physics thread** (a thread of tokio's blocking pool, not a task: the service's
+//!   own tasks must not delay the simulated robot) owns the [`World`] (and with it the
+//!   simulated UR10) and the controller's software ([`ControllerSoftware`]: the program, the control script's
 //!   semantics, the dashboard's commands). Once per controller cycle (8 ms CB3, 2 ms
 //!   e-Series) it drains the requests of the primary and dashboard servers and the
 //!   injected faults, runs one cycle of the control script against the robot (it reads the
@@ -373,7 +374,10 @@ impl SimStation {
             devices,
             rtde_drop,
         };
-        tasks.push(tokio::spawn(physics.run(cancel.clone())));
+        let physics_cancel = cancel.clone();
+        tasks.push(tokio::task::spawn_blocking(move || {
+            physics.run(&physics_cancel)
+        }));
         Ok(Self {
             addresses,
             faults: faults_tx,
@@ -494,7 +498,7 @@ pub enum ParkError {
     Stopped,
 }
 
-/// A new socket pose for the physics task.
+/// A new socket pose for the physics thread.
 #[derive(Debug)]
 struct ParkRequest {
     socket: Pose<Base, Socket>,
@@ -557,7 +561,7 @@ async fn rtde_task(
     }
 }
 
-/// The physics task's state.
+/// The physics thread's state.
 struct Physics {
     world: World,
     software: ControllerSoftware,
@@ -574,18 +578,22 @@ struct Physics {
 }
 
 impl Physics {
-    async fn run(mut self, cancel: CancellationToken) {
+    /// The controller's real-time loop, on a thread of its own (tokio's blocking pool):
+    /// a real controller is its own computer, and on a shared host the service's tasks
+    /// (HTTP, WebSocket fan-out, the store) must not delay the simulated robot — a stall
+    /// here would be a stall of the robot and of its sensor at once, which the supervisor
+    /// rightly reads as a stale FT stream.
+    fn run(mut self, cancel: &CancellationToken) {
         let period = self.kind.period();
         let period_s = period.as_secs_f64();
-        let mut ticker = tokio::time::interval(period);
-        ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-        let start = tokio::time::Instant::now();
+        let start = std::time::Instant::now();
+        let mut next = start + period;
         let mut cycle: u64 = 0;
         let mut samples = Vec::new();
-        loop {
-            tokio::select! {
-                () = cancel.cancelled() => break,
-                _ = ticker.tick() => {}
+        while !cancel.is_cancelled() {
+            let now = std::time::Instant::now();
+            if next > now {
+                std::thread::sleep(next - now);
             }
             #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
             let due = (start.elapsed().as_secs_f64() / period_s) as u64 + 1;
@@ -597,6 +605,10 @@ impl Physics {
                     .send_replace(snapshot(&self.world, cycle, &outputs));
             }
             self.truth_tx.send_replace(self.world.truth());
+            // The next tick on the wall clock's grid (a late one is caught up above).
+            #[allow(clippy::cast_possible_truncation)]
+            let ticks = (start.elapsed().as_secs_f64() / period_s) as u32 + 1;
+            next = start + period * ticks;
         }
     }
 

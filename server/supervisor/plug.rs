@@ -34,6 +34,12 @@ use crate::evaluation::run::angles_rad;
 use crate::frames::{Base, Charger, Pose, Sensor, Socket, Twist, Wrench};
 use crate::supervisor::metrics::{LoopMetrics, StationLabel};
 
+/// How long a stale FT reading may be waited for before it is a fault: one frame at
+/// 100 Hz (`FtHandle::latest_within`). Meanwhile the arm goes on at its last command, which
+/// the control script holds for at most its stale count: at the 50 mm/s speed limit
+/// 10 ms is 0.5 mm, on top of the driver's own 30 ms bound.
+pub const FT_GRACE: std::time::Duration = std::time::Duration::from_millis(10);
+
 /// What the station knows about where things are.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StationGeometry {
@@ -377,7 +383,7 @@ impl PhaseLoop<'_> {
                 continue; // a repeated package: nothing new to act on
             }
             last_t = state.controller_time_s;
-            let reading = ft.latest()?;
+            let reading = ft.latest_within(FT_GRACE).await?;
             let tcp = tcp_pose(&state)?;
             let cycle = Cycle {
                 state: &state,

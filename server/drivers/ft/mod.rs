@@ -293,6 +293,26 @@ impl FtHandle {
         }
     }
 
+    /// As [`FtHandle::latest`], but a reading found stale is given up to `grace` for a
+    /// fresh one to arrive before the fault is returned. A host that stalls a moment
+    /// (a loaded machine, a scheduler hiccup) delays the robot's state and the sensor's
+    /// frame together; when both resume, the robot's may be read first, and without the
+    /// grace a sensor that never stopped would read as stale.
+    ///
+    /// # Errors
+    /// As [`FtHandle::latest`], once `grace` has passed without a fresh reading.
+    pub async fn latest_within(&self, grace: Duration) -> Result<FtReading, FtError> {
+        match self.latest() {
+            Err(FtError::Device(DeviceFault::Stale { .. })) => {
+                let mut readings = self.readings.clone();
+                readings.mark_unchanged();
+                let _ = tokio::time::timeout(grace, readings.changed()).await;
+                self.latest()
+            }
+            other => other,
+        }
+    }
+
     /// The newest reading whatever its age (`None` only before the first frame).
     #[must_use]
     pub fn newest(&self) -> Option<FtReading> {
