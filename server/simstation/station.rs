@@ -376,7 +376,7 @@ impl SimStation {
         };
         let physics_cancel = cancel.clone();
         tasks.push(tokio::task::spawn_blocking(move || {
-            physics.run(&physics_cancel)
+            physics.run(&physics_cancel);
         }));
         Ok(Self {
             addresses,
