@@ -355,6 +355,15 @@ const SEATED_TILT_GAIN: f64 = 0.2;
 const SEATING_ZONE: (f64, f64) = (0.005, 0.015);
 /// Improved mode: the tilt torque (N·m) above which insertion slows, and at which it stops.
 const WEDGE_TORQUE_NM: (f64, f64) = (2.0, 8.0);
+/// Improved mode, plug-in: once a contact force above `.0` (N) has been felt, insertion
+/// goes no faster than `.1` (m/s) for the rest of the phase. The wedge slowdown reacts to
+/// the tilt torque, which reaches the loop one sensor frame late (8.3 ms on average at
+/// 100 Hz, `sim batch --ft-latency-ms 8.3`); at 50 mm/s the chamfer wedges the plug within
+/// that time and the torque overshoots its limit (8 of 1000 trials from ±10°, seed 1).
+/// At 25 mm/s none do, and the peak force falls from 103 N to 92 N; the cost is about
+/// 0.2 s of contact-to-seated time at the median (`sim batch --trials 1000
+/// --max-angle-deg 10 --mode improved --ft-latency-ms 8.3`).
+const CONTACT_SPEED: (f64, f64) = (5.0, 0.025);
 
 /// The default rotation centre: the FT sensor's origin, 160 mm behind the plug face on
 /// the paper's setup — "the end effector" the paper's movements are relative to.
@@ -551,6 +560,8 @@ pub struct PlugController {
     last_omega_rad_s: Vector3<f64>,
     last_vz_m_s: f64,
     last_lateral_m_s: Vector3<f64>,
+    /// Improved mode: a contact force has been felt in this phase.
+    contact_felt: bool,
 }
 
 impl PlugController {
@@ -584,6 +595,7 @@ impl PlugController {
             held_s: 0.0,
             done: false,
             last_omega_rad_s: Vector3::zeros(),
+            contact_felt: false,
             last_vz_m_s: 0.0,
             last_lateral_m_s: Vector3::zeros(),
         })
@@ -710,6 +722,12 @@ impl PlugController {
             let (zone_m, slow_m_s) = SEATING_ZONE;
             let fast_m_s = cfg.limits.max_linear_speed_m_s.get();
             let to_go_m = cfg.params.depth_m.get() - input.depth_m;
+            self.contact_felt |= f.norm() > CONTACT_SPEED.0;
+            let fast_m_s = if self.contact_felt {
+                fast_m_s.min(CONTACT_SPEED.1)
+            } else {
+                fast_m_s
+            };
             let cap =
                 slow_m_s + (fast_m_s - slow_m_s).max(0.0) * (to_go_m / zone_m).clamp(0.0, 1.0);
             if self.phase == Phase::PlugIn {
@@ -1283,6 +1301,36 @@ mod tests {
             PlugController::new(ControllerConfig::paper(Mode::Paper), Phase::PlugIn, depth)
                 .unwrap();
         assert!(steps(&mut paper, &seated([0.5, 0.0, 0.0])));
+    }
+
+    #[test]
+    fn improved_plug_in_goes_no_faster_than_the_contact_speed_once_a_contact_is_felt() {
+        let cfg = ControllerConfig::paper(Mode::Improved);
+        let (felt_n, contact_m_s) = CONTACT_SPEED;
+        let mut ctl = PlugController::new(cfg, Phase::PlugIn, 0.0).unwrap();
+        let free = ControlInput {
+            wrench_c: Wrench::zero(),
+            depth_m: 0.0,
+        };
+        let touch = ControlInput {
+            wrench_c: Wrench::new(Vector3::new(0.0, 0.0, -(felt_n + 1.0)), Vector3::zeros()),
+            depth_m: 0.0,
+        };
+        let top = |ctl: &mut PlugController, input: &ControlInput, n: usize| {
+            (0..n)
+                .map(|_| ctl.step(input, 0.002).unwrap().twist_c.linear_m_s.z)
+                .fold(0.0, f64::max)
+        };
+        assert!(
+            top(&mut ctl, &free, 200) > contact_m_s + 0.01,
+            "free: full speed"
+        );
+        ctl.step(&touch, 0.002).unwrap();
+        // Free again, it stays capped (the contact may come back within the latency),
+        // once the deceleration limit has brought it down (50 ms at 1 m/s²).
+        top(&mut ctl, &free, 50);
+        let after = top(&mut ctl, &free, 500);
+        assert!(after <= contact_m_s + 1e-9, "{after} m/s after a contact");
     }
 
     #[test]
