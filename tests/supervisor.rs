@@ -10,7 +10,8 @@ use teslacharge::evaluation::run::{Scenario, estimated_socket};
 use teslacharge::store::{NewSession, SessionId, SessionState, Store, TelemetryWriter};
 use teslacharge::supervisor::station::{LiveMessage, StopOutcome};
 use teslacharge::supervisor::{
-    LoopMetrics, Order, SimScenario, StationConfig, StationHandle, StationId, Supervisor,
+    CycleRecorder, LoopMetrics, Order, SimScenario, StationConfig, StationHandle, StationId,
+    Supervisor,
 };
 use tokio::sync::broadcast::error::TryRecvError;
 use tokio::time::timeout;
@@ -24,6 +25,9 @@ static ONE_STATION: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
 struct Service {
     store: Store,
     supervisor: Supervisor,
+    /// The loops' metrics, with a recorder of every cycle.
+    metrics: LoopMetrics,
+    recorder: CycleRecorder,
     _dir: tempfile::TempDir,
 }
 
@@ -33,17 +37,16 @@ async fn start() -> Service {
     let (telemetry, _writer) =
         TelemetryWriter::spawn(store.clone(), Duration::from_millis(50), 8192);
     let station = StationConfig::simulated(StationId::parse("sim-1").unwrap());
-    let supervisor = Supervisor::start(
-        store.clone(),
-        vec![station],
-        telemetry,
-        LoopMetrics::default(),
-    )
-    .await
-    .unwrap();
+    let recorder = CycleRecorder::new(1 << 20);
+    let metrics = LoopMetrics::default().with_recorder(recorder.clone());
+    let supervisor = Supervisor::start(store.clone(), vec![station], telemetry, metrics.clone())
+        .await
+        .unwrap();
     Service {
         store,
         supervisor,
+        metrics,
+        recorder,
         _dir: dir,
     }
 }
@@ -151,6 +154,33 @@ async fn a_session_runs_through_every_state_to_completed_with_telemetry_and_live
     assert!(plug_in.len() > 100, "{} plug-in rows", plug_in.len());
     assert!(rows.iter().any(|r| r.state == S::PluggingOut));
     assert!(rows.windows(2).all(|w| w[0].t_s <= w[1].t_s));
+
+    // The bench recorder saw every cycle the metrics counted, one loop run per motion
+    // phase (approach, plug-in, plug-out, retract), and every published sample.
+    let cycles = svc.recorder.take_cycles();
+    let counted = svc
+        .metrics
+        .cycles
+        .get_or_create(&LoopMetrics::label("sim-1"))
+        .get();
+    assert_eq!(cycles.len() as u64, counted);
+    assert_eq!(
+        svc.recorder.begin_run(),
+        4,
+        "four loop runs before this one"
+    );
+    assert!(cycles.windows(2).all(|w| w[0].run <= w[1].run));
+    assert!(cycles.iter().all(|c| c.received_at <= c.woke_at
+        && c.woke_at <= c.written_at
+        && c.controller_dt_s > 0.0));
+    let published = svc.recorder.take_published();
+    assert!(
+        published.len() >= rows.len(),
+        "{} published",
+        published.len()
+    );
+    assert!(published.iter().all(|p| p.session_id == id));
+    assert_eq!(svc.recorder.overflowed(), 0);
 
     // The live stream saw state changes and samples of this session.
     let (mut samples, mut states) = (0, Vec::new());

@@ -15,7 +15,7 @@ pub mod station;
 
 use std::collections::BTreeMap;
 
-pub use metrics::LoopMetrics;
+pub use metrics::{CycleRecorder, LoopMetrics};
 pub use station::{
     LiveMessage, Order, QueueSlot, SimScenario, StationConfig, StationHandle, StationId,
     StationStatus, SupervisorError,

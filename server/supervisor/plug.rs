@@ -32,7 +32,7 @@ use crate::drivers::ur::rtde::state::RobotState;
 use crate::drivers::ur::{tcp_pose_from_rtde, twist_charger_to_base};
 use crate::evaluation::run::angles_rad;
 use crate::frames::{Base, Charger, Pose, Sensor, Socket, Twist, Wrench};
-use crate::supervisor::metrics::{LoopMetrics, StationLabel};
+use crate::supervisor::metrics::{CycleRecord, CycleRecorder, LoopMetrics, StationLabel};
 
 /// What the station knows about where things are.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -360,6 +360,8 @@ impl PhaseLoop<'_> {
         let period_s = 1.0 / rtde.info().frequency_hz;
         let t0 = first.controller_time_s;
         let mut last_t = t0;
+        let recorder = self.metrics.and_then(|(m, _)| m.recorder.as_ref());
+        let run = recorder.map_or(0, CycleRecorder::begin_run);
         loop {
             if states.changed().await.is_err() {
                 return Err(rtde.fault().map_or_else(
@@ -398,20 +400,29 @@ impl PhaseLoop<'_> {
                 }
             }
             if let Some((metrics, label)) = self.metrics {
+                let written = tokio::time::Instant::now();
                 metrics
                     .cycle_seconds
                     .get_or_create(label)
-                    .observe(arrived.elapsed().as_secs_f64());
+                    .observe((written - arrived).as_secs_f64());
                 metrics.cycles.get_or_create(label).inc();
                 // A gap of more than 1.5 periods on the controller's clock: packages the
                 // loop never saw (the watch keeps only the newest).
                 let missed = (dt_s / period_s - 0.5).floor();
-                if missed >= 1.0 {
-                    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
-                    metrics
-                        .missed_cycles
-                        .get_or_create(label)
-                        .inc_by(missed as u64);
+                #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+                let missed = if missed >= 1.0 { missed as u64 } else { 0 };
+                if missed > 0 {
+                    metrics.missed_cycles.get_or_create(label).inc_by(missed);
+                }
+                if let Some(recorder) = recorder {
+                    recorder.record_cycle(CycleRecord {
+                        run,
+                        received_at: state.received_at,
+                        woke_at: arrived,
+                        written_at: written,
+                        controller_dt_s: dt_s,
+                        missed,
+                    });
                 }
             }
         }

@@ -45,7 +45,7 @@ use tokio::task::JoinHandle;
 use tokio::time::{Instant, timeout};
 use tokio_util::sync::CancellationToken;
 
-use super::metrics::{LoopMetrics, StationLabel};
+use super::metrics::{LoopMetrics, PublishRecord, StationLabel};
 use super::plug::{CycleSample, LoopOptions, PhaseError, PhaseLoop, PhaseSummary, StationGeometry};
 use super::station::{
     Control, CurrentSession, EstopOutcome, FtHealth, FtLink, LIVE_CAPACITY, LiveMessage,
@@ -792,6 +792,13 @@ impl StationTask {
         let _ = self
             .live
             .send(LiveMessage::Sample(LiveSample::from_row(id, &row)));
+        if let Some(recorder) = &self.metrics.recorder {
+            recorder.record_publish(PublishRecord {
+                session_id: id,
+                t_s: row.t_s,
+                published_at: Instant::now(),
+            });
+        }
     }
 
     /// The session's stages, from `preparing` to `retracting`; the result to store.
