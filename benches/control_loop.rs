@@ -207,17 +207,9 @@ async fn life(
     totals.cycles += cycles.len();
     totals.missed += cycles.iter().map(|c| c.missed).sum::<u64>();
     totals.missed_events += cycles.iter().filter(|c| c.missed > 0).count();
-    let mut runs: Vec<u64> = cycles.iter().map(|c| c.run).collect();
-    runs.dedup();
-    totals.phases += runs.len();
-    totals.motion_s += runs
-        .iter()
-        .filter_map(|run| {
-            let mut of_run = cycles.iter().filter(|c| c.run == *run);
-            let first = of_run.next()?;
-            Some((of_run.last().unwrap_or(first).written_at - first.written_at).as_secs_f64())
-        })
-        .sum::<f64>();
+    let (phases, motion_s) = common::motion(&cycles);
+    totals.phases += phases;
+    totals.motion_s += motion_s;
     Ok(drive.stuck)
 }
 

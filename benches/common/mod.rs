@@ -15,6 +15,7 @@ use teslacharge::simstation::station::FtTransport;
 use teslacharge::store::{
     KeyName, Role, SessionId, Store, TelemetryCounters, TelemetryWriter, WriterConfig,
 };
+use teslacharge::supervisor::metrics::CycleRecord;
 use teslacharge::supervisor::station::{LiveMessage, StationBackend};
 use teslacharge::supervisor::{
     CycleRecorder, LoopMetrics, StationConfig, StationHandle, StationId, Supervisor,
@@ -342,6 +343,20 @@ fn dechunk(mut rest: &str) -> Option<String> {
         out.push_str(after.get(..size)?);
         rest = after.get(size + 2..)?;
     }
+}
+
+/// The motion phases among `cycles` (runs of the loop) and the seconds of motion they
+/// span, from each phase's first command write to its last.
+pub fn motion(cycles: &[CycleRecord]) -> (usize, f64) {
+    let mut phases = 0;
+    let mut seconds = 0.0;
+    for run in cycles.chunk_by(|a, b| a.run == b.run) {
+        phases += 1;
+        if let (Some(first), Some(last)) = (run.first(), run.last()) {
+            seconds += (last.written_at - first.written_at).as_secs_f64();
+        }
+    }
+    (phases, seconds)
 }
 
 /// The nearest-rank percentile `p` (0–100) of sorted values.
