@@ -24,6 +24,9 @@
 //!   from the loop's own;
 //! - **missed cycles**: controller periods the loop never acted on (gaps of more than 1.5
 //!   periods in the controller's timestamps), as `teslacharge_missed_cycles` counts them.
+//!   The simulated station runs on the same two workers and its 2 ms ticker skips the
+//!   ticks it is late for, so a gap may be the simulator falling behind as well as the loop
+//!   (against a real controller only the loop's share would remain).
 //!
 //! It also reports the telemetry samples published, written and dropped (the writer's
 //! counters), the clients' `lagged` messages and the samples they were told they missed,
