@@ -252,11 +252,14 @@ async fn a_stop_while_charging_plugs_out_and_ends_aborted_and_a_queued_stop_neve
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn an_estop_while_plugging_in_aborts_at_once_and_locks_the_station_until_acknowledged() {
+async fn an_estop_while_plugging_in_aborts_at_once_locks_the_station_and_the_next_session_takes_the_plug_out_first()
+ {
     let _one = ONE_STATION.lock().await;
     let svc = start().await;
     let id = svc.submit(Scenario::default(), 0.5).await;
     svc.wait_for(&id, |s| s == SessionState::PluggingIn).await;
+    // Well into the insertion (it takes 2–3 s): the plug is in the socket.
+    tokio::time::sleep(Duration::from_millis(1500)).await;
     let outcome = svc.station().estop().await.unwrap();
     assert_eq!(outcome.aborted_session, Some(id));
     let session = svc.store.get_session(&id).await.unwrap().unwrap();
@@ -268,6 +271,16 @@ async fn an_estop_while_plugging_in_aborts_at_once_and_locks_the_station_until_a
         "a locked station takes no order"
     );
     assert_eq!(svc.station().acknowledge().await.unwrap(), Some(id));
-    assert!(svc.station().reserve().is_ok());
+    // The plug was left where the e-stop caught it: the next session takes it out of the
+    // last car first (the simulated bay refuses a new car otherwise), then charges.
+    let next = svc.submit(Scenario::default(), 0.5).await;
+    let state = svc.wait_for(&next, SessionState::is_terminal).await;
+    let session = svc.store.get_session(&next).await.unwrap().unwrap();
+    assert_eq!(
+        state,
+        SessionState::Completed,
+        "{:?}",
+        session.failure_detail
+    );
     svc.supervisor.shutdown().await;
 }

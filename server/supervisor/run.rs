@@ -77,6 +77,10 @@ pub const PRE_INSERTION_STANDOFF_M: f64 = 0.008;
 /// Where the arm waits between cars: this far in front of the estimated mouth (m).
 pub const RETRACT_STANDOFF_M: f64 = 0.10;
 
+/// Before a new car, the charger must be at least this far in front of the last car's
+/// estimated socket mouth (m), or it is taken out first.
+pub const RECOVERY_CLEARANCE_M: f64 = 0.005;
+
 /// A free-space move's force limit (N): far above the noise of a zeroed FT-150 in free
 /// air, far below a plug pushed against a car.
 pub const MOVE_FORCE_LIMIT_N: f64 = 30.0;
@@ -134,8 +138,27 @@ pub(crate) fn spawn(
         live,
         rig: None,
         sim: None,
+        last_estimate: None,
     };
-    tokio::spawn(task.run(orders, controls));
+    // The station runs on a thread of its own with its own single-threaded runtime: its
+    // control loop, its drivers' actors and (for a simulated station) the simulator's
+    // servers never wait behind the API's tasks — 500 WebSocket clients woken by every
+    // 500 Hz sample slowed a loop that shared the service's runtime to 140 Hz
+    // (`benches/ws_fanout.rs`). The channels of the handle work across runtimes.
+    let name = format!("station-{}", handle.id());
+    let spawned = std::thread::Builder::new().name(name).spawn(move || {
+        match tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+        {
+            Ok(runtime) => runtime.block_on(task.run(orders, controls)),
+            Err(e) => tracing::error!("cannot start the station's runtime: {e}"),
+        }
+    });
+    if let Err(e) = spawned {
+        // The handle's channels are closed with the task: the API reports the station gone.
+        tracing::error!("cannot start the station's thread: {e}");
+    }
     handle
 }
 
@@ -231,6 +254,9 @@ struct StationTask {
     live: broadcast::Sender<LiveMessage>,
     rig: Option<Rig>,
     sim: Option<SimStation>,
+    /// The socket estimate of the last session that moved the arm: where the plug may
+    /// still be, after a session that ended early.
+    last_estimate: Option<Pose<Base, Socket>>,
 }
 
 impl StationTask {
@@ -821,6 +847,7 @@ impl StationTask {
             })?;
         }
         let config = self.controller_config().await?;
+        let previous = self.last_estimate.replace(order.socket_estimate);
         let sim = order.sim.unwrap_or(SimScenario {
             scenario: crate::evaluation::run::Scenario::default(),
             charge_s: DEFAULT_SIM_CHARGE_S,
@@ -840,8 +867,9 @@ impl StationTask {
 
         // Preparing: power, brakes, the control script, the car, the zero.
         let prepared = this
-            .race(ctx, controls, true, async |_seq: &mut i32| {
-                this.prepare(rig, &estimate, &sim).await
+            .race(ctx, controls, true, async |seq: &mut i32| {
+                this.prepare(rig, &estimate, &sim, previous.as_ref(), config, seq)
+                    .await
             })
             .await?;
         if prepared.is_none() || ctx.stop_requested {
@@ -953,12 +981,16 @@ impl StationTask {
     }
 
     /// Preparing: the robot powered with brakes released and the control script
-    /// running, the simulated car parked, the sensor zeroed in free air.
+    /// running, the arm clear of the last car, the simulated car parked, the sensor
+    /// zeroed in free air.
     async fn prepare(
         &self,
         rig: &Rig,
         estimate: &Pose<Base, Socket>,
         sim: &SimScenario,
+        previous: Option<&Pose<Base, Socket>>,
+        config: ControllerConfig,
+        sequence: &mut i32,
     ) -> Result<(), End> {
         let unavailable = |what: &str, e: &dyn std::fmt::Display| {
             End::failed("robot_unavailable", format!("{what}: {e}."))
@@ -998,6 +1030,9 @@ impl StationTask {
             .ensure_control_script(&rig.rtde, DEVICE_BOUND)
             .await
             .map_err(|e| unavailable("Starting the control script", &e))?;
+        if let Some(previous) = previous {
+            self.clear_of(rig, previous, config, sequence).await?;
+        }
         if let Some(station) = &self.sim {
             station.park(estimate, &sim.scenario).await.map_err(|e| {
                 End::failed(
@@ -1011,6 +1046,52 @@ impl StationTask {
             .await
             .map_err(|e| End::failed("ft_fault", format!("Zeroing the sensor failed: {e}.")))?;
         Ok(())
+    }
+
+    /// After a session that ended early (a fault, an e-stop, an acknowledged lock) the
+    /// plug may still be in, or at, the last car's socket: if the charger is less than
+    /// [`RECOVERY_CLEARANCE_M`] in front of that socket's estimated mouth, take it out with
+    /// the impedance plug-out — the same force-controlled law as at the end of a charge —
+    /// and retract, before a new car is served.
+    async fn clear_of(
+        &self,
+        rig: &Rig,
+        previous: &Pose<Base, Socket>,
+        config: ControllerConfig,
+        sequence: &mut i32,
+    ) -> Result<(), End> {
+        let phases = self.phases(rig, *previous);
+        let tcp = crate::drivers::ur::tcp_pose_from_rtde(&rig.rtde.latest().tcp_pose_base)
+            .ok_or_else(|| End::failed("bad_robot_state", "The robot's TCP pose is not finite."))?;
+        if phases.geometry.depth_m(&tcp) < -RECOVERY_CLEARANCE_M {
+            return Ok(());
+        }
+        tracing::info!(station = %self.config.id, "the charger is at the last car's socket: plugging out before the next car");
+        let failed = |e: PhaseError| End::Failed {
+            reason: "recovery_failed",
+            detail: format!(
+                "The charger was still at the last car's socket and could not be taken out: {e}."
+            ),
+            lock: true,
+        };
+        // No zeroing here: the plug may be touching the car. The last zero, taken in free
+        // air before that car, still holds.
+        phases
+            .run(config, Phase::PlugOut, sequence, |_| {})
+            .await
+            .map_err(failed)?;
+        let retract = start_pose(previous, RETRACT_STANDOFF_M);
+        phases
+            .move_to(
+                &retract,
+                &MoveLimits::default(),
+                self.config.limits.move_timeout_s,
+                MOVE_FORCE_LIMIT_N,
+                sequence,
+                |_| {},
+            )
+            .await
+            .map_err(failed)
     }
 
     /// A plug-in phase failed. After a controller fault (force, torque, time budget) the
