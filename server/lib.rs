@@ -31,7 +31,7 @@
 //!   feeds the script's watchdog) and the FT actor (readings on a `watch`, zeroing on an
 //!   `mpsc`). The dashboard client and the script uploader are plain request/reply
 //!   clients with one owner.
-//! * **Supervisor**: one task per station holds its RTDE and FT handles — the only code
+//! * **Supervisor**: one task per station, on a thread and runtime of its own, holds its RTDE and FT handles — the only code
 //!   that commands the arm. Orders (new sessions) reach it on a bounded `mpsc` (a place is
 //!   reserved before the session is stored), controls (stop, e-stop, acknowledge,
 //!   shutdown) on their own `mpsc` that it reads while a session runs; it publishes its

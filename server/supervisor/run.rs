@@ -30,6 +30,18 @@
 //! tries to back out to the pre-insertion pose, watching the force; only if that fails is
 //! the station locked.
 //!
+//! Before the next car, preparing checks where the charger is: less than
+//! [`RECOVERY_CLEARANCE_M`] in front of the last car's socket (a session that ended early,
+//! a lock an operator acknowledged), it is taken out with the impedance plug-out and
+//! retracted first.
+//!
+//! # Threads
+//!
+//! Each station's task runs on a thread of its own with a single-threaded runtime, which
+//! also carries its drivers' actors (and the simulated station's servers): the API's
+//! tasks — hundreds of WebSocket clients each woken by every sample — cannot delay its
+//! control loop.
+//!
 //! # Shutdown
 //!
 //! On [`Control::Shutdown`] the arm is stopped (speed zero) and the task ends; a session
