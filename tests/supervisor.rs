@@ -90,6 +90,14 @@ impl Service {
                 if wanted(s.state) {
                     return s.state;
                 }
+                // A session that ended otherwise will not get there: say how it ended.
+                assert!(
+                    !s.state.is_terminal(),
+                    "session ended {:?} ({:?}: {:?}) before the state waited for",
+                    s.state,
+                    s.failure_reason,
+                    s.failure_detail
+                );
                 tokio::time::sleep(Duration::from_millis(50)).await;
             }
         })
