@@ -1,0 +1,150 @@
+// The live stream's messages (`server/api/live.rs`), parsed defensively: a frame that
+// does not have the expected shape is reported and skipped, never allowed to throw
+// inside the plot loop.
+import { isSessionState, type Session, type SessionState, type StationStatus } from './types';
+
+export interface SampleMessage {
+  type: 'sample';
+  session_id: string;
+  t_s: number;
+  phase: SessionState;
+  force_n: [number, number, number];
+  torque_nm: [number, number, number];
+  theta_x_rad: number;
+  theta_y_rad: number;
+  yaw_rad: number;
+  depth_m: number;
+  twist: [number, number, number, number, number, number];
+}
+
+export interface SnapshotMessage {
+  type: 'snapshot';
+  station: StationStatus;
+  session: Session | null;
+}
+
+export interface StateChangeMessage {
+  type: 'state';
+  session_id: string;
+  from: SessionState | null;
+  to: SessionState;
+  reason: string | null;
+  detail: string | null;
+}
+
+export interface StationMessage {
+  type: 'station';
+  status: StationStatus;
+}
+
+export interface LaggedMessage {
+  type: 'lagged';
+  missed: number;
+}
+
+export type LiveMessage =
+  | SampleMessage
+  | SnapshotMessage
+  | StateChangeMessage
+  | StationMessage
+  | LaggedMessage;
+
+export type ParseResult = { ok: true; message: LiveMessage } | { ok: false; error: string };
+
+type Obj = Record<string, unknown>;
+
+function isObj(v: unknown): v is Obj {
+  return typeof v === 'object' && v !== null && !Array.isArray(v);
+}
+
+function isFiniteNumber(v: unknown): v is number {
+  return typeof v === 'number' && Number.isFinite(v);
+}
+
+function numbers<N extends number>(v: unknown, n: N): number[] | null {
+  if (!Array.isArray(v) || v.length !== n || !v.every(isFiniteNumber)) return null;
+  return v as number[];
+}
+
+function optString(v: unknown): string | null {
+  return typeof v === 'string' ? v : null;
+}
+
+function fail(error: string): ParseResult {
+  return { ok: false, error };
+}
+
+function parseSample(m: Obj): ParseResult {
+  const force = numbers(m.force_n, 3);
+  const torque = numbers(m.torque_nm, 3);
+  const twist = numbers(m.twist, 6);
+  if (typeof m.session_id !== 'string') return fail('sample: session_id');
+  if (!isSessionState(m.phase)) return fail('sample: phase');
+  if (!force || !torque || !twist) return fail('sample: force_n, torque_nm or twist');
+  for (const k of ['t_s', 'theta_x_rad', 'theta_y_rad', 'yaw_rad', 'depth_m'] as const) {
+    if (!isFiniteNumber(m[k])) return fail(`sample: ${k}`);
+  }
+  return {
+    ok: true,
+    message: {
+      type: 'sample',
+      session_id: m.session_id,
+      t_s: m.t_s as number,
+      phase: m.phase,
+      force_n: force as SampleMessage['force_n'],
+      torque_nm: torque as SampleMessage['torque_nm'],
+      theta_x_rad: m.theta_x_rad as number,
+      theta_y_rad: m.theta_y_rad as number,
+      yaw_rad: m.yaw_rad as number,
+      depth_m: m.depth_m as number,
+      twist: twist as SampleMessage['twist'],
+    },
+  };
+}
+
+function isStatus(v: unknown): v is StationStatus {
+  return isObj(v) && typeof v.healthy === 'boolean' && typeof v.queued === 'number';
+}
+
+/** One text frame of the live stream. */
+export function parseLiveMessage(text: string): ParseResult {
+  let m: unknown;
+  try {
+    m = JSON.parse(text);
+  } catch {
+    return fail('not JSON');
+  }
+  if (!isObj(m)) return fail('not an object');
+  switch (m.type) {
+    case 'sample':
+      return parseSample(m);
+    case 'state':
+      if (m.snapshot === true) {
+        if (!isStatus(m.station)) return fail('snapshot: station');
+        const session = isObj(m.session) && typeof m.session.id === 'string' ? (m.session as unknown as Session) : null;
+        return { ok: true, message: { type: 'snapshot', station: m.station, session } };
+      }
+      if (typeof m.session_id !== 'string' || !isSessionState(m.to)) return fail('state: session_id or to');
+      return {
+        ok: true,
+        message: {
+          type: 'state',
+          session_id: m.session_id,
+          from: isSessionState(m.from) ? m.from : null,
+          to: m.to,
+          reason: optString(m.reason),
+          detail: optString(m.detail),
+        },
+      };
+    case 'station': {
+      const { type: _type, ...status } = m;
+      if (!isStatus(status)) return fail('station: status');
+      return { ok: true, message: { type: 'station', status } };
+    }
+    case 'lagged':
+      if (!isFiniteNumber(m.missed)) return fail('lagged: missed');
+      return { ok: true, message: { type: 'lagged', missed: m.missed } };
+    default:
+      return fail(`unknown type ${JSON.stringify(m.type)}`);
+  }
+}
