@@ -4,23 +4,14 @@
 #   docker run -p 127.0.0.1:8080:8080 -v teslacharge-data:/data teslacharge
 # Written without a Docker engine at hand: it has never been built (README, "Docker").
 
-# The dashboard (web/, npm) is its own issue. When it lands, build it in a stage of its
-# own and copy the static files where the server expects them: into the builder before
-# `cargo build` if the binary embeds them, or into the runtime image if it serves them
-# from disk.
-# FROM node:22-bookworm-slim AS web
-# WORKDIR /src/web
-# COPY web/package.json web/package-lock.json ./
-# RUN npm ci
-# COPY web/ ./
-# RUN npm run build
+# The dashboard needs no node here: its build, web/dist, is committed and build.rs
+# embeds it in the binary (README, "The dashboard"), so `COPY . .` brings it along.
 
 FROM rust:1-bookworm AS build
 WORKDIR /src
 # Nothing to install: tokio-serial's serialport is built without libudev (Cargo.lock has
 # no libudev-sys), and SQLite is compiled in by sqlx.
 COPY . .
-# COPY --from=web /src/web/dist web/dist
 # The caches keep the registry and the build between builds; the binary is copied out
 # of the cached target/ in the same step, since the cache is not part of the image.
 RUN --mount=type=cache,target=/usr/local/cargo/registry \

@@ -21,7 +21,7 @@
 //! | [`supervisor`] | the only owner of the robot and sensor handles: one task per station runs sessions through their states (`supervisor::run`), each motion a control loop at the robot's rate over the real drivers (`supervisor::plug`); the API holds a `StationHandle` (orders, controls, status, live stream) | no (tokio) |
 //! | [`config`] | the service's configuration: TOML file, `TESLACHARGE_` environment overrides and `serve` flags, parsed into the supervisor's `StationConfig`s, the API's settings and the telemetry writer's before anything starts | yes (takes text and a map of variables; `load` reads the one file) |
 //! | [`store`] | the SQLite file (sqlx, WAL): sessions with the state machine's table and their event history, station locks, API keys (hashed), parameter sets (as `control` configs), and the batching telemetry writer that the control loop feeds with `try_send` | no (sqlx) |
-//! | [`api`] | the HTTP and WebSocket surface (axum): validates requests, stores sessions and hands them to a station's supervisor through its handle (a queue place first), serves history and telemetry from the store, forwards each station's live broadcast to WebSocket clients; auth by API key, errors as `application/problem+json`, OpenAPI 3.1 from the code, `/healthz`, `/readyz`, `/metrics` | no (axum) |
+//! | [`api`] | the HTTP and WebSocket surface (axum): validates requests, stores sessions and hands them to a station's supervisor through its handle (a queue place first), serves history and telemetry from the store, forwards each station's live broadcast to WebSocket clients; auth by API key, errors as `application/problem+json`, OpenAPI 3.1 from the code, `/healthz`, `/readyz`, `/metrics`; and the operator's dashboard at `/` (`api::dashboard`: `web/dist`, embedded by `build.rs`) | no (axum) |
 //! | [`simstation`] | the simulator served over the real protocols: the physics loop that owns the `World` (`simstation::station`), the controller's software and the script's semantics (`simstation::controller`), RTDE, primary/secondary and dashboard servers, the FT-150 on a pty and as Robotiq's URCap on TCP | sessions, devices and controller yes; servers no |
 //!
 //! # Tasks and channels
@@ -52,7 +52,8 @@
 //! The binary (`server/main.rs`, `server/cli/`) parses arguments, reads and writes files,
 //! and maps errors to exit codes; it holds no logic of its own.
 //!
-//! Still to come (see the issues): `serve` and the dashboard that `api` will serve.
+//! The dashboard itself is TypeScript in `web/` (outside this crate): `web/src` is
+//! built by Vite into `web/dist`, which is committed and embedded in the binary.
 
 pub mod api;
 pub mod calibration;

@@ -1099,7 +1099,7 @@ async fn openapi_lists_every_route_and_the_docs_page_needs_no_cdn() {
         "no external asset"
     );
     let root = String::from_utf8(app.call(Method::GET, "/", None, None).await.body).expect("utf-8");
-    assert!(root.contains("not built yet"));
+    assert!(root.contains("TeslaCharge"), "{root}");
     app.shutdown().await;
 }
 

@@ -30,6 +30,13 @@ export default defineConfig({
     sourcemap: false,
     assetsInlineLimit: 0,
   },
+  // `npx vite` for web development: the API (REST and the live WebSocket) of a running
+  // `teslacharge serve`, by default the README's 127.0.0.1:8080.
+  server: {
+    proxy: {
+      '/api': { target: process.env.TESLACHARGE_URL ?? 'http://127.0.0.1:8080', ws: true },
+    },
+  },
   test: {
     include: ['test/**/*.test.ts'],
     environment: 'node',

@@ -20,8 +20,10 @@
 //!
 //! Outside it: `/healthz` (always 200), `/readyz` (the database answers and every
 //! station is healthy, else 503 naming the station), `/metrics` (OpenMetrics text), and
-//! `/`, a placeholder until the dashboard exists. The probes and metrics need no key, as
-//! orchestrators and Prometheus expect; they reveal counts, not sessions.
+//! `/` with `/assets/…`, the operator's dashboard ([`dashboard`]: the build of `web/`,
+//! embedded in the binary). The probes and metrics need no key, as orchestrators and
+//! Prometheus expect; they reveal counts, not sessions; nor does the dashboard's page,
+//! which holds no data and asks for a key.
 //!
 //! Authentication and roles: [`auth`] (including why any key may e-stop, and how a
 //! browser authenticates a WebSocket without putting its key in the URL).
@@ -73,6 +75,7 @@
 //! CDN or are fetched at build time, because a station may be offline.
 
 pub mod auth;
+pub mod dashboard;
 pub mod dto;
 pub mod error;
 pub mod extract;
@@ -295,7 +298,8 @@ pub fn router(state: AppState, opts: &ApiOptions) -> Router {
         .route("/problems/{slug}", get(ops::problem_page));
     let mut app = Router::new()
         .nest("/api/v1", v1)
-        .route("/", get(ops::root))
+        .route("/", get(dashboard::index))
+        .route("/assets/{*path}", get(dashboard::assets))
         .route("/healthz", get(ops::healthz))
         .route("/readyz", get(ops::readyz))
         .route("/metrics", get(ops::metrics))

@@ -1,5 +1,5 @@
 //! Outside the REST resources: probes, metrics, the OpenAPI document and its docs page,
-//! the problem type pages, and `/`.
+//! the problem type pages. (`/` is the dashboard: [`super::dashboard`].)
 
 use std::fmt::Write as _;
 use std::sync::OnceLock;
@@ -171,19 +171,6 @@ pub async fn problem_page(Path(slug): Path<String>) -> Result<Html<String>, ApiE
         desc = escape(t.description()),
     );
     Ok(Html(page))
-}
-
-/// `/`: the dashboard is another piece of work; say so rather than pretend.
-pub async fn root() -> Html<&'static str> {
-    Html(
-        "<!doctype html><meta charset=utf-8><title>TeslaCharge</title>\
-         <h1>TeslaCharge station</h1>\
-         <p>The operator dashboard is not built yet.</p>\
-         <p>The API is under <code>/api/v1</code>: see the <a href=\"/api/v1/docs\">API \
-         documentation</a> (<a href=\"/api/v1/openapi.json\">OpenAPI 3.1</a>). \
-         Probes: <a href=\"/healthz\">/healthz</a>, <a href=\"/readyz\">/readyz</a>; \
-         metrics: <a href=\"/metrics\">/metrics</a>.</p>",
-    )
 }
 
 /// Anything else: a 404 problem.

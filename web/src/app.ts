@@ -62,7 +62,7 @@ export class App {
   private estopBtn: HTMLButtonElement | null = null;
   private notice: HTMLElement | null = null;
   private poll: ReturnType<typeof setInterval> | null = null;
-  private rateWindowStart = 0;
+  private rateWindowStart: number | null = null;
   private framesAtWindow = 0;
   private redrawsAtWindow = 0;
 
@@ -399,12 +399,15 @@ export class App {
 
   private frame(now: number): void {
     stats.frames++;
-    if (now - this.rateWindowStart >= 1000) {
+    // Rates over windows of a second, counted from the first frame.
+    if (this.rateWindowStart === null) {
+      this.rateWindowStart = now;
+      this.framesAtWindow = stats.frames;
+      this.redrawsAtWindow = stats.redraws;
+    } else if (now - this.rateWindowStart >= 1000) {
       const dt = (now - this.rateWindowStart) / 1000;
-      if (this.rateWindowStart > 0) {
-        stats.fps = Math.round((stats.frames - this.framesAtWindow) / dt);
-        stats.redrawsPerS = Math.round((stats.redraws - this.redrawsAtWindow) / dt);
-      }
+      stats.fps = Math.round((stats.frames - this.framesAtWindow) / dt);
+      stats.redrawsPerS = Math.round((stats.redraws - this.redrawsAtWindow) / dt);
       this.rateWindowStart = now;
       this.framesAtWindow = stats.frames;
       this.redrawsAtWindow = stats.redraws;

@@ -171,6 +171,11 @@ export class PlotSet {
     ctx.rect(left, top, width, height);
     ctx.clip();
     ctx.font = `${Math.round(11 * devicePixelRatio)}px system-ui, sans-serif`;
+    // uPlot leaves its axis text alignment on the context.
+    ctx.textAlign = 'left';
+    ctx.textBaseline = 'alphabetic';
+    let lastLabelX = -Infinity;
+    let labelRow = 0;
     ctx.fillStyle = '#333';
     ctx.strokeStyle = '#555';
     ctx.lineWidth = devicePixelRatio;
@@ -190,7 +195,11 @@ export class PlotSet {
       ctx.moveTo(x, top);
       ctx.lineTo(x, top + height);
       ctx.stroke();
-      ctx.fillText(PHASE_LABEL[m.phase] ?? m.phase.replace('_', ' '), x + 3 * devicePixelRatio, top + 12 * devicePixelRatio);
+      // Phases a moment apart (preparing, approaching, plugging in) would print over
+      // each other: step the label down a row instead.
+      labelRow = x - lastLabelX < 80 * devicePixelRatio ? (labelRow + 1) % 3 : 0;
+      lastLabelX = x;
+      ctx.fillText(PHASE_LABEL[m.phase] ?? m.phase.replace('_', ' '), x + 3 * devicePixelRatio, top + (12 + 12 * labelRow) * devicePixelRatio);
     }
     if (reference && this.fRef !== null) {
       ctx.strokeStyle = '#000';
@@ -205,7 +214,7 @@ export class PlotSet {
         ctx.moveTo(px(Math.max(m.t, xMin)), y);
         ctx.lineTo(px(Math.min(end, xMax)), y);
         ctx.stroke();
-        ctx.fillText(`F_z ref ${sign < 0 ? '−' : '+'}${this.fRef.toFixed(1)} N`, px(Math.max(m.t, xMin)) + 3, y - 4);
+        ctx.fillText(`Fz ref ${sign < 0 ? '−' : '+'}${this.fRef.toFixed(1)} N`, px(Math.max(m.t, xMin)) + 3 * devicePixelRatio, y - 4 * devicePixelRatio);
       });
     }
     ctx.restore();

@@ -84,7 +84,9 @@ export function liveView(app: App, main: HTMLElement): View {
               ['Session', h('a', { href: `#/sessions/${s.id}`, id: 'session-link' }, s.id.slice(0, 8))],
               ['State', stateBadge(s.state, 'session-state')],
               ['Vehicle', s.vehicle_id ?? '–'],
-              ...(s.failure ? ([['Why', `${s.failure.reason}: ${s.failure.detail}`]] as [string, string][]) : []),
+              ...(s.failure
+                ? ([['Why', h('span', { id: 'session-card-why' }, `${s.failure.reason}: ${s.failure.detail}`)]] as [string, Node][])
+                : []),
             ]),
             active ? stopBtn : null,
           ]
@@ -128,7 +130,7 @@ function buildStartForm(app: App, el: HTMLElement): void {
     return;
   }
   const bay = station.bay;
-  const error = h('p', { class: 'error', role: 'alert', hidden: true });
+  const error = h('p', { class: 'error', role: 'alert', id: 'start-error', hidden: true });
   const submit = h('button', { type: 'submit', class: 'primary', id: 'start-session' }, 'Start session');
   const form = h(
     'form',

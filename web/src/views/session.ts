@@ -18,11 +18,11 @@ function resultRows(result: Record<string, unknown>, prefix = ''): [string, stri
     if (typeof v === 'number') {
       if (name.endsWith('_rad')) rows.push([`${name.slice(0, -4)} (deg)`, fmt(deg(v), 2)]);
       else if (name.endsWith('_m')) rows.push([`${name.slice(0, -2)} (mm)`, fmt(mm(v), 2)]);
-      else rows.push([name, fmt(v, 3)]);
+      else rows.push([name, Number.isInteger(v) ? String(v) : fmt(v, 3)]);
     } else if (v !== null && typeof v === 'object' && !Array.isArray(v)) {
       rows.push(...resultRows(v as Record<string, unknown>, `${name}.`));
-    } else {
-      rows.push([name, JSON.stringify(v)]);
+    } else if (v !== null) {
+      rows.push([name, typeof v === 'string' ? v : JSON.stringify(v)]);
     }
   }
   return rows;
