@@ -245,6 +245,19 @@ try {
   const st = await res.json();
   if (st.status.locked_by !== null) throw new Error(`still locked: ${JSON.stringify(st.status)}`);
 
+  // ---- parameters: calibrate from the paper's Table I ---------------------------------
+  await page.locator('nav a[href="#/params"]').click();
+  await page.locator('#paper-params').waitFor({ state: 'visible' });
+  await page.locator('#cal-name').fill('paper table1 (e2e)');
+  await page.locator('#cal-files').setInputFiles(join(process.cwd(), '../tests/data/table1_paper.csv'));
+  await page.locator('#calibration-form button[type="submit"]').click();
+  await page.locator('#calibration-table').waitFor({ state: 'visible' });
+  // The first row is K of θx: derived from the paper's Table I it is the paper's own.
+  const kx = await page.locator('#calibration-table tbody tr').first().locator('td.num').allTextContents();
+  if (kx.length !== 2 || kx[0] !== kx[1]) throw new Error(`K_x derived vs paper: ${kx.join(' vs ')}`);
+  await page.locator('#param-sets').getByText('paper table1 (e2e)').waitFor();
+  log(`calibrated from Table I: K_x ${kx[0]} N/rad, as the paper's`);
+
   const summary = {
     session_id: sessionId,
     streaming_fps: streaming.fps,

@@ -5,7 +5,7 @@
 // hand:
 //
 //   cargo build --release
-//   cd web && TESLACHARGE_BIN=../target/release/teslacharge SOAK_S=600 node e2e/soak.mjs
+//   cd web && SOAK_BIN=../target/release/teslacharge SOAK_S=600 node e2e/soak.mjs
 //
 // It starts `teslacharge serve --sim` on a fresh database (or uses DASHBOARD_URL and
 // DASHBOARD_KEY), logs in through the form, keeps the station busy through the REST API
@@ -26,11 +26,14 @@ const work = mkdtempSync(join(tmpdir(), 'teslacharge-soak-'));
 let url = process.env.DASHBOARD_URL;
 let key = process.env.DASHBOARD_KEY;
 let server = null;
-if (!url) {
-  const bin = process.env.TESLACHARGE_BIN ?? '../target/release/teslacharge';
-  server = spawn(bin, ['serve', '--sim', '--listen', '127.0.0.1:0', '--db', join(work, 'soak.db')], {
+const bin = process.env.SOAK_BIN ?? '../target/release/teslacharge';
+const db = join(work, 'soak.db');
+/** Starts the service (again, on the same database and port after a restart). */
+const startServer = async (listen) => {
+  server = spawn(bin, ['serve', '--sim', '--listen', listen, '--db', db], {
     stdio: ['ignore', 'pipe', 'inherit'],
-    env: { ...process.env, RUST_LOG: 'warn' },
+    // The service refuses TESLACHARGE_ variables it does not know: pass none of ours.
+    env: { ...Object.fromEntries(Object.entries(process.env).filter(([k]) => !k.startsWith('TESLACHARGE_'))), RUST_LOG: 'warn' },
   });
   const line = await new Promise((resolve, reject) => {
     const t = setTimeout(() => reject(new Error('serve printed nothing in 60 s')), 60_000);
@@ -39,7 +42,16 @@ if (!url) {
       resolve(l);
     });
   });
-  const ready = JSON.parse(line);
+  return JSON.parse(line);
+};
+const stopServer = async () => {
+  const exited = new Promise((r) => server.once('exit', r));
+  server.kill('SIGTERM');
+  await exited;
+};
+const managed = !url;
+if (managed) {
+  const ready = await startServer('127.0.0.1:0');
   url = ready.url;
   key = ready.operator_key;
 }
@@ -88,11 +100,39 @@ const start = Date.now();
 let lastStats = await page.evaluate(() => ({ ...window.__dashboardStats }));
 let nextHeapAt = 0;
 console.log(`soak: ${SOAK_S} s against ${url}`);
+const outcomes = {};
+const seen = new Set();
+let stuck = 0;
+let restarts = 0;
 while (Date.now() - start < SOAK_S * 1000) {
-  const st = (await api('GET', '/api/v1/stations/sim-1')).json?.status;
-  if (st && st.queued < 1) {
+  const st = (await api('GET', '/api/v1/stations/sim-1').catch(() => ({ json: null }))).json?.status;
+  if (st?.locked_by) {
+    // A session that failed mid-insertion (the simulated sensor goes stale when the
+    // machine is loaded) locks the station, as it should: acknowledge, as an operator.
+    await api('POST', '/api/v1/stations/sim-1/ack');
+  } else if (st && st.queued < 1) {
     const r = await api('POST', '/api/v1/sessions', body(seed++));
     if (r.status === 201) sessions++;
+  }
+  const recent = (await api('GET', '/api/v1/sessions?limit=5').catch(() => ({ json: null }))).json?.sessions ?? [];
+  for (const x of recent) {
+    if (['completed', 'failed', 'aborted', 'interrupted'].includes(x.state) && !seen.has(x.id)) {
+      seen.add(x.id);
+      const k = x.failure ? `${x.state}:${x.failure.reason}` : x.state;
+      outcomes[k] = (outcomes[k] ?? 0) + 1;
+      stuck = x.failure?.reason === 'bay_not_clear' ? stuck + 1 : 0;
+    }
+  }
+  if (stuck >= 2 && managed) {
+    // The arm was left in the simulated socket by a failed plug-in, and the simulator
+    // refuses to park another car: restart the service on the same database and port
+    // (the page's live stream reconnects by itself).
+    const listen = new globalThis.URL(url).host;
+    await stopServer();
+    await startServer(listen);
+    restarts++;
+    stuck = 0;
+    console.log(`restarted the service (${restarts})`);
   }
   await new Promise((r) => setTimeout(r, 1000));
   const s = await page.evaluate(() => ({ ...window.__dashboardStats }));
@@ -123,6 +163,8 @@ const final = await page.evaluate(() => ({ ...window.__dashboardStats }));
 const report = {
   duration_s: SOAK_S,
   sessions_started: sessions,
+  outcomes,
+  service_restarts: restarts,
   samples_received: final.samples,
   connections: final.connections,
   lagged: final.lagged,
@@ -140,5 +182,5 @@ const report = {
 writeFileSync(join(OUT, 'soak.json'), `${JSON.stringify({ report, samples }, null, 2)}\n`);
 console.log(JSON.stringify(report, null, 2));
 await context.close();
-if (server) server.kill('SIGTERM');
+if (server) await stopServer();
 rmSync(work, { recursive: true, force: true });

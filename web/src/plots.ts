@@ -112,6 +112,21 @@ export class PlotSet {
             },
           },
           ...spec.scales,
+          // The force axis always shows the F_z reference of the phases on screen, so
+          // the plateau can be read against it even before F_z reaches it.
+          ...(spec.reference
+            ? {
+                N: {
+                  range: (_u: uPlot, min: number, max: number): uPlot.Range.MinMax => {
+                    const [lo, hi] = this.referenceSpan();
+                    const a = Math.min(min, lo);
+                    const b = Math.max(max, hi);
+                    const pad = (b - a) * 0.05 || 1;
+                    return [a - pad, b + pad];
+                  },
+                },
+              }
+            : {}),
         },
         series: [{ label: 't (s)', value: (_u, v) => (v == null ? '–' : v.toFixed(2)) }, ...spec.series],
         axes: [{ label: 't (s)' }, ...spec.axes],
@@ -150,6 +165,19 @@ export class PlotSet {
       const data = spec.cols.map((c) => cols[c] ?? []) as unknown as uPlot.AlignedData;
       this.charts[i]?.setData(data);
     });
+  }
+
+  /** The F_z references drawn now (N): −F_ref if plugging in is on screen, +F_ref if out. */
+  private referenceSpan(): [number, number] {
+    let lo = 0;
+    let hi = 0;
+    if (this.fRef !== null) {
+      for (const m of this.markers) {
+        if (m.phase === 'plugging_in') lo = -this.fRef;
+        if (m.phase === 'plugging_out') hi = this.fRef;
+      }
+    }
+    return [lo, hi];
   }
 
   destroy(): void {
