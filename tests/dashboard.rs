@@ -302,11 +302,41 @@ fn require_tools() {
          Install them, e.g. `apt-get install -y nodejs npm` or from nodejs.org, then run \
          `npm ci --prefix web`"
     );
+    install_chromium_once();
     assert!(
         Path::new(CHROMIUM).exists(),
         "the dashboard's browser tests need Chromium at {CHROMIUM}. Install it: \
          `apt-get update && apt-get install -y --no-install-recommends chromium`"
     );
+}
+
+/// On a fresh Debian machine where the tests run as root (this project's machines and
+/// CI), installs Debian's Chromium the first time it is missing, so the README's one
+/// test command is enough, as it is for the Python and npm packages. Elsewhere it does
+/// nothing and the assertion above says what to install.
+fn install_chromium_once() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let root = Command::new("id")
+            .arg("-u")
+            .output()
+            .is_ok_and(|o| String::from_utf8_lossy(&o.stdout).trim() == "0");
+        if Path::new(CHROMIUM).exists() || !root || !Path::new("/usr/bin/apt-get").exists() {
+            return;
+        }
+        eprintln!("installing Debian's chromium for the browser tests (apt-get)");
+        let ok = Command::new("sh")
+            .args([
+                "-c",
+                "apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq \
+                 --no-install-recommends chromium",
+            ])
+            .status()
+            .is_ok_and(|s| s.success());
+        if !ok {
+            eprintln!("apt-get could not install chromium");
+        }
+    });
 }
 
 /// Waits for `child`, killing it after `bound`; its output went to `log`.
