@@ -582,6 +582,10 @@ impl StationTask {
             });
         });
         let outcome = self.session(&order, &mut ctx, controls).await;
+        // From the approach on, the arm has been at this car: it is where the plug may be.
+        if ctx.state >= SessionState::Approaching {
+            self.last_estimate = Some(order.socket_estimate);
+        }
         let shutdown = match outcome {
             Ok(_) if ctx.stop_requested => {
                 self.finish(
@@ -859,7 +863,7 @@ impl StationTask {
             })?;
         }
         let config = self.controller_config().await?;
-        let previous = self.last_estimate.replace(order.socket_estimate);
+        let previous = self.last_estimate;
         let sim = order.sim.unwrap_or(SimScenario {
             scenario: crate::evaluation::run::Scenario::default(),
             charge_s: DEFAULT_SIM_CHARGE_S,
