@@ -899,6 +899,7 @@ impl StationTask {
         let on_approach = publish(SessionState::Approaching);
         let approached = this
             .race(ctx, controls, true, async |seq: &mut i32| {
+                this.script_running(rig, false).await?;
                 phases
                     .move_to(
                         &pre_insertion,
@@ -926,6 +927,7 @@ impl StationTask {
         let on_plug_in = publish(SessionState::PluggingIn);
         let plug_in = this
             .race(ctx, controls, false, async |seq: &mut i32| {
+                this.script_running(rig, false).await?;
                 Ok(phases.run(config, Phase::PlugIn, seq, on_plug_in).await)
             })
             .await?;
@@ -961,6 +963,7 @@ impl StationTask {
         let on_plug_out = publish(SessionState::PluggingOut);
         let plug_out = this
             .race(ctx, controls, false, async |seq: &mut i32| {
+                this.script_running(rig, true).await?;
                 phases
                     .run(config, Phase::PlugOut, seq, on_plug_out)
                     .await
@@ -974,6 +977,7 @@ impl StationTask {
         let retract = start_pose(&estimate, RETRACT_STANDOFF_M);
         let on_retract = publish(SessionState::Retracting);
         this.race(ctx, controls, false, async |seq: &mut i32| {
+            this.script_running(rig, false).await?;
             phases
                 .move_to(
                     &retract,
@@ -1092,6 +1096,7 @@ impl StationTask {
         };
         // No zeroing here: the plug may be touching the car. The last zero, taken in free
         // air before that car, still holds.
+        self.script_running(rig, true).await?;
         phases
             .run(config, Phase::PlugOut, sequence, |_| {})
             .await
@@ -1108,6 +1113,22 @@ impl StationTask {
             )
             .await
             .map_err(failed)
+    }
+
+    /// Before each motion: the control script loops, or is uploaded again
+    /// (`Ur::ensure_control_script`; a program can end between stages — a dashboard
+    /// `stop`, the RTDE watchdog after a stall of this process). `lock`: the plug may be
+    /// in the car if this fails.
+    async fn script_running(&self, rig: &Rig, lock: bool) -> Result<(), End> {
+        rig.ur
+            .ensure_control_script(&rig.rtde, DEVICE_BOUND)
+            .await
+            .map(|_| ())
+            .map_err(|e| End::Failed {
+                reason: "robot_unavailable",
+                detail: format!("Starting the control script: {e}."),
+                lock,
+            })
     }
 
     /// A plug-in phase failed. After a controller fault (force, torque, time budget) the
