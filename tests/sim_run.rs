@@ -139,6 +139,8 @@ fn improved_mode_finds_a_socket_beyond_the_chamfer() {
     };
     let with = |cop: bool, spiral: bool| {
         let mut cfg = RunConfig::new(Mode::Improved);
+        // The search alone: a retry would start again from wherever the face slid to.
+        cfg.plug_in_retries = 0;
         if !cop {
             cfg.controller.search.cop_start_m = Positive::new("cop_start_m", 1.0).unwrap();
             cfg.controller.search.cop_full_m = Positive::new("cop_full_m", 2.0).unwrap();
@@ -230,4 +232,52 @@ fn a_failed_plug_in_backs_off_and_tries_again_a_bounded_number_of_times() {
         .filter(|w| w[1].t_s - w[0].t_s > 0.1 && w[1].depth_measured_mm < -7.0)
         .count();
     assert_eq!(out_between, 2, "two back-offs between three attempts");
+}
+
+#[test]
+fn a_retry_starts_from_the_estimated_orientation_not_the_one_the_failed_attempt_turned_to() {
+    // A face 4.4 mm towards the flat and tilted 7°: its rim rests on the chamfer at one
+    // side of the mouth, and the push on the rim turns the tilt compliance the wrong way
+    // (θx −7° → −12°), which wedges the plug. The retry turns back to the estimate's
+    // orientation, keeps the sideways position the attempt slid to, and seats. (A
+    // regression scenario: trial 96 of `sim batch --trials 1000 --max-offset-mm 5
+    // --max-yaw-deg 3 --seed 1`; if tuning ever seats it at the first attempt, pick another.)
+    let wedged = Scenario {
+        angle_x_deg: -6.975_990_248_040_453,
+        angle_y_deg: -3.865_780_629_083_444,
+        yaw_deg: -1.251_210_915_771_879_2,
+        offset_mm: [-0.143_029_675_885_797_4, -4.415_991_705_027_493],
+        seed: 11_400_714_819_323_198_581,
+    };
+    let mut trace = Vec::new();
+    let r = run(&wedged, &RunConfig::new(Mode::Improved), Some(&mut trace)).unwrap();
+    assert!(r.success, "{r:?}");
+    assert!(r.plug_in.attempts >= 2, "{r:?}");
+    // The first gap in the trace is the back-off and the re-approach between attempts.
+    let gap = trace
+        .windows(2)
+        .position(|w| w[1].t_s - w[0].t_s > 0.1)
+        .expect("a back-off between attempts");
+    let (start, end_of_first, start_of_second) = (&trace[0], &trace[gap], &trace[gap + 1]);
+    assert!(
+        (end_of_first.theta_x_deg - start.theta_x_deg).abs() > 3.0,
+        "the first attempt turned: {} → {}",
+        start.theta_x_deg,
+        end_of_first.theta_x_deg
+    );
+    for (a, b) in [
+        (start.theta_x_deg, start_of_second.theta_x_deg),
+        (start.theta_y_deg, start_of_second.theta_y_deg),
+        (start.yaw_deg, start_of_second.yaw_deg),
+    ] {
+        assert!((a - b).abs() < 0.1, "retried from {b}°, started from {a}°");
+    }
+    // Sideways it starts where the first attempt had slid to, not where it began.
+    let slid = (start_of_second.y_mm - start.y_mm).abs();
+    assert!(
+        slid > 1.0,
+        "kept the slide: {} → {} mm",
+        start.y_mm,
+        start_of_second.y_mm
+    );
 }

@@ -110,6 +110,11 @@
 //! ([`Termination::settled_tilt_torque_nm`]): without that the phase ended while the
 //! compliance was still turning, about 1° from aligned.
 //!
+//! The yaw loop meets the same limit earlier: once the pins are in their sleeves they
+//! hold the yaw about as stiffly as the seated socket holds the tilt, and at full gain the
+//! yaw rang (±1°, ±3 N·m with 8.3 ms of latency) and jammed the plug on its pins. From
+//! 2 mm before the first pin engages, the yaw yields at 0.3 of its gain (`PINNED_YAW`).
+//!
 //! # Limits and the end of a phase
 //!
 //! Every step first checks the inputs: a non-finite value, a bad `dt`, a force or torque
@@ -349,6 +354,15 @@ const FORCE_RAMP_N_S: f64 = 250.0;
 /// compliance, which then yields `SEATED_TILT_GAIN` times as fast.
 const SEATED_ZONE_M: f64 = 0.001;
 const SEATED_TILT_GAIN: f64 = 0.2;
+
+/// Past this depth (m; 2 mm before the first pin, PE, meets its sleeve) the yaw compliance
+/// yields `PINNED_YAW_GAIN` times as fast. Pins in their sleeves hold the yaw stiffly
+/// (measured: ±3 N·m of `τ_z` for ±1° of yaw, ≈ 170 N·m/rad), so at full gain the yaw loop's
+/// rate `k/D_w` ≈ 85 s⁻¹ meets the sensor's sampling and a real serial frame's 8.3 ms of
+/// latency and rings (±1°, ±3 N·m) — a ringing plug jams on its pins. At 0.3 the rate
+/// is ≈ 26 s⁻¹, like the seated tilt's. Measured over ±10° × ±5 mm × ±3°, 1 000 trials,
+/// seed 1, 8.3 ms latency: failures 22 → 7 (`sim batch … --ft-latency-ms 8.3`).
+const PINNED_YAW: (f64, f64) = (0.010, 0.3);
 /// Improved mode, plug-in: over the last `.0` (m) before full depth the insertion speed
 /// limit falls linearly to `.1` (m/s). Without it the plug reaches the latch at up to
 /// 50 mm/s and the impact alone peaks above 100 N (measured in `sim batch`).
@@ -693,10 +707,15 @@ impl PlugController {
             ) + search.velocity_c_m_s
                 + towards_the_hole;
             let tilt_gain = if seated { SEATED_TILT_GAIN } else { 1.0 };
+            let yaw_gain = if input.depth_m >= PINNED_YAW.0 {
+                PINNED_YAW.1
+            } else {
+                1.0
+            };
             let omega = Vector3::new(
                 self.tilt[0].step(tilt_gain * torque.x, dt_s),
                 self.tilt[1].step(tilt_gain * torque.y, dt_s),
-                self.yaw.step(torque.z, dt_s),
+                self.yaw.step(yaw_gain * torque.z, dt_s),
             );
             (0.0, 0.0, omega, lateral)
         } else {
@@ -1277,6 +1296,28 @@ mod tests {
         assert!((omega.z - 0.1 / c.yaw.d.get()).abs() < 1e-9);
         // F_z at the reference: no insertion motion.
         assert!(v.z.abs() < 1e-9);
+    }
+
+    #[test]
+    fn improved_mode_yaws_more_slowly_once_the_pins_are_in_their_sleeves() {
+        let mut cfg = ControllerConfig::paper(Mode::Improved);
+        cfg.search.trigger_s = Positive::new("trigger_s", 1e3).unwrap();
+        let yaw_rate = |depth_m: f64| {
+            let mut ctl = PlugController::new(cfg, Phase::PlugIn, depth_m).unwrap();
+            let w = ControlInput {
+                wrench_c: wrench([0.0, 0.0, -75.6], [0.0, 0.0, 0.1]),
+                depth_m,
+            };
+            let mut out = ctl.step(&w, 0.002).unwrap();
+            for _ in 0..200 {
+                out = ctl.step(&w, 0.002).unwrap();
+            }
+            out.twist_c.angular_rad_s.z
+        };
+        let (before, pinned) = (PINNED_YAW.0 - 1e-3, PINNED_YAW.0 + 1e-3);
+        let full = 0.1 / cfg.compliance.yaw.d.get();
+        assert!((yaw_rate(before) - full).abs() < 1e-9);
+        assert!((yaw_rate(pinned) - PINNED_YAW.1 * full).abs() < 1e-9);
     }
 
     #[test]

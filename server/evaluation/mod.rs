@@ -11,19 +11,18 @@
 //! 10 [--max-yaw-deg 3 --max-offset-mm 5] --mode paper,literal,improved --seed 1
 //! [--ft-latency-ms 8.3]`):
 //!
-//! | envelope | FT link | paper | literal | improved | improved: peak \|F\| max | final angle max | contact→seated p95 |
+//! | envelope | FT link | paper | literal | improved | improved: peak \|F\| max | final angle max | contact→seated p50 / p95 |
 //! |---|---|---|---|---|---|---|---|
-//! | θx, θy each ±10° | ideal | 3.2 % | 0 % | 100 % | 96.6 N | 0.23° | 3.38 s |
-//! | ±10° × ±5 mm × ±3° yaw | ideal | 1.4 % | 0 % | 94.7 % | 99.8 N | 0.23° | 5.36 s |
-//! | θx, θy each ±10° | 8.3 ms | 2.2 % | – | 99.2 % | 103.3 N | 0.19° | 4.24 s |
-//! | ±10° × ±5 mm × ±3° yaw | 8.3 ms | – | – | 87.4 % | 109.7 N | 0.19° | 6.10 s |
+//! | θx, θy each ±10° | ideal | 3.2 % | 0 % | 100 % | 85.8 N | 0.22° | 2.22 / 3.60 s |
+//! | ±10° × ±5 mm × ±3° yaw | ideal | 1.4 % | 0 % | 100 % | 92.8 N | 0.23° | 2.66 / 5.74 s |
+//! | θx, θy each ±10° | 8.3 ms | 2.2 % | 0 % | 100 % | 88.4 N | 0.19° | 2.36 / 3.66 s |
+//! | ±10° × ±5 mm × ±3° yaw | 8.3 ms | 1.3 % | 0 % | 99.3 % | 93.4 N | 0.19° | 2.77 / 5.58 s |
 //!
 //! The FT link's latency (`RunConfig::ft_latency_s`) is 0 by default, an ideal link; a
-//! real FT-150 frame takes 8.3 ms on its 19200-baud line, and both modes are sensitive
-//! to it: the paper's z law rings against the seated plug (seating takes 1.5× as long),
-//! and the improved mode's failures and peaks grow. Making the improved mode robust to
-//! the real link (and then making that the default) is the next step.
-//!
+//! real FT-150 frame takes 8.3 ms on its 19200-baud line. The paper's z law rings against
+//! the seated plug with it, and the improved mode's last failures are there: 6 phase
+//! timeouts and 1 torque limit in 1 000, tilts of 8–10° on both axes.
+
 //! * **literal** never seats: its z spring balances the sleeves' resistance part-way in
 //!   (the control module derives why), so every trial times out.
 //! * **paper** seats an aligned plug, but from a few degrees of tilt it wedges: the nose
@@ -38,12 +37,16 @@
 //!   off-centre push and spirals when it has missed the chamfer; a failed plug-in backs
 //!   off and tries again, twice; after a search it ramps back to the reference force;
 //!   it arrives slowly at the latch and ends only once the tilt torque has settled.
-//!   Its failures (all phase timeouts) are tilts above about 6° combined with offsets
-//!   beyond the chamfer's 3.5 mm: the rim rests on the chamfer on the plug's trailing
-//!   side, the torque about the face then turns the face to lie on the chamfer — tilt
-//!   grows to 12–15° — and the plug wedges about 7 mm in with too little torque left to
-//!   turn it back. Settling costs time: at 10° contact-to-seated is about 2–3 s, against
-//!   1.0–1.3 s when the phase ended about 1° from aligned.
+//!   What it overcame last: a face beside the mouth by more than the chamfer takes
+//!   up, tilted, rests its rim on the chamfer at one side; the push on the rim turns the
+//!   tilt compliance the wrong way (7° → 12–15°) and the plug wedges. The retry therefore
+//!   turns back to the estimate's orientation and keeps only the sideways slide (62
+//!   failed first attempts of 1 000: 19 recovered when the retry kept the turn, 61 now).
+//!   With a real link's latency the yaw rang once the pins were in their sleeves; it
+//!   now yields more slowly there (`control::plug`).
+//!   Not reached yet: contact-to-seated is about 2.2–2.8 s at the median, against the
+//!   goal of 1.5 s at 10°; the time goes to turning out of the first wedge (≈ 0.8 s),
+//!   the 25 mm/s insertion once in contact (≈ 0.8 s) and the slow seated tilt (≈ 1 s).
 
 pub mod batch;
 pub mod run;

@@ -8,6 +8,7 @@ use serde::Serialize;
 use std::collections::VecDeque;
 
 use crate::calibration::stats::plateau_median;
+use crate::control::motion::{MoveLimits, servo_step};
 use crate::control::{
     ControlFault, ControlInput, ControllerConfig, Mode, Phase, PhaseStatus, PlugController,
 };
@@ -441,15 +442,49 @@ impl Station<'_> {
 
     /// Backs the plug straight out along its own axis, keeping the sideways position and
     /// orientation the compliance found, until the measured depth is back at the start's
-    /// standoff. Returns false if the arm cannot (a protective stop, the force limit, or
-    /// no way out within 5 s).
+    /// standoff. Returns false if the arm cannot (see [`Self::move_watched`]).
     fn back_off(&mut self) -> bool {
         let speed = self.cfg.controller.limits.max_linear_speed_m_s.get();
+        self.move_watched(|s| {
+            (s.measured_depth_m() > -s.cfg.standoff_m).then(|| {
+                let twist_c =
+                    Twist::<Charger>::new(Vector3::new(0.0, 0.0, -speed), Vector3::zeros());
+                s.world.twist_to_base(&twist_c)
+            })
+        })
+    }
+
+    /// After a back-off: turns the charger back to the orientation the attempt started
+    /// from (the camera's estimate), at the standoff, keeping the sideways position the
+    /// compliance found. A failed attempt is most often one whose tilt compliance turned
+    /// the wrong way — a face resting on the chamfer at one side of the mouth is turned by
+    /// the push on its rim, not by the socket's axis, and the turn then wedges it — so the
+    /// turn is the part not to trust, and the slide towards the hole the part to keep.
+    /// Measured over ±10° × ±5 mm × ±3°, 1 000 trials, seed 1: retrying from the turned
+    /// orientation recovered 19 of 62 failed first attempts, from the estimate's 61.
+    fn re_approach(&mut self) -> bool {
+        let est = *self.estimate.isometry();
+        let tcp = self.world.robot().tcp_pose().isometry().translation.vector;
+        let lateral = est.inverse_transform_vector(&(tcp - est.translation.vector));
+        let in_front = Vector3::new(lateral.x, lateral.y, -self.cfg.standoff_m);
+        let target: Pose<Base, Charger> = Pose::from_isometry(Isometry3::from_parts(
+            Translation3::from(est.translation.vector + est.rotation * in_front),
+            est.rotation,
+        ));
+        let limits = MoveLimits::default();
+        self.move_watched(|s| {
+            let step = servo_step(&s.world.robot().tcp_pose(), &target, &limits);
+            (!step.arrived).then_some(step.twist_b)
+        })
+    }
+
+    /// Commands the twist `command` gives each control cycle until it gives `None`, then
+    /// stops the arm. Returns false if the arm cannot: a refused command, a protective
+    /// stop, a lost sensor stream or a force over the controller's limit, or 5 s gone.
+    fn move_watched(&mut self, mut command: impl FnMut(&Self) -> Option<Twist<Base>>) -> bool {
         let max_force = self.cfg.controller.limits.max_force_n.get();
         let deadline = self.world.time_s() + 5.0;
-        while self.measured_depth_m() > -self.cfg.standoff_m {
-            let twist_c = Twist::<Charger>::new(Vector3::new(0.0, 0.0, -speed), Vector3::zeros());
-            let twist_b = self.world.twist_to_base(&twist_c);
+        while let Some(twist_b) = command(self) {
             let t_s = 3.0 * self.dt_control_s;
             if self
                 .world
@@ -497,7 +532,11 @@ impl Station<'_> {
                     _
                 ))
             );
-            if !retryable || attempts > self.cfg.plug_in_retries || !self.back_off() {
+            if !retryable
+                || attempts > self.cfg.plug_in_retries
+                || !self.back_off()
+                || !self.re_approach()
+            {
                 return outcome;
             }
             attempts += 1;
