@@ -95,6 +95,15 @@ fn improved_mode_seats_from_the_papers_4_degrees_and_finishes_aligned() {
         "peak {}",
         r.plug_in.peak_force_n
     );
+    // Seated first, then the phase waits for the tilt to settle.
+    let (seated, end) = (
+        r.plug_in.contact_to_seated_s.unwrap(),
+        r.plug_in.contact_to_end_s.unwrap(),
+    );
+    assert!(
+        0.0 < seated && seated < end,
+        "seated {seated} s, end {end} s"
+    );
 }
 
 #[test]

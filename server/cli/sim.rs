@@ -359,12 +359,13 @@ fn batch_table(summaries: &[BatchSummary]) -> String {
     );
     let _ = writeln!(
         s,
-        "{:<9} {:>9} {:>14} {:>14} {:>16} {:>14}  failures",
+        "{:<9} {:>9} {:>14} {:>14} {:>16} {:>16} {:>14}  failures",
         "mode",
         "success",
         "peak |F| p50/max",
         "plug-in p50/p95",
-        "contact→seat p95",
+        "contact→seated",
+        "contact→end",
         "angle err max"
     );
     let fmt = |sp: Option<Spread>, a: fn(&Spread) -> f64, b: fn(&Spread) -> f64, unit: &str| {
@@ -381,13 +382,13 @@ fn batch_table(summaries: &[BatchSummary]) -> String {
             .collect();
         let _ = writeln!(
             s,
-            "{:<9} {:>8.1}% {:>16} {:>15} {:>16} {:>14}  {}",
+            "{:<9} {:>8.1}% {:>16} {:>15} {:>16} {:>16} {:>14}  {}",
             format!("{:?}", m.mode).to_lowercase(),
             100.0 * m.success_rate,
             fmt(m.peak_force_n, |x| x.p50, |x| x.max, "N"),
             fmt(m.plug_in_duration_s, |x| x.p50, |x| x.p95, "s"),
-            m.contact_to_seated_s
-                .map_or("-".to_owned(), |x| format!("{:.2} s", x.p95)),
+            fmt(m.contact_to_seated_s, |x| x.p50, |x| x.p95, "s"),
+            fmt(m.contact_to_end_s, |x| x.p50, |x| x.p95, "s"),
             m.final_angle_error_deg
                 .map_or("-".to_owned(), |x| format!("{:.2}°", x.max)),
             if failures.is_empty() {

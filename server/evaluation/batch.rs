@@ -92,8 +92,11 @@ pub struct BatchSummary {
     pub peak_force_n: Option<Spread>,
     /// Plug-in durations of the successful trials (s).
     pub plug_in_duration_s: Option<Spread>,
-    /// First contact to seated, successful trials (s).
+    /// First contact to truly seated (full depth, every pin in), successful trials (s).
     pub contact_to_seated_s: Option<Spread>,
+    /// First contact to the end of plug-in (seated and the tilt settled), successful
+    /// trials (s).
+    pub contact_to_end_s: Option<Spread>,
     /// Plug-out durations of the successful trials (s).
     pub plug_out_duration_s: Option<Spread>,
     /// Largest of |θx|, |θy| at the end of plug-in, successful trials (deg).
@@ -153,7 +156,8 @@ pub fn summarize(mode: Mode, envelope: Envelope, results: &[RunResult]) -> Batch
         failures,
         peak_force_n: Spread::of(&peak),
         plug_in_duration_s: Spread::of(&collect(&|r| Some(r.plug_in.duration_s))),
-        contact_to_seated_s: Spread::of(&collect(&|r| r.plug_in.contact_to_end_s)),
+        contact_to_seated_s: Spread::of(&collect(&|r| r.plug_in.contact_to_seated_s)),
+        contact_to_end_s: Spread::of(&collect(&|r| r.plug_in.contact_to_end_s)),
         plug_out_duration_s: Spread::of(&collect(&|r| r.plug_out.map(|p| p.duration_s))),
         final_angle_error_deg: Spread::of(&collect(&|r| {
             r.plug_in

@@ -11,12 +11,15 @@
 //! 10 [--max-yaw-deg 3 --max-offset-mm 5] --mode paper,literal,improved --seed 1
 //! [--ft-latency-ms 8.3]`):
 //!
-//! | envelope | FT link | paper | literal | improved | improved: peak \|F\| max | final angle max | contact→seated p50 / p95 |
-//! |---|---|---|---|---|---|---|---|
-//! | θx, θy each ±10° | ideal | 3.2 % | 0 % | 100 % | 85.8 N | 0.22° | 2.22 / 3.60 s |
-//! | ±10° × ±5 mm × ±3° yaw | ideal | 1.4 % | 0 % | 100 % | 92.8 N | 0.23° | 2.66 / 5.74 s |
-//! | θx, θy each ±10° | 8.3 ms | 2.2 % | 0 % | 100 % | 88.4 N | 0.19° | 2.36 / 3.66 s |
-//! | ±10° × ±5 mm × ±3° yaw | 8.3 ms | 1.3 % | 0 % | 99.3 % | 93.4 N | 0.19° | 2.77 / 5.58 s |
+//! | envelope | FT link | paper | literal | improved | improved: peak \|F\| max | final angle max | contact→seated p50 / p95 | contact→end p50 / p95 |
+//! |---|---|---|---|---|---|---|---|---|
+//! | θx, θy each ±10° | ideal | 3.2 % | 0 % | 100 % | 85.8 N | 0.22° | 1.3 / 2.7 s | 2.2 / 3.6 s |
+//! | ±10° × ±5 mm × ±3° yaw | ideal | 1.4 % | 0 % | 100 % | 92.8 N | 0.23° | 1.7 / 4.8 s | 2.7 / 5.7 s |
+//! | θx, θy each ±10° | 8.3 ms | 2.2 % | 0 % | 100 % | 88.3 N | 0.19° | 1.3 / 2.6 s | 2.4 / 3.7 s |
+//! | ±10° × ±5 mm × ±3° yaw | 8.3 ms | 1.3 % | 0 % | 99.3 % | 93.4 N | 0.19° | 1.7 / 4.4 s | 2.8 / 5.6 s |
+//!
+//! Contact→seated ends when the plug is truly at full depth with every pin in; contact→end
+//! when the phase ends, once the tilt has settled as well.
 //!
 //! The FT link's latency (`RunConfig::ft_latency_s`) is 0 by default, an ideal link; a
 //! real FT-150 frame takes 8.3 ms on its 19200-baud line. The paper's z law rings against
@@ -44,9 +47,12 @@
 //!   failed first attempts of 1 000: 19 recovered when the retry kept the turn, 61 now).
 //!   With a real link's latency the yaw rang once the pins were in their sleeves; it
 //!   now yields more slowly there (`control::plug`).
-//!   Not reached yet: contact-to-seated is about 2.2–2.8 s at the median, against the
-//!   goal of 1.5 s at 10°; the time goes to turning out of the first wedge (≈ 0.8 s),
-//!   the 25 mm/s insertion once in contact (≈ 0.8 s) and the slow seated tilt (≈ 1 s).
+//!   Not reached yet: contact-to-seated within 1.5 s at 10° (p50 1.3 s, p95 2.7 s over
+//!   ±10° on both axes, whose corners are 14°). The time goes to turning out of the first
+//!   wedge and the 25 mm/s insertion once in contact; a tilt compliance twice as fast
+//!   seats ±10° sooner (contact→end p50 2.2 → 2.0 s) but turns the wrong way more often at
+//!   the mouth (full envelope: 0 → 7 failures in 1 000), and a faster tilt only once inside
+//!   the cavity still costs 4.
 
 pub mod batch;
 pub mod run;

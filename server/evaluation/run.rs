@@ -14,7 +14,7 @@ use crate::control::{
 };
 use crate::frames::{Base, Charger, Pose, Socket, Twist, Wrench};
 use crate::sim::ft::{FtSample, Zeroing};
-use crate::sim::world::{World, WorldConfig, WorldError};
+use crate::sim::world::{Truth, World, WorldConfig, WorldError};
 
 /// The camera's errors: how the socket's true pose differs from the estimate the robot
 /// starts from. The charger starts aligned with the estimate.
@@ -185,6 +185,11 @@ pub struct PhaseReport {
     /// phase (s).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub contact_to_end_s: Option<f64>,
+    /// Plug-in only: from the first physical contact with the socket to the first instant
+    /// the plug is truly seated — within the seated tolerance of full depth, all seven pins
+    /// in their sleeves (s). The phase goes on from there until the tilt has settled.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub contact_to_seated_s: Option<f64>,
     /// How many times the phase was tried (more than 1 after a back-off and retry).
     pub attempts: u32,
 }
@@ -434,6 +439,14 @@ impl Station<'_> {
         }
     }
 
+    /// Whether the plug is truly seated: within the seated tolerance of full depth, with
+    /// every pin in its sleeve.
+    fn is_seated(&self, truth: &Truth) -> bool {
+        let g = &self.cfg.world.geometry;
+        let depth_m = truth.socket_from_plug.isometry().translation.vector.z;
+        depth_m >= g.depth_m - self.cfg.seated_tolerance_m && truth.pins_engaged == g.pins.len()
+    }
+
     /// Stops the arm and lets it come to rest: the first reaction to any fault.
     fn stop(&mut self) {
         self.world.stop_robot();
@@ -552,6 +565,7 @@ impl Station<'_> {
         let mut fz = Vec::new();
         let mut peak = 0.0_f64;
         let mut first_contact_s: Option<f64> = None;
+        let mut seated_s: Option<f64> = None;
         let fail = |station: &mut Self, reason, detail: String, fz: &[f64], peak| {
             station.stop();
             PhaseOutcome {
@@ -563,6 +577,7 @@ impl Station<'_> {
                     peak_force_n: peak,
                     depth_mm: None,
                     contact_to_end_s: None,
+                    contact_to_seated_s: None,
                     attempts: 1,
                 },
                 failure: Some((reason, detail)),
@@ -619,11 +634,12 @@ impl Station<'_> {
                 return fail(self, reason, e.to_string(), &fz, peak);
             }
             self.advance(self.dt_control_s);
-            if first_contact_s.is_none() {
-                let truth = self.world.truth();
-                if truth.contacts > 0 || truth.pins_engaged > 0 {
-                    first_contact_s = Some(truth.t_s);
-                }
+            let truth = self.world.truth();
+            if first_contact_s.is_none() && (truth.contacts > 0 || truth.pins_engaged > 0) {
+                first_contact_s = Some(truth.t_s);
+            }
+            if seated_s.is_none() && self.is_seated(&truth) {
+                seated_s = Some(truth.t_s);
             }
             if self.world.robot().is_protective_stopped() {
                 let f = self.world.truth().arm_force_b_n.norm();
@@ -641,8 +657,7 @@ impl Station<'_> {
         let (success, failure, final_angles, depth_mm) = match phase {
             Phase::PlugIn => {
                 let (tx, ty, _) = angles_rad(&truth.socket_from_tcp);
-                let seated = depth_m >= g.depth_m - self.cfg.seated_tolerance_m
-                    && truth.pins_engaged == g.pins.len();
+                let seated = self.is_seated(&truth);
                 let failure = (!seated).then(|| {
                     (
                         FailureReason::NotSeated,
@@ -686,6 +701,10 @@ impl Station<'_> {
                 contact_to_end_s: match phase {
                     Phase::PlugIn => contact_to_end_s,
                     Phase::PlugOut => None,
+                },
+                contact_to_seated_s: match (phase, first_contact_s, seated_s) {
+                    (Phase::PlugIn, Some(contact), Some(seated)) => Some(seated - contact),
+                    _ => None,
                 },
                 attempts: 1,
             },
