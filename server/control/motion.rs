@@ -10,9 +10,9 @@
 //! 8 ms (CB3) of command latency, `k·τ ≈ 0.03`: far from the gain at which a delayed
 //! proportional loop oscillates (`k·τ = π/2`).
 
-use nalgebra::Vector3;
+use nalgebra::{Isometry3, Translation3, Vector3};
 
-use crate::frames::{Base, Charger, Pose, Twist};
+use crate::frames::{Base, Charger, Pose, Socket, Twist};
 
 /// How a free-space move goes.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -89,6 +89,49 @@ pub fn servo_step(
     }
 }
 
+/// Where a plug-in attempt that failed backs off to: straight back along the charger's
+/// own axis, keeping its orientation and sideways position, until the face is `standoff_m`
+/// in front of the estimated mouth (measured along the estimated socket axis). Straight
+/// back, because the plug may still be in the mouth: turning it there would lever it.
+#[must_use]
+pub fn back_off_pose(
+    tcp: &Pose<Base, Charger>,
+    estimate: &Pose<Base, Socket>,
+    standoff_m: f64,
+) -> Pose<Base, Charger> {
+    let (tcp, est) = (tcp.isometry(), estimate.isometry());
+    let axis_est = est.rotation * Vector3::z();
+    let axis_c = tcp.rotation * Vector3::z();
+    let depth_m = (tcp.translation.vector - est.translation.vector).dot(&axis_est);
+    // The charger's axis is within a few degrees of the estimate's: the cosine is near 1.
+    let back_m = (depth_m + standoff_m) / axis_c.dot(&axis_est).max(0.5);
+    Pose::from_isometry(Isometry3::from_parts(
+        Translation3::from(tcp.translation.vector - axis_c * back_m),
+        tcp.rotation,
+    ))
+}
+
+/// Where the next attempt starts from, after [`back_off_pose`]: the estimate's
+/// orientation, `standoff_m` in front of the estimated mouth, keeping the sideways
+/// position the failed attempt's compliance found. The turn is the part not to trust:
+/// a face resting on the chamfer at one side of the mouth is turned by the push on its
+/// rim, not by the socket's axis (`evaluation` measures what this recovers).
+#[must_use]
+pub fn retry_pose(
+    tcp: &Pose<Base, Charger>,
+    estimate: &Pose<Base, Socket>,
+    standoff_m: f64,
+) -> Pose<Base, Charger> {
+    let est = estimate.isometry();
+    let offset_s =
+        est.inverse_transform_vector(&(tcp.isometry().translation.vector - est.translation.vector));
+    let in_front_s = Vector3::new(offset_s.x, offset_s.y, -standoff_m);
+    Pose::from_isometry(Isometry3::from_parts(
+        Translation3::from(est.translation.vector + est.rotation * in_front_s),
+        est.rotation,
+    ))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -118,6 +161,48 @@ mod tests {
         let w = s.twist_b.angular_rad_s;
         assert!((w.z - 0.05 * l.gain_per_s).abs() < 1e-9, "{w:?}");
         assert!(w.x.abs() < 1e-12 && w.y.abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_retry_backs_off_along_the_charger_axis_then_turns_back_to_the_estimate() {
+        // The estimate: the socket axis along base +x, its mouth at x = 0.8 m.
+        let estimate: Pose<Base, Socket> = Pose::from_isometry(Isometry3::from_parts(
+            Translation3::new(0.8, 0.0, 0.6),
+            UnitQuaternion::rotation_between(&Vector3::z(), &Vector3::x()).unwrap(),
+        ));
+        let est = estimate.isometry();
+        // The plug 7 mm in, 2 mm to the side, turned 5° about the estimate's y.
+        let turned = est.rotation * UnitQuaternion::from_euler_angles(0.0, 5f64.to_radians(), 0.0);
+        let face = est * nalgebra::Point3::new(0.0, 0.002, 0.007);
+        let tcp: Pose<Base, Charger> = Pose::from_isometry(Isometry3::from_parts(
+            Translation3::from(face.coords),
+            turned,
+        ));
+        let depth = |p: &Pose<Base, Charger>| {
+            (p.isometry().translation.vector - est.translation.vector)
+                .dot(&(est.rotation * Vector3::z()))
+        };
+        let back = back_off_pose(&tcp, &estimate, 0.008);
+        assert!((depth(&back) + 0.008).abs() < 1e-12, "{}", depth(&back));
+        assert_eq!(back.isometry().rotation, turned);
+        let moved = back.isometry().translation.vector - tcp.isometry().translation.vector;
+        let axis = turned * Vector3::z();
+        assert!(
+            moved.cross(&axis).norm() < 1e-12 && moved.dot(&axis) < 0.0,
+            "straight back"
+        );
+
+        let again = retry_pose(&back, &estimate, 0.008);
+        assert!((again.isometry().rotation.angle_to(&est.rotation)).abs() < 1e-12);
+        assert!((depth(&again) + 0.008).abs() < 1e-12);
+        // The sideways position is the backed-off one, in the estimate's x–y.
+        let side = |p: &Pose<Base, Charger>| {
+            est.inverse_transform_vector(
+                &(p.isometry().translation.vector - est.translation.vector),
+            )
+            .xy()
+        };
+        assert!((side(&again) - side(&back)).norm() < 1e-12);
     }
 
     #[test]

@@ -8,7 +8,7 @@ use serde::Serialize;
 use std::collections::VecDeque;
 
 use crate::calibration::stats::plateau_median;
-use crate::control::motion::{MoveLimits, servo_step};
+use crate::control::motion::{MoveLimits, retry_pose, servo_step};
 use crate::control::{
     ControlFault, ControlInput, ControllerConfig, Mode, Phase, PhaseStatus, PlugController,
 };
@@ -467,23 +467,13 @@ impl Station<'_> {
         })
     }
 
-    /// After a back-off: turns the charger back to the orientation the attempt started
-    /// from (the camera's estimate), at the standoff, keeping the sideways position the
-    /// compliance found. A failed attempt is most often one whose tilt compliance turned
-    /// the wrong way — a face resting on the chamfer at one side of the mouth is turned by
-    /// the push on its rim, not by the socket's axis, and the turn then wedges it — so the
-    /// turn is the part not to trust, and the slide towards the hole the part to keep.
-    /// Measured over ±10° × ±5 mm × ±3°, 1 000 trials, seed 1: retrying from the turned
-    /// orientation recovered 19 of 62 failed first attempts, from the estimate's 61.
+    /// After a back-off: to [`retry_pose`], the estimate's orientation at the standoff,
+    /// keeping the sideways position the compliance found. Measured over ±10° × ±5 mm ×
+    /// ±3°, 1 000 trials, seed 1: retrying from the orientation the failed attempt had
+    /// turned to recovered 19 of 62 failed first attempts; from the estimate's, 61.
     fn re_approach(&mut self) -> bool {
-        let est = *self.estimate.isometry();
-        let tcp = self.world.robot().tcp_pose().isometry().translation.vector;
-        let lateral = est.inverse_transform_vector(&(tcp - est.translation.vector));
-        let in_front = Vector3::new(lateral.x, lateral.y, -self.cfg.standoff_m);
-        let target: Pose<Base, Charger> = Pose::from_isometry(Isometry3::from_parts(
-            Translation3::from(est.translation.vector + est.rotation * in_front),
-            est.rotation,
-        ));
+        let tcp = self.world.robot().tcp_pose();
+        let target = retry_pose(&tcp, &self.estimate, self.cfg.standoff_m);
         let limits = MoveLimits::default();
         self.move_watched(|s| {
             let step = servo_step(&s.world.robot().tcp_pose(), &target, &limits);
