@@ -43,6 +43,7 @@
 //! max_torque_nm = 12.0           # (0, 15]
 //! move_timeout_s = 20.0          # (0, 600]
 //! max_charge_s = 3600.0          # (0, 86400]
+//! plug_in_retries = 2            # 0 to 5: back off and try again (improved mode only)
 //!
 //! [[stations]]                   # the same, its sensor through the Robotiq URCap
 //! id = "bay-2"
@@ -748,6 +749,10 @@ int_leaf!(
 int_leaf!(TimeoutSecs(u64) in 1..=3600);
 int_leaf!(BatchIntervalMs(u64) in 1..=60_000);
 int_leaf!(ChannelCapacity(usize) in 1..=1_048_576);
+int_leaf!(
+    /// Each retry costs up to a phase's time budget; more than a few only keeps a car waiting.
+    Retries(u32) in 0..=5
+);
 
 /// A newtype over a positive, finite float at most `MAX`.
 macro_rules! limit_leaf {
@@ -918,6 +923,7 @@ struct RawLimits {
     max_torque_nm: Option<TorqueLimit>,
     move_timeout_s: Option<MoveTimeout>,
     max_charge_s: Option<ChargeLimit>,
+    plug_in_retries: Option<Retries>,
 }
 
 // ---------------------------------------------------------------------------------------
@@ -1235,6 +1241,10 @@ impl Source<'_> {
                 .limits
                 .max_charge_s
                 .map_or(defaults.max_charge_s, |v| v.0),
+            plug_in_retries: raw
+                .limits
+                .plug_in_retries
+                .map_or(defaults.plug_in_retries, |v| v.0),
         };
         Ok(StationConfig {
             id: raw.id.into_inner().0,

@@ -6,8 +6,13 @@
 
 use std::time::Duration;
 
+use teslacharge::control::Positive;
+use teslacharge::control::plug::{ControllerConfig, Mode};
 use teslacharge::evaluation::run::{Scenario, estimated_socket};
-use teslacharge::store::{NewSession, SessionId, SessionState, Store, TelemetryWriter};
+use teslacharge::store::params::Provenance;
+use teslacharge::store::{
+    NewSession, SessionId, SessionState, Store, TelemetryRow, TelemetryWriter,
+};
 use teslacharge::supervisor::station::{LiveMessage, StopOutcome};
 use teslacharge::supervisor::{
     CycleRecorder, LoopMetrics, Order, SimScenario, StationConfig, StationHandle, StationId,
@@ -291,4 +296,92 @@ async fn an_estop_while_plugging_in_aborts_at_once_locks_the_station_and_the_nex
         session.failure_detail
     );
     svc.supervisor.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_failed_plug_in_backs_off_and_tries_again_from_the_estimate_keeping_the_slide() {
+    // 4.2 mm off, beyond what the chamfer takes up, with the search and the slide towards
+    // the hole off and a 2.5 s budget: the first attempt rests on the car's body beside the
+    // mouth and times out.
+    let _one = ONE_STATION.lock().await;
+    let svc = start().await;
+    let mut cfg = ControllerConfig::paper(Mode::Improved);
+    let p = |name, v| Positive::new(name, v).unwrap();
+    cfg.search.trigger_s = p("trigger_s", 1e3);
+    cfg.search.cop_start_m = p("cop_start_m", 1.0);
+    cfg.search.cop_full_m = p("cop_full_m", 2.0);
+    cfg.limits.phase_timeout_s = p("phase_timeout_s", 2.5);
+    let set = svc
+        .store
+        .insert_parameter_set("no search", Provenance::Operator, &cfg)
+        .await
+        .unwrap();
+    svc.store.activate_parameter_set(set.id).await.unwrap();
+    let missed = Scenario {
+        angle_x_deg: 0.0,
+        angle_y_deg: 0.0,
+        offset_mm: [3.0, 3.0],
+        ..Scenario::default()
+    };
+    let id = svc.submit(missed, 0.2).await;
+    svc.wait_for(&id, SessionState::is_terminal).await;
+    let session = svc.store.get_session(&id).await.unwrap().unwrap();
+    // Each attempt slides the face a little on the car's paint and the retry keeps that,
+    // so a later attempt may find the mouth (on this machine the third did); if none
+    // does, the session fails on the time budget, the arm backed out.
+    let attempts = match session.state {
+        SessionState::Completed => {
+            let result = session.result.as_ref().unwrap();
+            result["plug_in"]["attempts"].as_u64().unwrap()
+        }
+        SessionState::Failed => {
+            assert_eq!(session.failure_reason.as_deref(), Some("phase_timeout"));
+            3
+        }
+        other => panic!("ended {other:?}: {:?}", session.failure_detail),
+    };
+    assert!(attempts >= 2, "seated at the first attempt");
+    assert_eq!(svc.station().status().locked_by, None);
+
+    // Between the attempts the arm came back to the standoff, at the estimate's
+    // orientation, before pressing again.
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let rows = svc.store.telemetry(&id).await.unwrap();
+    let plug_in: Vec<_> = rows
+        .iter()
+        .filter(|r| r.state == SessionState::PluggingIn)
+        .collect();
+    let tilt = |r: &TelemetryRow| r.theta_x_rad.hypot(r.theta_y_rad).to_degrees();
+    // Each attempt's start: the first row pressing harder than 20 N; the arm's pose just
+    // before it, the last row in free air at the standoff.
+    let mut starts = Vec::new();
+    let mut last_free: Option<&TelemetryRow> = None;
+    let mut pressing = false;
+    for r in &plug_in {
+        if r.force_n[2] < -20.0 {
+            if !pressing {
+                starts.push((last_free.map(&tilt), r.t_s));
+            }
+            pressing = true;
+        } else if r.depth_m <= -0.007 {
+            pressing = false;
+            last_free = Some(r);
+        }
+    }
+    // The face resting on the body turned the charger (about 17° here): what a retry
+    // must not start from.
+    let turned = plug_in.iter().map(|r| tilt(r)).fold(0.0_f64, f64::max);
+    assert!(turned > 1.0, "the failed attempt turned only {turned}°");
+    assert_eq!(
+        starts.len() as u64,
+        attempts,
+        "one press per attempt: {starts:?}"
+    );
+    for (before, _) in &starts[1..] {
+        let before = before.expect("free air before the attempt");
+        assert!(
+            before < 0.1,
+            "an attempt started {before}° from the estimate"
+        );
+    }
 }

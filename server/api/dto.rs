@@ -486,6 +486,8 @@ pub struct StationLimitsDto {
     pub move_timeout_s: f64,
     /// The longest `scenario.charge_s` accepted (s).
     pub max_charge_s: f64,
+    /// How many times a failed plug-in is backed off and tried again (improved mode).
+    pub plug_in_retries: u32,
 }
 
 impl From<&StationLimits> for StationLimitsDto {
@@ -495,6 +497,7 @@ impl From<&StationLimits> for StationLimitsDto {
             max_torque_nm: l.max_torque_nm,
             move_timeout_s: l.move_timeout_s,
             max_charge_s: l.max_charge_s,
+            plug_in_retries: l.plug_in_retries,
         }
     }
 }

@@ -248,6 +248,7 @@ fn every_key_reaches_its_field() {
         max_torque_nm = 0.5
         move_timeout_s = 600
         max_charge_s = 1.5
+        plug_in_retries = 0
         [[stations]]
         id = "b"
         simulated = { controller = "cb3", ft = "both" }
@@ -303,6 +304,7 @@ fn every_key_reaches_its_field() {
             max_torque_nm: 0.5,
             move_timeout_s: 600.0,
             max_charge_s: 1.5,
+            plug_in_retries: 0,
         }
     );
     assert_eq!(
@@ -479,6 +481,8 @@ fn limits_must_be_positive_finite_and_within_the_sensors_range() {
         ("move_timeout_s", "601"),
         ("max_charge_s", "86401"),
         ("move_timeout_s", "-1"),
+        ("plug_in_retries", "6"),
+        ("plug_in_retries", "-1"),
     ] {
         let text = format!("{STATION_FULL}[stations.limits]\n{k} = {bad}\n");
         let (key, line, _, _) = invalid(&text);

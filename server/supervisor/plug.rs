@@ -282,6 +282,14 @@ impl PhaseLoop<'_> {
         .await
     }
 
+    /// Where the TCP is now, by the newest robot state.
+    ///
+    /// # Errors
+    /// [`PhaseError`] if that state carries no valid TCP pose.
+    pub fn tcp_now(&self) -> Result<Pose<Base, Charger>, PhaseError> {
+        tcp_pose(&self.rtde.latest())
+    }
+
     /// Moves the charger in free air to `target` (approach, retract), watching the force:
     /// any component of the zeroed force above `max_force_n` is a collision.
     /// `on_cycle` sees every cycle, with the commanded twist in the charger frame.

@@ -30,6 +30,13 @@
 //! tries to back out to the pre-insertion pose, watching the force; only if that fails is
 //! the station locked.
 //!
+//! In the improved mode a plug-in that fails on the controller's own limits is first
+//! retried, up to [`super::station::StationLimits::plug_in_retries`] times, as `sim batch` measures it:
+//! straight back out along the charger's axis to the standoff, turn back to the camera's
+//! orientation keeping the sideways position found, and plug in again
+//! ([`crate::control::motion::retry_pose`]). The session stays `plugging_in` throughout;
+//! its result counts the `attempts`.
+//!
 //! Before the next car, preparing checks where the charger is: less than
 //! [`RECOVERY_CLEARANCE_M`] in front of the last car's socket (a session that ended early,
 //! a lock an operator acknowledged), it is taken out with the impedance plug-out and
@@ -65,7 +72,7 @@ use super::station::{
     StationHandle, StationStatus, StopOutcome, SupervisorError,
 };
 use crate::control::Positive;
-use crate::control::motion::MoveLimits;
+use crate::control::motion::{MoveLimits, back_off_pose, retry_pose};
 use crate::control::plug::{ControllerConfig, Mode, Phase};
 use crate::drivers::ft::serial::{SerialConfig, connect_serial};
 use crate::drivers::ft::tcp::{UrcapConfig, connect_urcap};
@@ -922,23 +929,40 @@ impl StationTask {
             return Err(End::StoppedEarly);
         }
 
-        // Plugging in: the impedance phase.
+        // Plugging in: the impedance phase, and in the improved mode a bounded retry.
         self.enter(ctx, SessionState::PluggingIn).await?;
-        let on_plug_in = publish(SessionState::PluggingIn);
-        let plug_in = this
-            .race(ctx, controls, false, async |seq: &mut i32| {
-                this.script_running(rig, false).await?;
-                Ok(phases.run(config, Phase::PlugIn, seq, on_plug_in).await)
-            })
-            .await?;
-        let plug_in = match plug_in {
-            Some(Ok(summary)) => summary,
-            Some(Err(e)) => {
-                return Err(self
-                    .after_plug_fault(rig, &phases, &pre_insertion, ctx, t0_s, &e)
-                    .await);
+        let retries = if config.mode == Mode::Improved {
+            this.config.limits.plug_in_retries
+        } else {
+            0
+        };
+        let mut attempts = 1;
+        let plug_in = loop {
+            let on_plug_in = publish(SessionState::PluggingIn);
+            let outcome = this
+                .race(ctx, controls, false, async |seq: &mut i32| {
+                    this.script_running(rig, false).await?;
+                    Ok(phases.run(config, Phase::PlugIn, seq, on_plug_in).await)
+                })
+                .await?;
+            match outcome {
+                Some(Ok(summary)) => break summary,
+                Some(Err(e)) if attempts <= retries && retryable(&e) && !ctx.stop_requested => {
+                    tracing::info!(session = %id, attempt = attempts, "plug-in failed ({e}); backing off to try again");
+                    self.retry_plug_in(rig, &phases, ctx, controls, t0_s, &e)
+                        .await?;
+                    if ctx.stop_requested {
+                        return Err(End::StoppedEarly);
+                    }
+                    attempts += 1;
+                }
+                Some(Err(e)) => {
+                    return Err(self
+                        .after_plug_fault(rig, &phases, &pre_insertion, ctx, t0_s, &e)
+                        .await);
+                }
+                None => return Err(never_stopped()),
             }
-            None => return Err(never_stopped()),
         };
         let plug_in_truth = this.sim.as_ref().map(|sim| *sim.truth().borrow());
 
@@ -994,6 +1018,7 @@ impl StationTask {
 
         Ok(result_json(
             &plug_in,
+            attempts,
             plug_in_truth.as_ref(),
             &plug_out,
             charged_s,
@@ -1131,6 +1156,68 @@ impl StationTask {
             })
     }
 
+    /// Between plug-in attempts: straight back out along the charger's axis to the
+    /// pre-insertion standoff (the plug may still be in the mouth; the force limit is the
+    /// controller's, since it was pressing), then in free air to the estimate's orientation,
+    /// keeping the sideways position the compliance found (`control::motion`). The
+    /// station's controls are watched throughout; a stop lets the moves finish, so the arm
+    /// ends in free air. A move that fails ends the session like a failed plug-in.
+    async fn retry_plug_in(
+        &self,
+        rig: &Rig,
+        phases: &PhaseLoop<'_>,
+        ctx: &mut Ctx,
+        controls: &mut mpsc::Receiver<Control>,
+        t0_s: f64,
+        error: &PhaseError,
+    ) -> Result<(), End> {
+        let this = self;
+        let estimate = &phases.geometry.estimated_socket;
+        let id = ctx.id;
+        let limits = &this.config.limits;
+        let (reason, detail) = (error.reason(), capitalised(&error.to_string()));
+        let failed = |what: &str, e: &PhaseError| End::Failed {
+            reason,
+            detail: format!(
+                "{detail}. {what} to try again failed too ({e}); the plug may be in the car."
+            ),
+            lock: true,
+        };
+        this.race(ctx, controls, false, async |seq: &mut i32| {
+            this.script_running(rig, true).await?;
+            let tcp = phases
+                .tcp_now()
+                .map_err(|e| failed("Reading the arm's pose", &e))?;
+            let back = back_off_pose(&tcp, estimate, PRE_INSERTION_STANDOFF_M);
+            let publish = |c: &CycleSample| this.publish(id, SessionState::PluggingIn, t0_s, c);
+            phases
+                .move_to(
+                    &back,
+                    &MoveLimits::default(),
+                    limits.move_timeout_s,
+                    limits.max_force_n,
+                    seq,
+                    publish,
+                )
+                .await
+                .map_err(|e| failed("Backing off", &e))?;
+            let again = retry_pose(&back, estimate, PRE_INSERTION_STANDOFF_M);
+            phases
+                .move_to(
+                    &again,
+                    &MoveLimits::default(),
+                    limits.move_timeout_s,
+                    MOVE_FORCE_LIMIT_N,
+                    seq,
+                    publish,
+                )
+                .await
+                .map_err(|e| failed("Turning back to the estimate", &e))
+        })
+        .await?
+        .ok_or_else(never_stopped)
+    }
+
     /// A plug-in phase failed. After a controller fault (force, torque, time budget) the
     /// arm still answers: back out to the pre-insertion pose, watching the force; the
     /// station is locked only if that fails too. After a link, sensor or robot fault the
@@ -1199,6 +1286,17 @@ fn never_stopped() -> End {
     )
 }
 
+/// Whether a failed plug-in may be retried: a fault of the controller's own limits (its
+/// time budget, a force or torque component), after which the arm still answers. A lost
+/// link, a stale sensor or a robot stop is not.
+fn retryable(error: &PhaseError) -> bool {
+    use crate::control::plug::ControlFault as F;
+    matches!(
+        error,
+        PhaseError::Control(F::PhaseTimeout { .. } | F::ForceLimit { .. } | F::TorqueLimit { .. })
+    )
+}
+
 /// A phase's fault as a session's end; `lock`: the plug may be in the car.
 fn fault(error: &PhaseError, lock: bool) -> End {
     End::Failed {
@@ -1242,6 +1340,7 @@ async fn charge(rig: &Rig, charge: Duration) -> Result<(), End> {
 /// station measures the charger against the camera's estimate, not against the socket).
 fn result_json(
     plug_in: &PhaseSummary,
+    plug_in_attempts: u32,
     truth: Option<&crate::sim::world::Truth>,
     plug_out: &PhaseSummary,
     charged_s: f64,
@@ -1260,6 +1359,7 @@ fn result_json(
             "peak_force_n": plug_in.peak_force_n,
             "depth_mm": plug_in.depth_m * 1e3,
             "cycles": plug_in.cycles,
+            "attempts": plug_in_attempts,
         },
         "plug_out": {
             "success": true,
