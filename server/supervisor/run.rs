@@ -31,11 +31,11 @@
 //! the station locked.
 //!
 //! In the improved mode a plug-in that fails on the controller's own limits is first
-//! retried, up to [`super::station::StationLimits::plug_in_retries`] times, as `sim batch` measures it:
-//! straight back out along the charger's axis to the standoff, turn back to the camera's
-//! orientation keeping the sideways position found, and plug in again
-//! ([`crate::control::motion::retry_pose`]). The session stays `plugging_in` throughout;
-//! its result counts the `attempts`.
+//! retried, up to [`super::station::StationLimits::plug_in_retries`] times, the way
+//! `sim batch` measures it: straight back out along the charger's axis to the standoff,
+//! turn back to the camera's orientation keeping the sideways position found, and plug in
+//! again ([`crate::control::motion::retry_pose`]). The session stays `plugging_in`
+//! throughout; its result counts the `attempts`.
 //!
 //! Before the next car, preparing checks where the charger is: less than
 //! [`RECOVERY_CLEARANCE_M`] in front of the last car's socket (a session that ended early,
@@ -231,7 +231,8 @@ enum End {
     },
     /// An e-stop: already `aborted` and answered.
     Estopped,
-    /// A stop before the plug reached the car: the arm stopped in free air.
+    /// A stop with the plug out of the car (before it got there, or between plug-in
+    /// attempts): the arm stopped in free air.
     StoppedEarly,
     /// The service is stopping: the session stays active.
     Shutdown(Option<oneshot::Sender<()>>),
@@ -629,7 +630,8 @@ impl StationTask {
                 None
             }
             Err(End::StoppedEarly) => {
-                const DETAIL: &str = "Stopped on request before the plug reached the car; the arm stopped in free air.";
+                const DETAIL: &str =
+                    "Stopped on request with the plug out of the car; the arm stopped in free air.";
                 self.finish(&ctx, Ending::Aborted, "stopped", DETAIL).await;
                 None
             }
@@ -948,7 +950,11 @@ impl StationTask {
             match outcome {
                 Some(Ok(summary)) => break summary,
                 Some(Err(e)) if attempts <= retries && retryable(&e) && !ctx.stop_requested => {
-                    tracing::info!(session = %id, attempt = attempts, "plug-in failed ({e}); backing off to try again");
+                    tracing::info!(
+                        session = %id,
+                        attempt = attempts,
+                        "plug-in failed ({e}); backing off to try again"
+                    );
                     self.retry_plug_in(rig, &phases, ctx, controls, t0_s, &e)
                         .await?;
                     if ctx.stop_requested {
@@ -1171,10 +1177,9 @@ impl StationTask {
         t0_s: f64,
         error: &PhaseError,
     ) -> Result<(), End> {
-        let this = self;
         let estimate = &phases.geometry.estimated_socket;
         let id = ctx.id;
-        let limits = &this.config.limits;
+        let limits = &self.config.limits;
         let (reason, detail) = (error.reason(), capitalised(&error.to_string()));
         let failed = |what: &str, e: &PhaseError| End::Failed {
             reason,
@@ -1183,13 +1188,13 @@ impl StationTask {
             ),
             lock: true,
         };
-        this.race(ctx, controls, false, async |seq: &mut i32| {
-            this.script_running(rig, true).await?;
+        self.race(ctx, controls, false, async |seq: &mut i32| {
+            self.script_running(rig, true).await?;
             let tcp = phases
                 .tcp_now()
                 .map_err(|e| failed("Reading the arm's pose", &e))?;
             let back = back_off_pose(&tcp, estimate, PRE_INSERTION_STANDOFF_M);
-            let publish = |c: &CycleSample| this.publish(id, SessionState::PluggingIn, t0_s, c);
+            let publish = |c: &CycleSample| self.publish(id, SessionState::PluggingIn, t0_s, c);
             phases
                 .move_to(
                     &back,
