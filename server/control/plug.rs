@@ -355,14 +355,15 @@ const FORCE_RAMP_N_S: f64 = 250.0;
 const SEATED_ZONE_M: f64 = 0.001;
 const SEATED_TILT_GAIN: f64 = 0.2;
 
-/// Past this depth (m; 2 mm before the first pin, PE, meets its sleeve) the yaw compliance
-/// yields `PINNED_YAW_GAIN` times as fast. Pins in their sleeves hold the yaw stiffly
+/// Past `.0` (m; 2 mm before the first pin, PE, meets its sleeve) the yaw compliance
+/// yields `.1` times as fast. Pins in their sleeves hold the yaw stiffly
 /// (measured: ±3 N·m of `τ_z` for ±1° of yaw, ≈ 170 N·m/rad), so at full gain the yaw loop's
 /// rate `k/D_w` ≈ 85 s⁻¹ meets the sensor's sampling and a real serial frame's 8.3 ms of
 /// latency and rings (±1°, ±3 N·m) — a ringing plug jams on its pins. At 0.3 the rate
 /// is ≈ 26 s⁻¹, like the seated tilt's. Measured over ±10° × ±5 mm × ±3°, 1 000 trials,
 /// seed 1, 8.3 ms latency: failures 22 → 7 (`sim batch … --ft-latency-ms 8.3`).
 const PINNED_YAW: (f64, f64) = (0.010, 0.3);
+
 /// Improved mode, plug-in: over the last `.0` (m) before full depth the insertion speed
 /// limit falls linearly to `.1` (m/s). Without it the plug reaches the latch at up to
 /// 50 mm/s and the impact alone peaks above 100 N (measured in `sim batch`).

@@ -14,17 +14,18 @@
 //! | envelope | FT link | paper | literal | improved | improved: peak \|F\| max | final angle max | contact→seated p50 / p95 | contact→end p50 / p95 |
 //! |---|---|---|---|---|---|---|---|---|
 //! | θx, θy each ±10° | ideal | 3.2 % | 0 % | 100 % | 85.8 N | 0.22° | 1.3 / 2.7 s | 2.2 / 3.6 s |
-//! | ±10° × ±5 mm × ±3° yaw | ideal | 1.4 % | 0 % | 100 % | 92.8 N | 0.23° | 1.7 / 4.8 s | 2.7 / 5.7 s |
+//! | ±10° × ±5 mm × ±3° yaw | ideal | 1.4 % | 0 % | 99.9 % | 92.8 N | 0.23° | 1.7 / 4.8 s | 2.7 / 5.7 s |
 //! | θx, θy each ±10° | 8.3 ms | 2.2 % | 0 % | 100 % | 88.3 N | 0.19° | 1.3 / 2.6 s | 2.4 / 3.7 s |
-//! | ±10° × ±5 mm × ±3° yaw | 8.3 ms | 1.3 % | 0 % | 99.3 % | 93.4 N | 0.19° | 1.7 / 4.4 s | 2.8 / 5.6 s |
+//! | ±10° × ±5 mm × ±3° yaw | 8.3 ms | 1.3 % | 0 % | 99.5 % | 93.4 N | 0.19° | 1.7 / 4.4 s | 2.8 / 5.6 s |
 //!
 //! Contact→seated ends when the plug is truly at full depth with every pin in; contact→end
 //! when the phase ends, once the tilt has settled as well.
 //!
 //! The FT link's latency (`RunConfig::ft_latency_s`) is 0 by default, an ideal link; a
 //! real FT-150 frame takes 8.3 ms on its 19200-baud line. The paper's z law rings against
-//! the seated plug with it, and the improved mode's last failures are there: 6 phase
-//! timeouts and 1 torque limit in 1 000, tilts of 8–10° on both axes.
+//! the seated plug with it, and the improved mode's last failures are there: 4 phase
+//! timeouts and 1 torque limit in 1 000 (1 phase timeout with an ideal link). Seeds 2 and
+//! 3 give 99.8 and 99.9 % with an ideal link, 99.2 and 99.6 % with 8.3 ms.
 
 //! * **literal** never seats: its z spring balances the sleeves' resistance part-way in
 //!   (the control module derives why), so every trial times out.

@@ -8,7 +8,7 @@ use serde::Serialize;
 use std::collections::VecDeque;
 
 use crate::calibration::stats::plateau_median;
-use crate::control::motion::{MoveLimits, retry_pose, servo_step};
+use crate::control::motion::{MoveLimits, back_off_pose, retry_pose, servo_step};
 use crate::control::{
     ControlFault, ControlInput, ControllerConfig, Mode, Phase, PhaseStatus, PlugController,
 };
@@ -453,18 +453,13 @@ impl Station<'_> {
         self.advance(0.3);
     }
 
-    /// Backs the plug straight out along its own axis, keeping the sideways position and
-    /// orientation the compliance found, until the measured depth is back at the start's
-    /// standoff. Returns false if the arm cannot (see [`Self::move_watched`]).
+    /// Backs the plug straight out along its own axis to [`back_off_pose`], keeping the
+    /// sideways position and orientation the compliance found. Returns false if the arm
+    /// cannot (see [`Self::move_watched`]).
     fn back_off(&mut self) -> bool {
-        let speed = self.cfg.controller.limits.max_linear_speed_m_s.get();
-        self.move_watched(|s| {
-            (s.measured_depth_m() > -s.cfg.standoff_m).then(|| {
-                let twist_c =
-                    Twist::<Charger>::new(Vector3::new(0.0, 0.0, -speed), Vector3::zeros());
-                s.world.twist_to_base(&twist_c)
-            })
-        })
+        let tcp = self.world.robot().tcp_pose();
+        let target = back_off_pose(&tcp, &self.estimate, self.cfg.standoff_m);
+        self.servo_to(&target)
     }
 
     /// After a back-off: to [`retry_pose`], the estimate's orientation at the standoff,
@@ -474,9 +469,15 @@ impl Station<'_> {
     fn re_approach(&mut self) -> bool {
         let tcp = self.world.robot().tcp_pose();
         let target = retry_pose(&tcp, &self.estimate, self.cfg.standoff_m);
+        self.servo_to(&target)
+    }
+
+    /// Moves to `target` with the station's free-space servo ([`servo_step`]), as the
+    /// supervisor does between attempts.
+    fn servo_to(&mut self, target: &Pose<Base, Charger>) -> bool {
         let limits = MoveLimits::default();
         self.move_watched(|s| {
-            let step = servo_step(&s.world.robot().tcp_pose(), &target, &limits);
+            let step = servo_step(&s.world.robot().tcp_pose(), target, &limits);
             (!step.arrived).then_some(step.twist_b)
         })
     }
