@@ -430,11 +430,20 @@ impl SimStation {
     }
 
     /// Stops every task and closes every connection.
-    pub async fn shutdown(self) {
+    pub async fn shutdown(mut self) {
         self.cancel.cancel();
-        for t in self.tasks {
+        for t in std::mem::take(&mut self.tasks) {
             let _ = t.await;
         }
+    }
+}
+
+impl Drop for SimStation {
+    /// A station dropped without [`SimStation::shutdown`] (a caller that returned early,
+    /// a test that panicked) still stops: its physics thread runs on tokio's blocking
+    /// pool, which a runtime waits for forever when it is dropped.
+    fn drop(&mut self) {
+        self.cancel.cancel();
     }
 }
 
