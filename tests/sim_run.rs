@@ -2,7 +2,8 @@
 //! every scenario, whatever the controller's success.
 
 use teslacharge::control::Mode;
-use teslacharge::evaluation::{FailureReason, RunConfig, Scenario, TraceRow, run};
+use teslacharge::evaluation::{FailureReason, RunConfig, RunResult, Scenario, TraceRow, run};
+use teslacharge::sim::world::Integrator;
 
 fn aligned() -> Scenario {
     Scenario {
@@ -63,24 +64,55 @@ fn the_literal_z_law_stalls_short_of_the_socket_depth() {
     assert!(deepest < 34.8 - 5.0, "literal mode reached {deepest} mm");
 }
 
-#[test]
-fn halving_the_physics_step_changes_little() {
-    // Converged in dt: 0.2 ms against 0.1 ms. Tolerances: 1 % of the phase durations,
-    // 2 N on the plateaus and peaks, 0.05 mm on the depth.
-    let coarse = RunConfig::new(Mode::Paper);
-    let mut fine = RunConfig::new(Mode::Paper);
-    fine.world.physics_dt_s = coarse.world.physics_dt_s / 2.0;
-    let a = run(&aligned(), &coarse, None).unwrap();
-    let b = run(&aligned(), &fine, None).unwrap();
+/// Whether two runs of the same scenario agree to the step-convergence tolerances: 1 %
+/// of the phase durations (plus one control cycle), 2 N on the plateaus and peaks,
+/// 0.05 mm on the depth.
+fn assert_runs_agree(a: &RunResult, b: &RunResult) {
     assert!(a.success && b.success, "{a:?}\n{b:?}");
     let (ai, bi) = (&a.plug_in, &b.plug_in);
     assert!((ai.duration_s - bi.duration_s).abs() <= 0.01 * ai.duration_s + 0.008);
     assert!((ai.fz_plateau_n.unwrap() - bi.fz_plateau_n.unwrap()).abs() < 2.0);
     assert!((ai.peak_force_n - bi.peak_force_n).abs() < 2.0);
     assert!((ai.depth_mm.unwrap() - bi.depth_mm.unwrap()).abs() < 0.05);
-    let (ao, bo) = (a.plug_out.unwrap(), b.plug_out.unwrap());
+    let (ao, bo) = (a.plug_out.as_ref().unwrap(), b.plug_out.as_ref().unwrap());
     assert!((ao.duration_s - bo.duration_s).abs() <= 0.01 * ao.duration_s + 0.008);
     assert!((ao.fz_plateau_n.unwrap() - bo.fz_plateau_n.unwrap()).abs() < 2.0);
+}
+
+#[test]
+fn halving_the_physics_step_changes_little() {
+    // Converged in dt: the default 1 ms against 0.5 ms, in both the paper's aligned run
+    // and the improved mode's tilted one (which slides, sticks and turns on the walls).
+    for (mode, scenario) in [
+        (Mode::Paper, aligned()),
+        (Mode::Improved, Scenario::default()),
+    ] {
+        let coarse = RunConfig::new(mode);
+        let mut fine = RunConfig::new(mode);
+        fine.world.physics_dt_s = coarse.world.physics_dt_s / 2.0;
+        let a = run(&scenario, &coarse, None).unwrap();
+        let b = run(&scenario, &fine, None).unwrap();
+        assert_runs_agree(&a, &b);
+    }
+}
+
+#[test]
+fn the_implicit_step_agrees_with_the_explicit_reference() {
+    // The linearly implicit step at 1 ms against explicit Euler at 0.2 ms, where the
+    // latter is stable (sim::world docs): the same physics, not a different model.
+    for (mode, scenario) in [
+        (Mode::Paper, aligned()),
+        (Mode::Improved, Scenario::default()),
+    ] {
+        let implicit = RunConfig::new(mode);
+        assert_eq!(implicit.world.integrator, Integrator::LinearlyImplicitEuler);
+        let mut explicit = RunConfig::new(mode);
+        explicit.world.integrator = Integrator::SemiImplicitEuler;
+        explicit.world.physics_dt_s = 2.0e-4;
+        let a = run(&scenario, &implicit, None).unwrap();
+        let b = run(&scenario, &explicit, None).unwrap();
+        assert_runs_agree(&a, &b);
+    }
 }
 
 #[test]

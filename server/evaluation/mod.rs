@@ -13,19 +13,26 @@
 //!
 //! | envelope | FT link | paper | literal | improved | improved: peak \|F\| max | final angle max | contact→seated p50 / p95 | contact→end p50 / p95 |
 //! |---|---|---|---|---|---|---|---|---|
-//! | θx, θy each ±10° | ideal | 3.2 % | 0 % | 100 % | 85.8 N | 0.22° | 1.3 / 2.7 s | 2.2 / 3.6 s |
-//! | ±10° × ±5 mm × ±3° yaw | ideal | 1.4 % | 0 % | 99.9 % | 92.8 N | 0.23° | 1.7 / 4.8 s | 2.7 / 5.7 s |
-//! | θx, θy each ±10° | 8.3 ms | 2.2 % | 0 % | 100 % | 88.3 N | 0.19° | 1.3 / 2.6 s | 2.4 / 3.7 s |
-//! | ±10° × ±5 mm × ±3° yaw | 8.3 ms | 1.3 % | 0 % | 99.5 % | 93.4 N | 0.19° | 1.7 / 4.4 s | 2.8 / 5.6 s |
+//! | θx, θy each ±10° | ideal | 3.2 % | 0 % | 99.9 % | 87.7 N | 0.22° | 1.3 / 2.7 s | 2.2 / 3.7 s |
+//! | ±10° × ±5 mm × ±3° yaw | ideal | 1.4 % | 0 % | 99.7 % | 91.3 N | 0.22° | 1.8 / 4.7 s | 2.7 / 5.8 s |
+//! | θx, θy each ±10° | 8.3 ms | 0.6 % | 0 % | 100 % | 88.8 N | 0.18° | 1.3 / 2.7 s | 2.4 / 4.2 s |
+//! | ±10° × ±5 mm × ±3° yaw | 8.3 ms | 0.2 % | 0 % | 99.1 % | 93.4 N | 0.18° | 1.7 / 4.5 s | 2.8 / 5.7 s |
 //!
 //! Contact→seated ends when the plug is truly at full depth with every pin in; contact→end
 //! when the phase ends, once the tilt has settled as well.
 //!
 //! The FT link's latency (`RunConfig::ft_latency_s`) is 0 by default, an ideal link; a
 //! real FT-150 frame takes 8.3 ms on its 19200-baud line. The paper's z law rings against
-//! the seated plug with it, and the improved mode's last failures are there: 4 phase
-//! timeouts and 1 torque limit in 1 000 (1 phase timeout with an ideal link). Seeds 2 and
-//! 3 give 99.8 and 99.9 % with an ideal link, 99.2 and 99.6 % with 8.3 ms.
+//! the seated plug with it, and the improved mode's last failures are there: 9 phase
+//! timeouts in 1 000 (3 with an ideal link). Seeds 2 and 3 give 99.6 and 99.8 % with an
+//! ideal link.
+//!
+//! These are the figures of the linearly implicit 1 ms physics step (`sim::world`,
+//! "Integration"). The explicit 0.2 ms step it replaced gave 99.9 % (1 failure) on the
+//! full envelope and 99.5 % (5) with 8.3 ms: at one in a thousand the count of the
+//! rarest failures moves with any change of the step (it is the same physics, and the
+//! runs that fail are the ones that balance on the edge of a wedge), so the success rate
+//! is 99.6–99.9 % over seeds and steps rather than one figure.
 
 //! * **literal** never seats: its z spring balances the sleeves' resistance part-way in
 //!   (the control module derives why), so every trial times out.

@@ -26,12 +26,42 @@
 //!
 //! # Integration
 //!
-//! Semi-implicit (symplectic) Euler at [`WorldConfig::physics_dt_s`], several steps per
-//! control cycle. With contact stiffness `k = 5·10⁵ N/m` per point, a few points in
-//! contact and a 1.2 kg body, the fastest mode is ω ≈ 2·10³ rad/s; ω·dt ≈ 0.4 at the
-//! default 0.2 ms, inside symplectic Euler's stability bound of 2 with margin. The test
-//! `halving_the_physics_step_changes_little` (`tests/sim_run.rs`) shows the results are
-//! converged in `dt`: halving it moves durations by under 1 %, forces by under 2 N.
+//! Linearly implicit Euler at [`WorldConfig::physics_dt_s`] = 1 ms, eight steps per
+//! 125 Hz controller cycle ([`Integrator::LinearlyImplicitEuler`]).
+//!
+//! **Why not explicit.** The plastic contacts are stiff (`k = 5·10⁵ N/m` per point) and
+//! many act at once: seated, the 36 rim points rest on the cavity floor and the sleeves on
+//! the pins. Explicit (symplectic) Euler is stable only while `ω·dt < 2` for the fastest
+//! mode and `c·dt/m < 2` for the summed damping: with 40-odd dampers and bristles on the
+//! roll axis (0.7 g·m² of inertia, so about 0.8 kg at the rim) the second bound is about
+//! 0.4 ms, and at 0.4 ms every trial does fail. The explicit integrator is kept as [`Integrator::SemiImplicitEuler`] at 0.2 ms,
+//! the reference the implicit one is checked against.
+//!
+//! **The step.** Write the body's velocity `u = (v, ω)` (centre of mass, base frame) and
+//! its mass matrix `M = diag(m·I, R·I_c·Rᵀ)`. Each stiff element — a contact's normal
+//! spring–damper, a sticking friction bristle, a sleeve's grip, the arm's compliance —
+//! exerts `f = k·δ + c·δ̇` along a direction whose point velocity is `δ̇ = J·u`. Taken at
+//! the end of the step, where `δ′ = δ + dt·J·u′`, it is `f′ = k·δ + (k·dt + c)·J·u′`.
+//! Putting that into `M·(u′ − u) = dt·F` gives one 6×6 linear system per step,
+//!
+//! ```text
+//! (M + dt·D)·u′ = M·u + dt·F₀,    D = Σ (k·dt + c)·Jᵀ·J,
+//! ```
+//!
+//! with `F₀` the springs at their start-of-step deflection plus the soft explicit forces
+//! (gravity, the gyroscopic term, the latch detent). `D` is positive semi-definite, so the
+//! matrix is positive definite and the step is stable at any `dt` for the linear part;
+//! the contact modes faster than `1/dt` are damped instead of resolved — they are three
+//! orders above the 100 Hz sensor and the 125 Hz controller, which only ever see the slow
+//! quasi-static motion. Friction is predicted to stick or slip from the start-of-step
+//! velocity: a sticking bristle is one of the springs above (`k_b` on its deflection); a
+//! slipping one pushes `μ·F_n` explicitly, a bounded force with no stiffness to be
+//! unstable with.
+//!
+//! **Converged.** The test `halving_the_physics_step_changes_little` (`tests/sim_run.rs`)
+//! shows halving `dt` to 0.5 ms moves durations by under 1 %, forces by under 2 N, and
+//! `the_implicit_step_agrees_with_the_explicit_reference` the same against explicit Euler
+//! at 0.2 ms. At 2 ms the plug-in plateau is 9 N off; hence 1 ms.
 
 use nalgebra::{Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3};
 use rand_chacha::ChaCha8Rng;
@@ -136,6 +166,17 @@ impl Default for ContactParams {
     }
 }
 
+/// How the charger body's motion is integrated over one physics step (module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Integrator {
+    /// Semi-implicit (symplectic) Euler with every force explicit: simple, but the stiff
+    /// contacts bound the step to about 0.2 ms.
+    SemiImplicitEuler,
+    /// Linearly implicit Euler: the contact springs, their damping and the friction
+    /// bristles are taken at the end of the step, so a 1 ms step is stable.
+    LinearlyImplicitEuler,
+}
+
 /// Everything fixed about a simulated station.
 #[derive(Debug, Clone)]
 pub struct WorldConfig {
@@ -161,6 +202,8 @@ pub struct WorldConfig {
     pub protective_stop_force_n: f64,
     /// Physics step (s).
     pub physics_dt_s: f64,
+    /// How the charger body's motion is integrated over each step.
+    pub integrator: Integrator,
     /// Extra friction factor on every contact, for the "socket jam" fault (1 = normal).
     pub friction_scale: f64,
     /// False: the latch detent is missing (the "latch failure" fault).
@@ -182,7 +225,8 @@ impl Default for WorldConfig {
             gravity_b_m_s2: Vector3::new(0.0, 0.0, -9.81),
             // UR's default force limit in the safety configuration.
             protective_stop_force_n: 150.0,
-            physics_dt_s: 2.0e-4,
+            physics_dt_s: 1.0e-3,
+            integrator: Integrator::LinearlyImplicitEuler,
             friction_scale: 1.0,
             latch_present: true,
         }
@@ -240,7 +284,8 @@ pub struct World {
     ft: FtSensor,
     base_from_socket: Pose<Base, Socket>,
     body: BodyState,
-    /// Tangential bristle deflection per contact feature (m, base frame).
+    /// Tangential bristle deflection per contact feature (m; base frame for the
+    /// semi-implicit integrator, the socket's frame for the linearly implicit one).
     bristles: Vec<Vector3<f64>>,
     /// Axial bristle deflection of each sleeve on its pin (m).
     grip_bristles: [f64; 7],
@@ -257,6 +302,97 @@ pub struct World {
     robot_cycle: RobotCycle,
     /// Contact features whose bristle is deflected (the others are at rest).
     active_bristles: Vec<usize>,
+    /// The implicit step's friction contacts, between its solve and its bristle update.
+    pending: Vec<Pending>,
+}
+
+/// The linear system of one implicit step, in the body's velocity `u = (v, ω)` (centre
+/// of mass, base frame): the explicit force and torque (about the centre of mass) and the
+/// damping matrix `D = [[d_vv, d_vw], [d_vwᵀ, d_ww]]` of the forces taken at the end of
+/// the step. Isotropic dampers are summed as moments (`Σd`, `Σd·r`, `Σd·|r|²`, `Σd·r·rᵀ`)
+/// and turned into blocks once, in [`ImplicitSystem::damping_blocks`].
+#[derive(Debug, Default)]
+struct ImplicitSystem {
+    force: Vector3<f64>,
+    torque: Vector3<f64>,
+    d_vv: Matrix3<f64>,
+    d_vw: Matrix3<f64>,
+    d_ww: Matrix3<f64>,
+    iso_d: f64,
+    iso_d_r: Vector3<f64>,
+    iso_d_r2: f64,
+    iso_d_rrt: Matrix3<f64>,
+}
+
+impl ImplicitSystem {
+    /// A force acting at `lever` from the centre of mass.
+    fn push(&mut self, f: Vector3<f64>, lever: &Vector3<f64>) {
+        self.force += f;
+        self.torque += lever.cross(&f);
+    }
+
+    /// A damper `f = −d·(n·v_p)·n` along the unit `n` on the velocity of the point at
+    /// `lever` (`v_p = v + ω × r`): it adds `d·j·jᵀ` with `j = (n, r × n)`.
+    fn add_damping_along(&mut self, d: f64, n: &Vector3<f64>, lever: &Vector3<f64>) {
+        let j = lever.cross(n);
+        let dn = n * d;
+        self.d_vv += dn * n.transpose();
+        self.d_vw += dn * j.transpose();
+        self.d_ww += (j * d) * j.transpose();
+    }
+
+    /// An isotropic damper `f = −d·v_p` on the velocity of the point at `lever`: it adds
+    /// `d·Jᵀ·J` with `J = [I, −[r]×]`, that is `d·I`, `−d·[r]×` and `d·(|r|²·I − r·rᵀ)`.
+    fn add_damping_isotropic(&mut self, d: f64, lever: &Vector3<f64>) {
+        let dr = lever * d;
+        self.iso_d += d;
+        self.iso_d_r += dr;
+        self.iso_d_r2 += dr.dot(lever);
+        self.iso_d_rrt += dr * lever.transpose();
+    }
+
+    /// Adds `other`, which is in a frame rotated by `r` from this one.
+    fn add_rotated(&mut self, other: &Self, r: &Matrix3<f64>) {
+        let (d_vv, d_vw, d_ww) = other.damping_blocks();
+        let rt = r.transpose();
+        self.force += r * other.force;
+        self.torque += r * other.torque;
+        self.d_vv += r * d_vv * rt;
+        self.d_vw += r * d_vw * rt;
+        self.d_ww += r * d_ww * rt;
+    }
+
+    /// The damping matrix's blocks `(d_vv, d_vw, d_ww)`.
+    fn damping_blocks(&self) -> (Matrix3<f64>, Matrix3<f64>, Matrix3<f64>) {
+        (
+            self.d_vv + Matrix3::from_diagonal_element(self.iso_d),
+            self.d_vw - self.iso_d_r.cross_matrix(),
+            self.d_ww + Matrix3::from_diagonal_element(self.iso_d_r2) - self.iso_d_rrt,
+        )
+    }
+}
+
+/// Which bristle a contact of the implicit step owns: a contact feature's (with its
+/// normal) or a sleeve's (with the plug's axis).
+#[derive(Debug, Clone, Copy)]
+enum Bristle {
+    Tangential(usize, Vector3<f64>),
+    Axial(usize, Vector3<f64>),
+}
+
+/// A friction contact of the implicit step, kept to update its bristle after the solve
+/// (vectors in the socket's frame).
+#[derive(Debug, Clone, Copy)]
+struct Pending {
+    bristle: Bristle,
+    /// From the centre of mass to where the force acts (m).
+    lever: Vector3<f64>,
+    /// Predicted to stick (implicit) or slip (explicit at the cap).
+    stick: bool,
+    /// Friction capacity `μ·F_n` (N).
+    cap: f64,
+    /// The force applied while slipping (N, the socket's frame).
+    slip_force: Vector3<f64>,
 }
 
 /// The robot's motion over its current controller cycle: the TCP moves from where the
@@ -290,8 +426,8 @@ impl World {
         start_tcp: &Pose<Base, Charger>,
         seed: u64,
     ) -> Result<Self, WorldError> {
-        if !(cfg.physics_dt_s > 0.0 && cfg.physics_dt_s <= 1e-3) {
-            return Err(WorldError::Config("physics_dt_s must be in (0, 1 ms]"));
+        if !(cfg.physics_dt_s > 0.0 && cfg.physics_dt_s <= 2e-3) {
+            return Err(WorldError::Config("physics_dt_s must be in (0, 2 ms]"));
         }
         if !(cfg.body.mass_kg > 0.0 && cfg.body.inertia_c_kg_m2.min() > 0.0) {
             return Err(WorldError::Config(
@@ -330,6 +466,7 @@ impl World {
                 tcp_twist: Twist::zero(),
             },
             active_bristles: Vec::with_capacity(ContactFeature::COUNT),
+            pending: Vec::with_capacity(ContactFeature::COUNT + 7),
             cfg,
         };
         // The station's hand–eye calibration is done with the charger mounted, so the
@@ -471,31 +608,14 @@ impl World {
         let pose_b = self.body_pose_b();
         let sensor_b = pose_b * self.cfg.sensor_from_charger.inverse().isometry();
         let (arm_force, arm_torque) = self.arm_wrench(&tcp, &tcp_twist, &sensor_b);
-        let com = self.body.com_b;
-        let mut force = arm_force + self.cfg.body.mass_kg * self.cfg.gravity_b_m_s2;
-        let mut torque = arm_torque + (sensor_b.translation.vector - com).cross(&arm_force);
-        let (contact_force, contact_torque) = self.contact_wrench(&pose_b, dt_s);
-        force += contact_force;
-        torque += contact_torque;
-
-        // Semi-implicit Euler: velocities first, then positions with the new velocities.
-        // The rotational dynamics in body axes, where the inertia is diagonal.
-        let b = &mut self.body;
-        b.velocity_b += force / self.cfg.body.mass_kg * dt_s;
-        let r = b.rotation.to_rotation_matrix();
-        let inertia = self.cfg.body.inertia_c_kg_m2;
-        let omega_c = r.inverse_transform_vector(&b.omega_b);
-        let torque_c = r.inverse_transform_vector(&torque);
-        let gyro_c = omega_c.cross(&inertia.component_mul(&omega_c));
-        let alpha_c = (self.inertia_inv_c * (torque_c - gyro_c)) * dt_s;
-        b.omega_b += r * alpha_c;
-        b.com_b += b.velocity_b * dt_s;
-        // q̇ = ½ ω ⊗ q, renormalised: exact to second order in ω·dt (≈ 10⁻⁴ here).
-        let w = b.omega_b * (0.5 * dt_s);
-        let q = b.rotation.into_inner();
-        let dq = nalgebra::Quaternion::new(0.0, w.x, w.y, w.z) * q;
-        b.rotation = UnitQuaternion::new_normalize(q + dq);
-
+        let arm = (arm_force, arm_torque);
+        match self.cfg.integrator {
+            Integrator::SemiImplicitEuler => self.integrate_explicit(&pose_b, &sensor_b, arm, dt_s),
+            Integrator::LinearlyImplicitEuler => {
+                let target = self.arm_target_velocity(&tcp, &tcp_twist);
+                self.integrate_implicit(&pose_b, &sensor_b, arm, target, dt_s);
+            }
+        }
         self.t_s += dt_s;
         self.last_arm_force_b = arm_force;
         self.last_arm_torque_b = arm_torque;
@@ -513,11 +633,323 @@ impl World {
         sample
     }
 
+    /// One step of semi-implicit Euler with every force explicit, from the body's pose,
+    /// its sensor point's and the arm's wrench at the start of the step.
+    fn integrate_explicit(
+        &mut self,
+        pose_b: &Isometry3<f64>,
+        sensor_b: &Isometry3<f64>,
+        (arm_force, arm_torque): (Vector3<f64>, Vector3<f64>),
+        dt_s: f64,
+    ) {
+        let com = self.body.com_b;
+        let mut force = arm_force + self.cfg.body.mass_kg * self.cfg.gravity_b_m_s2;
+        let mut torque = arm_torque + (sensor_b.translation.vector - com).cross(&arm_force);
+        let (contact_force, contact_torque) = self.contact_wrench(pose_b, dt_s);
+        force += contact_force;
+        torque += contact_torque;
+
+        // Semi-implicit Euler: velocities first, then positions with the new velocities.
+        // The rotational dynamics in body axes, where the inertia is diagonal.
+        let b = &mut self.body;
+        b.velocity_b += force / self.cfg.body.mass_kg * dt_s;
+        let r = b.rotation.to_rotation_matrix();
+        let inertia = self.cfg.body.inertia_c_kg_m2;
+        let omega_c = r.inverse_transform_vector(&b.omega_b);
+        let torque_c = r.inverse_transform_vector(&torque);
+        let gyro_c = omega_c.cross(&inertia.component_mul(&omega_c));
+        let alpha_c = (self.inertia_inv_c * (torque_c - gyro_c)) * dt_s;
+        b.omega_b += r * alpha_c;
+        self.move_body(dt_s);
+    }
+
+    /// One step of linearly implicit Euler (module docs): every contact's spring and
+    /// damper, and every sticking friction bristle, acts with the velocity at the end of
+    /// the step, so the stiff contacts cannot make the step unstable. The arm, gravity,
+    /// the latch and the gyroscopic term are soft and stay explicit.
+    fn integrate_implicit(
+        &mut self,
+        pose_b: &Isometry3<f64>,
+        sensor_b: &Isometry3<f64>,
+        (arm_force, arm_torque): (Vector3<f64>, Vector3<f64>),
+        (target_v, target_omega): (Vector3<f64>, Vector3<f64>),
+        dt_s: f64,
+    ) {
+        let m = self.cfg.body.mass_kg;
+        let com = self.body.com_b;
+        let rot = self.body.rotation.to_rotation_matrix().into_inner();
+        let inertia_b =
+            rot * Matrix3::from_diagonal(&self.cfg.body.inertia_c_kg_m2) * rot.transpose();
+        let (v, omega) = (self.body.velocity_b, self.body.omega_b);
+        let mut sys = ImplicitSystem {
+            force: m * self.cfg.gravity_b_m_s2,
+            torque: -omega.cross(&(inertia_b * omega)),
+            ..ImplicitSystem::default()
+        };
+        // The arm's spring–damper at the end of the step, `k·(Δ + dt·(v_t − v′)) +
+        // c·(v_t − v′)`: its explicit part is the start-of-step wrench plus `c·v + k·dt·v_t`
+        // (the target moves on), the rest a damping `k·dt + c` on the body's velocity.
+        let arm = &self.cfg.arm;
+        let sensor_lever = sensor_b.translation.vector - com;
+        let sensor_v = v + omega.cross(&sensor_lever);
+        sys.push(
+            arm_force + arm.linear_damping_n_s_m * sensor_v + arm.linear_n_m * dt_s * target_v,
+            &sensor_lever,
+        );
+        sys.torque += arm_torque
+            + arm.angular_damping_nm_s_rad * omega
+            + arm.angular_nm_rad * dt_s * target_omega;
+        let d_linear = arm.linear_n_m * dt_s + arm.linear_damping_n_s_m;
+        sys.add_damping_isotropic(d_linear, &sensor_lever);
+        sys.d_ww +=
+            Matrix3::identity() * (arm.angular_nm_rad * dt_s + arm.angular_damping_nm_s_rad);
+        let contacts_s = self.contact_system(pose_b, dt_s);
+        sys.add_rotated(
+            &contacts_s,
+            self.base_from_socket
+                .isometry()
+                .rotation
+                .to_rotation_matrix()
+                .matrix(),
+        );
+
+        // (M + dt·D)·u′ = M·u + dt·F, with u = (v, ω) and D the velocity-proportional
+        // part of the arm's and the contacts' forces: D is symmetric positive
+        // semi-definite, so the matrix [[P, Q], [Qᵀ, R]] is positive definite.
+        let (d_vv, d_vw, d_ww) = sys.damping_blocks();
+        let p = d_vv * dt_s + Matrix3::from_diagonal_element(m);
+        let q = d_vw * dt_s;
+        let r = d_ww * dt_s + inertia_b;
+        let linear = v * m + sys.force * dt_s;
+        let angular = inertia_b * omega + sys.torque * dt_s;
+        // [[P, Q], [Qᵀ, R]]·(v′, ω′) = (a, b) by the Schur complement: ω′ from
+        // (R − Qᵀ·P⁻¹·Q)·ω′ = b − Qᵀ·P⁻¹·a, then v′ = P⁻¹·(a − Q·ω′). Both 3×3 blocks
+        // are positive definite (the whole matrix is), so they invert on finite input.
+        if let Some(p_inv) = p.try_inverse() {
+            let p_inv_q = p_inv * q;
+            let schur = r - q.transpose() * p_inv_q;
+            if let Some(schur_inv) = schur.try_inverse() {
+                let p_inv_a = p_inv * linear;
+                let omega_new = schur_inv * (angular - q.transpose() * p_inv_a);
+                self.body.omega_b = omega_new;
+                self.body.velocity_b = p_inv_a - p_inv_q * omega_new;
+            }
+        }
+        self.update_bristles(dt_s);
+        self.move_body(dt_s);
+    }
+
+    /// The contacts' share of the implicit step, in the socket's frame (where the contacts
+    /// are found: the body's motion is turned into it once, and the sums out of it once):
+    /// the position-dependent forces (springs at their start-of-step deflection) and the
+    /// velocity-proportional ones as damping blocks. The bristles of this integrator are
+    /// kept in the socket's frame. Friction is predicted to stick or slip from the
+    /// start-of-step velocity: a sticking bristle is implicit (its spring `k_b` acts on
+    /// `v·dt`, a damping `k_b·dt + c_b`); a slipping one pushes `μ·F_n` explicitly, as a
+    /// capped force has no stiffness to be unstable with.
+    fn contact_system(&mut self, pose_b: &Isometry3<f64>, dt_s: f64) -> ImplicitSystem {
+        let socket_b = *self.base_from_socket.isometry();
+        let socket_from_plug: Pose<Socket, Charger> =
+            Pose::from_isometry(socket_b.inverse() * pose_b);
+        let mut contacts = std::mem::take(&mut self.contacts);
+        let mut engaged_m = [0.0; 7];
+        self.contact_model
+            .contacts(&socket_from_plug, &mut contacts, &mut engaged_m);
+
+        let p = self.cfg.contact;
+        let (k_b, c_b) = (p.bristle_n_m, p.bristle_damping_n_s_m);
+        let d_b = k_b * dt_s + c_b;
+        let scale = self.cfg.friction_scale;
+        let socket_rot = socket_b.rotation.to_rotation_matrix();
+        let com = socket_b
+            .inverse_transform_point(&Point3::from(self.body.com_b))
+            .coords;
+        let v_com = socket_rot.inverse_transform_vector(&self.body.velocity_b);
+        let omega = socket_rot.inverse_transform_vector(&self.body.omega_b);
+        let mut sys = ImplicitSystem::default();
+        self.pending.clear();
+        let mut touched = [false; ContactFeature::COUNT];
+        for c in &contacts {
+            let n_s = c.normal_s;
+            let lever = c.point_s.coords - com;
+            let v = v_com + omega.cross(&lever);
+            let (k, c_n, mu) = match c.feature {
+                ContactFeature::PinTip(_) | ContactFeature::SleeveMouth(_) => {
+                    (p.sleeve_stiffness_n_m, p.sleeve_damping_n_s_m, p.mu_pin)
+                }
+                ContactFeature::Rim(_) | ContactFeature::Edge(_) => {
+                    (p.stiffness_n_m, p.damping_n_s_m, p.mu_shell)
+                }
+            };
+            let idx = c.feature.index();
+            touched[idx] = true;
+            let d_n = k * dt_s + c_n;
+            let spring_n = k * c.depth_m;
+            // The normal force predicted for the end of the step: a contact that opens
+            // faster than its spring pushes does not pull.
+            let f_n = spring_n - d_n * v.dot(&n_s);
+            let bristle = &mut self.bristles[idx];
+            *bristle -= n_s * bristle.dot(&n_s); // stay in the tangent plane
+            if f_n <= 0.0 {
+                *bristle = Vector3::zeros();
+                continue;
+            }
+            let v_t = v - n_s * v.dot(&n_s);
+            let trial = -k_b * (*bristle + v_t * dt_s) - c_b * v_t;
+            let cap = scale * mu * f_n;
+            let stick = trial.norm_squared() <= cap * cap;
+            let f_t = if stick {
+                -k_b * *bristle
+            } else {
+                trial * (cap / trial.norm())
+            };
+            sys.push(n_s * spring_n + f_t, &lever);
+            if stick {
+                sys.add_damping_isotropic(d_b, &lever);
+                sys.add_damping_along(d_n - d_b, &n_s, &lever);
+            } else {
+                sys.add_damping_along(d_n, &n_s, &lever);
+            }
+            self.pending.push(Pending {
+                bristle: Bristle::Tangential(idx, n_s),
+                lever,
+                stick,
+                cap,
+                slip_force: f_t,
+            });
+        }
+        // A feature out of contact has its bristle at rest again.
+        for &idx in &self.active_bristles {
+            if !touched[idx] {
+                self.bristles[idx] = Vector3::zeros();
+            }
+        }
+        self.active_bristles.clear();
+        self.active_bristles
+            .extend(contacts.iter().map(|c| c.feature.index()));
+
+        // Sleeves gripping their pins: axial friction up to a capacity that builds up with
+        // the engaged length, stick or slip like the bristles above.
+        let plug_s = socket_from_plug.isometry();
+        let axis_s = plug_s.rotation * Vector3::z();
+        let g = self.contact_model.geometry();
+        let mut engaged = 0;
+        for (i, (pin, &e)) in g.pins.iter().zip(&engaged_m).enumerate() {
+            if e <= 0.0 {
+                self.grip_bristles[i] = 0.0;
+                continue;
+            }
+            engaged += 1;
+            let cap = scale * pin.grip_n * (e / g.grip_ramp_m).min(1.0);
+            let mouth_c = Point3::new(pin.xy_m[0], pin.xy_m[1], 0.0);
+            let lever = plug_s.transform_point(&mouth_c).coords - com;
+            let v_axial = (v_com + omega.cross(&lever)).dot(&axis_s);
+            let s = self.grip_bristles[i];
+            let trial = -k_b * (s + v_axial * dt_s) - c_b * v_axial;
+            let stick = trial.abs() <= cap;
+            let f = if stick {
+                -k_b * s
+            } else {
+                trial.signum() * cap
+            };
+            sys.push(axis_s * f, &lever);
+            if stick {
+                sys.add_damping_along(d_b, &axis_s, &lever);
+            }
+            self.pending.push(Pending {
+                bristle: Bristle::Axial(i, axis_s),
+                lever,
+                stick,
+                cap,
+                slip_force: axis_s * f,
+            });
+        }
+        self.last_pins_engaged = engaged;
+
+        if self.cfg.latch_present {
+            let depth = socket_from_plug.isometry().translation.vector.z;
+            let f = g.latch_force_n(depth);
+            if f != 0.0 {
+                sys.push(Vector3::z() * f, &(plug_s.translation.vector - com));
+            }
+        }
+        self.contacts = contacts;
+        sys
+    }
+
+    /// After the implicit solve: each bristle follows the end-of-step velocity (sticking)
+    /// or rests where its spring holds the slipping force.
+    fn update_bristles(&mut self, dt_s: f64) {
+        let k_b = self.cfg.contact.bristle_n_m;
+        let c_b = self.cfg.contact.bristle_damping_n_s_m;
+        let socket_rot = self.base_from_socket.isometry().rotation;
+        let v_com = socket_rot.inverse_transform_vector(&self.body.velocity_b);
+        let omega = socket_rot.inverse_transform_vector(&self.body.omega_b);
+        for pd in &self.pending {
+            let v = v_com + omega.cross(&pd.lever);
+            match pd.bristle {
+                Bristle::Tangential(idx, n) => {
+                    let b = &mut self.bristles[idx];
+                    if pd.stick {
+                        let v_t = v - n * v.dot(&n);
+                        *b += v_t * dt_s;
+                        let f = -k_b * *b - c_b * v_t;
+                        let f_norm = f.norm();
+                        if f_norm > pd.cap {
+                            *b = -f * (pd.cap / f_norm) / k_b;
+                        }
+                    } else {
+                        *b = -pd.slip_force / k_b;
+                    }
+                }
+                Bristle::Axial(i, axis) => {
+                    let s = &mut self.grip_bristles[i];
+                    if pd.stick {
+                        let v_axial = v.dot(&axis);
+                        *s += v_axial * dt_s;
+                        let f = -k_b * *s - c_b * v_axial;
+                        if f.abs() > pd.cap {
+                            *s = -f.signum() * pd.cap / k_b;
+                        }
+                    } else {
+                        *s = -pd.slip_force.dot(&axis) / k_b;
+                    }
+                }
+            }
+        }
+    }
+
+    /// The position half of either integrator: the pose follows the new velocities.
+    fn move_body(&mut self, dt_s: f64) {
+        let b = &mut self.body;
+        b.com_b += b.velocity_b * dt_s;
+        // q̇ = ½ ω ⊗ q, renormalised: exact to second order in ω·dt (≈ 10⁻³ here).
+        let w = b.omega_b * (0.5 * dt_s);
+        let q = b.rotation.into_inner();
+        let dq = nalgebra::Quaternion::new(0.0, w.x, w.y, w.z) * q;
+        b.rotation = UnitQuaternion::new_normalize(q + dq);
+    }
+
     /// Pose of the charger body (its frame `c`) in the base frame.
     fn body_pose_b(&self) -> Isometry3<f64> {
         let r = self.body.rotation;
         let origin = self.body.com_b - r * self.cfg.body.com_c_m;
         Isometry3::from_parts(Translation3::from(origin), r)
+    }
+
+    /// The velocity of the arm spring's anchor: its point (where the sensor would be on
+    /// a rigid arm) and its rotation, base frame.
+    fn arm_target_velocity(
+        &self,
+        tcp: &Isometry3<f64>,
+        tcp_twist: &Twist<Base>,
+    ) -> (Vector3<f64>, Vector3<f64>) {
+        let target = tcp * self.cfg.sensor_from_charger.inverse().isometry();
+        let linear = tcp_twist.linear_m_s
+            + tcp_twist
+                .angular_rad_s
+                .cross(&(target.translation.vector - tcp.translation.vector));
+        (linear, tcp_twist.angular_rad_s)
     }
 
     /// The arm spring–damper's force and torque on the body, acting at the sensor point.
