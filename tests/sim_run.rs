@@ -2,6 +2,7 @@
 //! every scenario, whatever the controller's success.
 
 use teslacharge::control::Mode;
+use teslacharge::control::motion::MAX_COUNTER_TURN_RAD;
 use teslacharge::evaluation::{FailureReason, RunConfig, RunResult, Scenario, TraceRow, run};
 use teslacharge::sim::world::Integrator;
 
@@ -320,5 +321,49 @@ fn a_retry_starts_from_the_estimated_orientation_not_the_one_the_failed_attempt_
         "kept the slide: {} → {} mm",
         start.y_mm,
         start_of_second.y_mm
+    );
+}
+
+#[test]
+fn a_second_retry_turns_past_the_estimate_against_the_turn_that_failed_from_it() {
+    // Tilted 10° about x with 2.8° of yaw: the push on the rim turns θx the wrong way
+    // (−10° → −13°) and the plug stops 8 mm in, from the estimate's orientation every
+    // time. The second retry turns as far past the estimate as that attempt had turned
+    // away (at most `MAX_COUNTER_TURN_RAD`), and seats. (Trial 566 of `sim batch --trials
+    // 1000 --max-offset-mm 5 --max-yaw-deg 3 --seed 2`; if tuning ever seats it sooner,
+    // pick another.)
+    let wedged = Scenario {
+        angle_x_deg: -9.996_393_655_196_076,
+        angle_y_deg: -3.787_095_340_771_182_7,
+        yaw_deg: 2.836_726_506_804_94,
+        offset_mm: [0.270_891_374_204_998_3, 0.829_156_842_535_471_8],
+        seed: 4_354_685_564_936_845_920,
+    };
+    let mut from_the_estimate_only = RunConfig::new(Mode::Improved);
+    from_the_estimate_only.plug_in_retries = 1;
+    let r = run(&wedged, &from_the_estimate_only, None).unwrap();
+    assert!(!r.success, "seated from the estimate: {r:?}");
+
+    let mut trace = Vec::new();
+    let r = run(&wedged, &RunConfig::new(Mode::Improved), Some(&mut trace)).unwrap();
+    assert!(r.success, "{r:?}");
+    assert_eq!(r.plug_in.attempts, 3, "{r:?}");
+    // The gaps in the trace are the back-offs and re-approaches between attempts.
+    let gaps: Vec<_> = trace
+        .windows(2)
+        .enumerate()
+        .filter(|(_, w)| w[1].t_s - w[0].t_s > 0.1)
+        .map(|(i, _)| i)
+        .collect();
+    assert_eq!(gaps.len(), 2, "two retries");
+    let start = &trace[0];
+    let (end_of_second, start_of_third) = (&trace[gaps[1]], &trace[gaps[1] + 1]);
+    // θx against the true socket: the estimate's is the first attempt's start.
+    let turned = end_of_second.theta_x_deg - start.theta_x_deg;
+    let countered = start_of_third.theta_x_deg - start.theta_x_deg;
+    assert!(turned < -1.0, "the second attempt turned θx by {turned}°");
+    assert!(
+        countered > 1.0 && countered <= MAX_COUNTER_TURN_RAD.to_degrees() + 0.1,
+        "the third attempt started {countered}° past the estimate"
     );
 }

@@ -7,6 +7,7 @@
 use std::time::Duration;
 
 use teslacharge::control::Positive;
+use teslacharge::control::motion::MAX_COUNTER_TURN_RAD;
 use teslacharge::control::plug::{ControllerConfig, Mode};
 use teslacharge::evaluation::run::{Scenario, estimated_socket};
 use teslacharge::store::params::Provenance;
@@ -299,7 +300,8 @@ async fn an_estop_while_plugging_in_aborts_at_once_locks_the_station_and_the_nex
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_failed_plug_in_backs_off_and_tries_again_from_the_estimate_keeping_the_slide() {
+async fn a_failed_plug_in_backs_off_and_tries_again_from_the_estimate_then_past_it_keeping_the_slide()
+ {
     // 4.2 mm off, beyond what the chamfer takes up, with the search and the slide towards
     // the hole off and a 2.5 s budget: the first attempt rests on the car's body beside the
     // mouth and times out.
@@ -327,15 +329,22 @@ async fn a_failed_plug_in_backs_off_and_tries_again_from_the_estimate_keeping_th
     svc.wait_for(&id, SessionState::is_terminal).await;
     let session = svc.store.get_session(&id).await.unwrap().unwrap();
     // Each attempt slides the face a little on the car's paint and the retry keeps that,
-    // so a later attempt may find the mouth (on this machine the third did); if none
-    // does, the session fails on the time budget, the arm backed out.
+    // so a later attempt may find the mouth (on this machine the third usually did); if
+    // none does, the session fails on the last attempt's own limit — its time budget, or
+    // a force or torque limit (the station runs in real time, so runs differ) — with the
+    // arm backed out.
     let attempts = match session.state {
         SessionState::Completed => {
             let result = session.result.as_ref().unwrap();
             result["plug_in"]["attempts"].as_u64().unwrap()
         }
         SessionState::Failed => {
-            assert_eq!(session.failure_reason.as_deref(), Some("phase_timeout"));
+            let reason = session.failure_reason.as_deref();
+            assert!(
+                matches!(reason, Some("phase_timeout")),
+                "{reason:?}: {:?}",
+                session.failure_detail
+            );
             3
         }
         other => panic!("ended {other:?}: {:?}", session.failure_detail),
@@ -354,8 +363,11 @@ async fn a_failed_plug_in_backs_off_and_tries_again_from_the_estimate_keeping_th
     let tilt = |r: &TelemetryRow| r.theta_x_rad.hypot(r.theta_y_rad).to_degrees();
     // Each attempt's start: the first row pressing harder than 20 N; the arm's pose just
     // before it, the last row in free air at the standoff.
+    // Each attempt's end: its last row pressing harder than 20 N.
     let mut starts = Vec::new();
+    let mut ends = Vec::new();
     let mut last_free: Option<&TelemetryRow> = None;
+    let mut last_pressing: Option<&TelemetryRow> = None;
     let mut pressing = false;
     for r in &plug_in {
         if r.force_n[2] < -20.0 {
@@ -363,7 +375,11 @@ async fn a_failed_plug_in_backs_off_and_tries_again_from_the_estimate_keeping_th
                 starts.push((last_free.map(&tilt), r.t_s));
             }
             pressing = true;
+            last_pressing = Some(r);
         } else if r.depth_m <= -0.007 {
+            if pressing {
+                ends.push(last_pressing.map(&tilt));
+            }
             pressing = false;
             last_free = Some(r);
         }
@@ -377,11 +393,24 @@ async fn a_failed_plug_in_backs_off_and_tries_again_from_the_estimate_keeping_th
         attempts,
         "one press per attempt: {starts:?}"
     );
-    for (before, _) in &starts[1..] {
+    // The first retry starts at the estimate's orientation; a second one past it, as far
+    // as the attempt before it had turned away, but at most MAX_COUNTER_TURN_RAD.
+    let max_counter_deg = MAX_COUNTER_TURN_RAD.to_degrees();
+    for (i, (before, _)) in starts.iter().enumerate().skip(1) {
         let before = before.expect("free air before the attempt");
-        assert!(
-            before < 0.1,
-            "an attempt started {before}° from the estimate"
-        );
+        if i == 1 {
+            assert!(
+                before < 0.1,
+                "the first retry started {before}° from the estimate"
+            );
+        } else {
+            let failed = ends[i - 1].expect("the attempt before pressed");
+            let expected = failed.min(max_counter_deg);
+            assert!(
+                (before - expected).abs() < 0.3,
+                "retry {i} started {before}° from the estimate, the attempt before ended \
+                 {failed}° from it: {ends:?}"
+            );
+        }
     }
 }

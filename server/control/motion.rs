@@ -10,7 +10,7 @@
 //! 8 ms (CB3) of command latency, `k·τ ≈ 0.03`: far from the gain at which a delayed
 //! proportional loop oscillates (`k·τ = π/2`).
 
-use nalgebra::{Isometry3, Translation3, Vector3};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
 use crate::frames::{Base, Charger, Pose, Socket, Twist};
 
@@ -111,24 +111,71 @@ pub fn back_off_pose(
     ))
 }
 
-/// Where the next attempt starts from, after [`back_off_pose`]: the estimate's
-/// orientation, `standoff_m` in front of the estimated mouth, keeping the sideways
-/// position the failed attempt's compliance found. The turn is the part not to trust:
-/// a face resting on the chamfer at one side of the mouth is turned by the push on its
+/// The largest turn past the estimate a retry makes (rad), 5°: a failed attempt can turn
+/// much further (17° with its face on the car's body beside the mouth). Measured over
+/// ±10° × ±5 mm × ±3° yaw, 1 000 trials on each of seeds 1–3, with an ideal link and with
+/// 8.3 ms (`sim batch`), failures in all 6 000: 30 when every retry returns to the
+/// estimate; 22, 16, 17 and 21 with a counter-turn of at most 3°, 5°, 7° and 10°.
+pub const MAX_COUNTER_TURN_RAD: f64 = 5.0 * std::f64::consts::PI / 180.0;
+
+/// How a retry turns the charger before it tries again ([`retry_pose`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RetryTurn {
+    /// Back to the estimate's orientation.
+    Estimate,
+    /// Past the estimate, by as much as the failed attempt had turned away from it (at
+    /// most [`MAX_COUNTER_TURN_RAD`]): the compliance that turned the plug one way while
+    /// it failed was, likelier than not, turned the wrong way by a push on its rim.
+    AgainstTheFailedTurn,
+}
+
+impl RetryTurn {
+    /// The turn for the retry numbered `retry` (1 for the first): the estimate first,
+    /// then against the turn that failed from it. Retrying from the estimate twice would
+    /// repeat the same failure (the physics, and the controller, are deterministic); an
+    /// attempt that failed from the estimate says which way not to turn.
+    #[must_use]
+    pub const fn for_retry(retry: u32) -> Self {
+        if retry <= 1 {
+            Self::Estimate
+        } else {
+            Self::AgainstTheFailedTurn
+        }
+    }
+}
+
+/// Where the next attempt starts from, after [`back_off_pose`]: `standoff_m` in front of
+/// the estimated mouth, keeping the sideways position the failed attempt's compliance
+/// found, oriented as `turn` says. The failed attempt's turn is the part not to trust: a
+/// face resting on the chamfer at one side of the mouth is turned by the push on its
 /// rim, not by the socket's axis (`evaluation` measures what this recovers).
 #[must_use]
 pub fn retry_pose(
     tcp: &Pose<Base, Charger>,
     estimate: &Pose<Base, Socket>,
     standoff_m: f64,
+    turn: RetryTurn,
 ) -> Pose<Base, Charger> {
     let est = estimate.isometry();
     let offset_s =
         est.inverse_transform_vector(&(tcp.isometry().translation.vector - est.translation.vector));
     let in_front_s = Vector3::new(offset_s.x, offset_s.y, -standoff_m);
+    let rotation = match turn {
+        RetryTurn::Estimate => est.rotation,
+        RetryTurn::AgainstTheFailedTurn => {
+            // The failed turn in the estimate's frame, undone twice: once back to the
+            // estimate, once as far again beyond it (at most MAX_COUNTER_TURN_RAD). After
+            // an attempt that itself started past the estimate, this turns back across.
+            let failed_turn = est.rotation.inverse() * tcp.isometry().rotation;
+            let counter = failed_turn.inverse().scaled_axis();
+            let counter =
+                counter * (MAX_COUNTER_TURN_RAD / counter.norm().max(MAX_COUNTER_TURN_RAD));
+            est.rotation * UnitQuaternion::from_scaled_axis(counter)
+        }
+    };
     Pose::from_isometry(Isometry3::from_parts(
         Translation3::from(est.translation.vector + est.rotation * in_front_s),
-        est.rotation,
+        rotation,
     ))
 }
 
@@ -164,7 +211,7 @@ mod tests {
     }
 
     #[test]
-    fn a_retry_backs_off_along_the_charger_axis_then_turns_back_to_the_estimate() {
+    fn a_retry_backs_off_along_the_charger_axis_then_turns_back_to_the_estimate_then_past_it() {
         // The estimate: the socket axis along base +x, its mouth at x = 0.8 m.
         let estimate: Pose<Base, Socket> = Pose::from_isometry(Isometry3::from_parts(
             Translation3::new(0.8, 0.0, 0.6),
@@ -192,7 +239,7 @@ mod tests {
             "straight back"
         );
 
-        let again = retry_pose(&back, &estimate, 0.008);
+        let again = retry_pose(&back, &estimate, 0.008, RetryTurn::Estimate);
         assert!((again.isometry().rotation.angle_to(&est.rotation)).abs() < 1e-12);
         assert!((depth(&again) + 0.008).abs() < 1e-12);
         // The sideways position is the backed-off one, in the estimate's x–y.
@@ -203,6 +250,23 @@ mod tests {
             .xy()
         };
         assert!((side(&again) - side(&back)).norm() < 1e-12);
+
+        // A second retry turns as far past the estimate as the failed attempt turned away
+        // from it: 5° about the estimate's y, the other way …
+        let against = retry_pose(&back, &estimate, 0.008, RetryTurn::AgainstTheFailedTurn);
+        let mirrored =
+            est.rotation * UnitQuaternion::from_euler_angles(0.0, -5f64.to_radians(), 0.0);
+        assert!(against.isometry().rotation.angle_to(&mirrored) < 1e-9);
+        assert!((side(&against) - side(&back)).norm() < 1e-12);
+        // … but never more than MAX_COUNTER_TURN_RAD past it.
+        let far = est.rotation * UnitQuaternion::from_euler_angles(0.0, 17f64.to_radians(), 0.0);
+        let far_tcp = Pose::from_isometry(Isometry3::from_parts(back.isometry().translation, far));
+        let capped = retry_pose(&far_tcp, &estimate, 0.008, RetryTurn::AgainstTheFailedTurn);
+        let limit =
+            est.rotation * UnitQuaternion::from_euler_angles(0.0, -MAX_COUNTER_TURN_RAD, 0.0);
+        assert!(capped.isometry().rotation.angle_to(&limit) < 1e-9);
+        assert_eq!(RetryTurn::for_retry(1), RetryTurn::Estimate);
+        assert_eq!(RetryTurn::for_retry(2), RetryTurn::AgainstTheFailedTurn);
     }
 
     #[test]

@@ -14,25 +14,26 @@
 //! | envelope | FT link | paper | literal | improved | improved: peak \|F\| max | final angle max | contact→seated p50 / p95 | contact→end p50 / p95 |
 //! |---|---|---|---|---|---|---|---|---|
 //! | θx, θy each ±10° | ideal | 3.2 % | 0 % | 99.9 % | 87.7 N | 0.22° | 1.3 / 2.7 s | 2.2 / 3.7 s |
-//! | ±10° × ±5 mm × ±3° yaw | ideal | 1.4 % | 0 % | 99.7 % | 91.3 N | 0.22° | 1.8 / 4.7 s | 2.7 / 5.8 s |
+//! | ±10° × ±5 mm × ±3° yaw | ideal | 1.4 % | 0 % | 99.9 % | 91.3 N | 0.22° | 1.8 / 4.7 s | 2.7 / 5.7 s |
 //! | θx, θy each ±10° | 8.3 ms | 0.6 % | 0 % | 100 % | 88.8 N | 0.18° | 1.3 / 2.7 s | 2.4 / 4.2 s |
-//! | ±10° × ±5 mm × ±3° yaw | 8.3 ms | 0.2 % | 0 % | 99.1 % | 93.4 N | 0.18° | 1.7 / 4.5 s | 2.8 / 5.7 s |
+//! | ±10° × ±5 mm × ±3° yaw | 8.3 ms | 0.2 % | 0 % | 99.7 % | 93.4 N | 0.18° | 1.7 / 4.5 s | 2.8 / 5.8 s |
 //!
 //! Contact→seated ends when the plug is truly at full depth with every pin in; contact→end
 //! when the phase ends, once the tilt has settled as well.
 //!
 //! The FT link's latency (`RunConfig::ft_latency_s`) is 0 by default, an ideal link; a
 //! real FT-150 frame takes 8.3 ms on its 19200-baud line. The paper's z law rings against
-//! the seated plug with it, and the improved mode's last failures are there: 9 phase
-//! timeouts in 1 000 (3 with an ideal link). Seeds 2 and 3 give 99.6 and 99.8 % with an
-//! ideal link.
+//! the seated plug with it, and the improved mode's last failures are there: 3 phase
+//! timeouts in 1 000 (1 with an ideal link). Seeds 2 and 3 give 99.7 and 99.9 % with an
+//! ideal link, 99.7 and 99.5 % with 8.3 ms.
 //!
 //! These are the figures of the linearly implicit 1 ms physics step (`sim::world`,
-//! "Integration"). The explicit 0.2 ms step it replaced gave 99.9 % (1 failure) on the
-//! full envelope and 99.5 % (5) with 8.3 ms: at one in a thousand the count of the
-//! rarest failures moves with any change of the step (it is the same physics, and the
-//! runs that fail are the ones that balance on the edge of a wedge), so the success rate
-//! is 99.6–99.9 % over seeds and steps rather than one figure.
+//! "Integration"). At one in a thousand the count of the rarest failures moves with any
+//! change of the step — it is the same physics, and the runs that fail are the ones that
+//! balance on the edge of a wedge: before the counter-turning retry, seed 1's full
+//! envelope failed 1, 4, 7 times with explicit steps of 0.2, 0.1, 0.15 ms and 1, 2, 3, 5,
+//! 4 times with implicit ones of 0.2, 0.5, 1, 0.25, 0.8 ms. So the success rate is
+//! 99.5–99.9 % over seeds, links and steps rather than one figure.
 
 //! * **literal** never seats: its z spring balances the sleeves' resistance part-way in
 //!   (the control module derives why), so every trial times out.
@@ -53,6 +54,10 @@
 //!   tilt compliance the wrong way (7° → 12–15°) and the plug wedges. The retry therefore
 //!   turns back to the estimate's orientation and keeps only the sideways slide (62
 //!   failed first attempts of 1 000: 19 recovered when the retry kept the turn, 61 now).
+//!   From the estimate again, a second retry repeats the first; it turns past the
+//!   estimate instead, against the turn that failed, by at most 5°
+//!   (`control::motion::MAX_COUNTER_TURN_RAD`: over seeds 1–3 with and without latency,
+//!   30 failures in 6 000 became 16).
 //!   With a real link's latency the yaw rang once the pins were in their sleeves; it
 //!   now yields more slowly there (`control::plug`).
 //!   Not reached yet: contact-to-seated within 1.5 s at 10° (p50 1.3 s, p95 2.7 s over

@@ -8,7 +8,7 @@ use serde::Serialize;
 use std::collections::VecDeque;
 
 use crate::calibration::stats::plateau_median;
-use crate::control::motion::{MoveLimits, back_off_pose, retry_pose, servo_step};
+use crate::control::motion::{MoveLimits, RetryTurn, back_off_pose, retry_pose, servo_step};
 use crate::control::{
     ControlFault, ControlInput, ControllerConfig, Mode, Phase, PhaseStatus, PlugController,
 };
@@ -462,13 +462,14 @@ impl Station<'_> {
         self.servo_to(&target)
     }
 
-    /// After a back-off: to [`retry_pose`], the estimate's orientation at the standoff,
-    /// keeping the sideways position the compliance found. Measured over ±10° × ±5 mm ×
-    /// ±3°, 1 000 trials, seed 1: retrying from the orientation the failed attempt had
-    /// turned to recovered 19 of 62 failed first attempts; from the estimate's, 61.
-    fn re_approach(&mut self) -> bool {
+    /// After a back-off: to [`retry_pose`] at the standoff, keeping the sideways position
+    /// the compliance found, turned as `turn` says. Measured over ±10° × ±5 mm × ±3°,
+    /// 1 000 trials, seed 1: retrying from the orientation the failed attempt had turned
+    /// to recovered 19 of 62 failed first attempts; from the estimate's, 61. A second
+    /// retry from the estimate repeats the first (`control::motion::RetryTurn`).
+    fn re_approach(&mut self, turn: RetryTurn) -> bool {
         let tcp = self.world.robot().tcp_pose();
-        let target = retry_pose(&tcp, &self.estimate, self.cfg.standoff_m);
+        let target = retry_pose(&tcp, &self.estimate, self.cfg.standoff_m, turn);
         self.servo_to(&target)
     }
 
@@ -539,7 +540,7 @@ impl Station<'_> {
             if !retryable
                 || attempts > self.cfg.plug_in_retries
                 || !self.back_off()
-                || !self.re_approach()
+                || !self.re_approach(RetryTurn::for_retry(attempts))
             {
                 return outcome;
             }

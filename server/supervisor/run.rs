@@ -33,7 +33,8 @@
 //! In the improved mode a plug-in that fails on the controller's own limits is first
 //! retried, up to [`super::station::StationLimits::plug_in_retries`] times, the way
 //! `sim batch` measures it: straight back out along the charger's axis to the standoff,
-//! turn back to the camera's orientation keeping the sideways position found, and plug in
+//! turn back to the camera's orientation (on a second retry, as far past it as the
+//! failed attempt had turned away) keeping the sideways position found, and plug in
 //! again ([`crate::control::motion::retry_pose`]). The session stays `plugging_in`
 //! throughout; its result counts the `attempts`.
 //!
@@ -72,7 +73,7 @@ use super::station::{
     StationHandle, StationStatus, StopOutcome, SupervisorError,
 };
 use crate::control::Positive;
-use crate::control::motion::{MoveLimits, back_off_pose, retry_pose};
+use crate::control::motion::{MoveLimits, RetryTurn, back_off_pose, retry_pose};
 use crate::control::plug::{ControllerConfig, Mode, Phase};
 use crate::drivers::ft::serial::{SerialConfig, connect_serial};
 use crate::drivers::ft::tcp::{UrcapConfig, connect_urcap};
@@ -955,7 +956,11 @@ impl StationTask {
                         attempt = attempts,
                         "plug-in failed ({e}); backing off to try again"
                     );
-                    self.retry_plug_in(rig, &phases, ctx, controls, t0_s, &e)
+                    let failed = FailedAttempt {
+                        error: &e,
+                        turn: RetryTurn::for_retry(attempts),
+                    };
+                    self.retry_plug_in(rig, &phases, ctx, controls, t0_s, &failed)
                         .await?;
                     if ctx.stop_requested {
                         return Err(End::StoppedEarly);
@@ -1164,10 +1169,12 @@ impl StationTask {
 
     /// Between plug-in attempts: straight back out along the charger's axis to the
     /// pre-insertion standoff (the plug may still be in the mouth; the force limit is the
-    /// controller's, since it was pressing), then in free air to the estimate's orientation,
-    /// keeping the sideways position the compliance found (`control::motion`). The
-    /// station's controls are watched throughout; a stop lets the moves finish, so the arm
-    /// ends in free air. A move that fails ends the session like a failed plug-in.
+    /// controller's, since it was pressing), then in free air to the orientation the
+    /// attempt's `turn` says (the estimate's on the first retry, against the failed turn
+    /// after that), keeping the sideways position the compliance found
+    /// (`control::motion`). The station's controls are watched throughout; a stop lets
+    /// the moves finish, so the arm ends in free air. A move that fails ends the session
+    /// like a failed plug-in.
     async fn retry_plug_in(
         &self,
         rig: &Rig,
@@ -1175,7 +1182,7 @@ impl StationTask {
         ctx: &mut Ctx,
         controls: &mut mpsc::Receiver<Control>,
         t0_s: f64,
-        error: &PhaseError,
+        &FailedAttempt { error, turn }: &FailedAttempt<'_>,
     ) -> Result<(), End> {
         let estimate = &phases.geometry.estimated_socket;
         let id = ctx.id;
@@ -1206,7 +1213,7 @@ impl StationTask {
                 )
                 .await
                 .map_err(|e| failed("Backing off", &e))?;
-            let again = retry_pose(&back, estimate, PRE_INSERTION_STANDOFF_M);
+            let again = retry_pose(&back, estimate, PRE_INSERTION_STANDOFF_M, turn);
             phases
                 .move_to(
                     &again,
@@ -1217,7 +1224,7 @@ impl StationTask {
                     publish,
                 )
                 .await
-                .map_err(|e| failed("Turning back to the estimate", &e))
+                .map_err(|e| failed("Turning to the retry's orientation", &e))
         })
         .await?
         .ok_or_else(never_stopped)
@@ -1289,6 +1296,12 @@ fn never_stopped() -> End {
         "internal_error",
         "A stage ended on a stop it should have ignored.",
     )
+}
+
+/// A plug-in attempt that failed and is to be retried: why, and how the retry turns.
+struct FailedAttempt<'a> {
+    error: &'a PhaseError,
+    turn: RetryTurn,
 }
 
 /// Whether a failed plug-in may be retried: a fault of the controller's own limits (its

@@ -138,7 +138,8 @@ pub struct StationLimits {
     pub max_charge_s: f64,
     /// In the improved mode, a plug-in that fails on the controller's own limits (its
     /// time budget, a force or torque limit) backs off and tries again this many times
-    /// (`control::motion::retry_pose`); the paper's modes run once, as the paper did.
+    /// (`control::motion::retry_pose`: from the estimate, then against the failed turn);
+    /// the paper's modes run once, as the paper did.
     pub plug_in_retries: u32,
 }
 
