@@ -83,6 +83,14 @@ pub struct Pin {
     pub grip_n: f64,
 }
 
+impl Pin {
+    /// Where the pin's sleeve mouth is on the plug face, in `c` (m).
+    #[must_use]
+    pub const fn mouth_c(&self) -> Point3<f64> {
+        Point3::new(self.xy_m[0], self.xy_m[1], 0.0)
+    }
+}
+
 /// The dimensions of plug and socket (module docs for their sources).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Type2Geometry {
@@ -154,6 +162,13 @@ impl Default for Type2Geometry {
 }
 
 impl Type2Geometry {
+    /// The axial friction a sleeve can hold on `pin` engaged by `engaged_m` (N): its grip
+    /// builds up over the first [`Type2Geometry::grip_ramp_m`] of engagement.
+    #[must_use]
+    pub fn grip_capacity_n(&self, pin: &Pin, engaged_m: f64) -> f64 {
+        pin.grip_n * (engaged_m / self.grip_ramp_m).min(1.0)
+    }
+
     /// Plug nose radius (m).
     #[must_use]
     pub fn nose_radius_m(&self) -> f64 {

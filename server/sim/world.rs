@@ -166,6 +166,24 @@ impl Default for ContactParams {
     }
 }
 
+impl ContactParams {
+    /// A feature's normal stiffness (N/m), normal damping (N·s/m) and friction
+    /// coefficient: pins on sleeves, or shell on shell.
+    #[must_use]
+    pub const fn coefficients(&self, feature: ContactFeature) -> (f64, f64, f64) {
+        match feature {
+            ContactFeature::PinTip(_) | ContactFeature::SleeveMouth(_) => (
+                self.sleeve_stiffness_n_m,
+                self.sleeve_damping_n_s_m,
+                self.mu_pin,
+            ),
+            ContactFeature::Rim(_) | ContactFeature::Edge(_) => {
+                (self.stiffness_n_m, self.damping_n_s_m, self.mu_shell)
+            }
+        }
+    }
+}
+
 /// How the charger body's motion is integrated over one physics step (module docs).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Integrator {
@@ -773,14 +791,7 @@ impl World {
             let n_s = c.normal_s;
             let lever = c.point_s.coords - com;
             let v = v_com + omega.cross(&lever);
-            let (k, c_n, mu) = match c.feature {
-                ContactFeature::PinTip(_) | ContactFeature::SleeveMouth(_) => {
-                    (p.sleeve_stiffness_n_m, p.sleeve_damping_n_s_m, p.mu_pin)
-                }
-                ContactFeature::Rim(_) | ContactFeature::Edge(_) => {
-                    (p.stiffness_n_m, p.damping_n_s_m, p.mu_shell)
-                }
-            };
+            let (k, c_n, mu) = p.coefficients(c.feature);
             let idx = c.feature.index();
             touched[idx] = true;
             let d_n = k * dt_s + c_n;
@@ -818,15 +829,7 @@ impl World {
                 slip_force: f_t,
             });
         }
-        // A feature out of contact has its bristle at rest again.
-        for &idx in &self.active_bristles {
-            if !touched[idx] {
-                self.bristles[idx] = Vector3::zeros();
-            }
-        }
-        self.active_bristles.clear();
-        self.active_bristles
-            .extend(contacts.iter().map(|c| c.feature.index()));
+        self.rest_untouched_bristles(&touched, &contacts);
 
         // Sleeves gripping their pins: axial friction up to a capacity that builds up with
         // the engaged length, stick or slip like the bristles above.
@@ -840,8 +843,7 @@ impl World {
                 continue;
             }
             engaged += 1;
-            let cap = scale * pin.grip_n * (e / g.grip_ramp_m).min(1.0);
-            let mouth_c = Point3::new(pin.xy_m[0], pin.xy_m[1], 0.0);
+            let (cap, mouth_c) = (scale * g.grip_capacity_n(pin, e), pin.mouth_c());
             let lever = plug_s.transform_point(&mouth_c).coords - com;
             let v_axial = (v_com + omega.cross(&lever)).dot(&axis_s);
             let s = self.grip_bristles[i];
@@ -875,6 +877,23 @@ impl World {
         }
         self.contacts = contacts;
         sys
+    }
+
+    /// A feature out of contact this step has its bristle at rest again; `touched` marks
+    /// the ones in `contacts`.
+    fn rest_untouched_bristles(
+        &mut self,
+        touched: &[bool; ContactFeature::COUNT],
+        contacts: &[Contact],
+    ) {
+        for &idx in &self.active_bristles {
+            if !touched[idx] {
+                self.bristles[idx] = Vector3::zeros();
+            }
+        }
+        self.active_bristles.clear();
+        self.active_bristles
+            .extend(contacts.iter().map(|c| c.feature.index()));
     }
 
     /// After the implicit solve: each bristle follows the end-of-step velocity (sticking)
@@ -1014,14 +1033,7 @@ impl World {
             let v = self.body.velocity_b + self.body.omega_b.cross(&(at_b - com));
             // The penetration grows when the point moves against the normal.
             let penetration_rate = -v.dot(&n_b);
-            let (k, c_n, mu) = match c.feature {
-                ContactFeature::PinTip(_) | ContactFeature::SleeveMouth(_) => {
-                    (p.sleeve_stiffness_n_m, p.sleeve_damping_n_s_m, p.mu_pin)
-                }
-                ContactFeature::Rim(_) | ContactFeature::Edge(_) => {
-                    (p.stiffness_n_m, p.damping_n_s_m, p.mu_shell)
-                }
-            };
+            let (k, c_n, mu) = p.coefficients(c.feature);
             let mu = scale * mu;
             let f_n = (k * c.depth_m + c_n * penetration_rate).max(0.0);
             let idx = c.feature.index();
@@ -1040,15 +1052,7 @@ impl World {
             }
             apply(n_b * f_n + f_t, at_b);
         }
-        // A feature out of contact has its bristle at rest again.
-        for &idx in &self.active_bristles {
-            if !touched[idx] {
-                self.bristles[idx] = Vector3::zeros();
-            }
-        }
-        self.active_bristles.clear();
-        self.active_bristles
-            .extend(contacts.iter().map(|c| c.feature.index()));
+        self.rest_untouched_bristles(&touched, &contacts);
 
         // Sleeves gripping their pins: axial friction up to a capacity that builds up with
         // the engaged length.
@@ -1061,8 +1065,7 @@ impl World {
                 continue;
             }
             engaged += 1;
-            let cap = scale * pin.grip_n * (e / g.grip_ramp_m).min(1.0);
-            let mouth_c = Point3::new(pin.xy_m[0], pin.xy_m[1], 0.0);
+            let (cap, mouth_c) = (scale * g.grip_capacity_n(pin, e), pin.mouth_c());
             let at_b = pose_b.transform_point(&mouth_c).coords;
             let v = self.body.velocity_b + self.body.omega_b.cross(&(at_b - com));
             let v_axial = v.dot(&axis_b);
