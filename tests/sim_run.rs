@@ -367,3 +367,21 @@ fn a_second_retry_turns_past_the_estimate_against_the_turn_that_failed_from_it()
         "the third attempt started {countered}° past the estimate"
     );
 }
+
+#[test]
+fn a_physics_step_too_long_for_its_integrator_is_refused_by_name() {
+    let with = |integrator, dt_s| {
+        let mut cfg = RunConfig::new(Mode::Paper);
+        cfg.world.integrator = integrator;
+        cfg.world.physics_dt_s = dt_s;
+        run(&aligned(), &cfg, None)
+    };
+    // The explicit step is unstable long before 1 ms (sim::world docs); the implicit one
+    // is stable at 2 ms but no longer converged.
+    let too_long = with(Integrator::SemiImplicitEuler, 1.5e-3).unwrap_err();
+    assert!(too_long.to_string().contains("physics_dt_s"), "{too_long}");
+    assert!(with(Integrator::LinearlyImplicitEuler, 1.6e-3).is_ok());
+    let too_long = with(Integrator::LinearlyImplicitEuler, 3e-3).unwrap_err();
+    assert!(too_long.to_string().contains("2 ms"), "{too_long}");
+    assert!(with(Integrator::LinearlyImplicitEuler, 0.0).is_err());
+}

@@ -444,8 +444,12 @@ impl World {
         start_tcp: &Pose<Base, Charger>,
         seed: u64,
     ) -> Result<Self, WorldError> {
-        if !(cfg.physics_dt_s > 0.0 && cfg.physics_dt_s <= 2e-3) {
-            return Err(WorldError::Config("physics_dt_s must be in (0, 2 ms]"));
+        let (max_dt_s, range) = match cfg.integrator {
+            Integrator::SemiImplicitEuler => (1e-3, "physics_dt_s must be in (0, 1 ms] (explicit)"),
+            Integrator::LinearlyImplicitEuler => (2e-3, "physics_dt_s must be in (0, 2 ms]"),
+        };
+        if !(cfg.physics_dt_s > 0.0 && cfg.physics_dt_s <= max_dt_s) {
+            return Err(WorldError::Config(range));
         }
         if !(cfg.body.mass_kg > 0.0 && cfg.body.inertia_c_kg_m2.min() > 0.0) {
             return Err(WorldError::Config(
