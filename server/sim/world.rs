@@ -782,12 +782,10 @@ impl World {
         let (k_b, c_b) = (p.bristle_n_m, p.bristle_damping_n_s_m);
         let d_b = k_b * dt_s + c_b;
         let scale = self.cfg.friction_scale;
-        let socket_rot = socket_b.rotation.to_rotation_matrix();
         let com = socket_b
             .inverse_transform_point(&Point3::from(self.body.com_b))
             .coords;
-        let v_com = socket_rot.inverse_transform_vector(&self.body.velocity_b);
-        let omega = socket_rot.inverse_transform_vector(&self.body.omega_b);
+        let (v_com, omega) = self.body_velocity_s();
         let mut sys = ImplicitSystem::default();
         self.pending.clear();
         let mut touched = [false; ContactFeature::COUNT];
@@ -900,14 +898,22 @@ impl World {
             .extend(contacts.iter().map(|c| c.feature.index()));
     }
 
+    /// The body's linear (centre of mass) and angular velocity in the socket's frame,
+    /// where the implicit step works out its contacts.
+    fn body_velocity_s(&self) -> (Vector3<f64>, Vector3<f64>) {
+        let socket_rot = self.base_from_socket.isometry().rotation;
+        (
+            socket_rot.inverse_transform_vector(&self.body.velocity_b),
+            socket_rot.inverse_transform_vector(&self.body.omega_b),
+        )
+    }
+
     /// After the implicit solve: each bristle follows the end-of-step velocity (sticking)
     /// or rests where its spring holds the slipping force.
     fn update_bristles(&mut self, dt_s: f64) {
         let k_b = self.cfg.contact.bristle_n_m;
         let c_b = self.cfg.contact.bristle_damping_n_s_m;
-        let socket_rot = self.base_from_socket.isometry().rotation;
-        let v_com = socket_rot.inverse_transform_vector(&self.body.velocity_b);
-        let omega = socket_rot.inverse_transform_vector(&self.body.omega_b);
+        let (v_com, omega) = self.body_velocity_s();
         for pd in &self.pending {
             let v = v_com + omega.cross(&pd.lever);
             match pd.bristle {
