@@ -37,7 +37,10 @@ pub fn write_svg(path: &Path, envelope: &Envelope, runs: &[ModeRuns<'_>]) -> Res
     let root = SVGBackend::new(path, (width, panel)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| e.to_string())?;
     let panels = root.split_evenly((1, runs.len() + 1));
-    let max_angle = (envelope.max_angle_deg * 2f64.sqrt()).max(1.0);
+    let max_angle = envelope
+        .tilt_deg
+        .map_or(envelope.max_angle_deg * 2f64.sqrt(), |t| t * 1.1)
+        .max(1.0);
     let max_offset = (envelope.max_offset_mm * 2f64.sqrt()).max(1.0);
     for (area, r) in panels.iter().zip(runs) {
         let ok = r.results.iter().filter(|x| x.success).count();

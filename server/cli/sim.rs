@@ -33,6 +33,10 @@ pub struct BatchArgs {
     /// θx and θy are each drawn uniformly in ±this (deg).
     #[arg(long, default_value_t = 10.0)]
     pub max_angle_deg: f64,
+    /// Instead of --max-angle-deg: every trial is tilted by exactly this (deg), in a
+    /// direction drawn uniformly.
+    #[arg(long, conflicts_with = "max_angle_deg")]
+    pub tilt_deg: Option<f64>,
     /// Yaw is drawn uniformly in ±this (deg).
     #[arg(long, default_value_t = 0.0)]
     pub max_yaw_deg: f64,
@@ -256,6 +260,7 @@ fn sim_batch(args: &BatchArgs) -> ExitCode {
     }
     for (name, v, max) in [
         ("--max-angle-deg", args.max_angle_deg, 30.0),
+        ("--tilt-deg", args.tilt_deg.unwrap_or(0.0), 30.0),
         ("--max-yaw-deg", args.max_yaw_deg, 30.0),
         ("--max-offset-mm", args.max_offset_mm, 20.0),
     ] {
@@ -283,7 +288,13 @@ fn sim_batch(args: &BatchArgs) -> ExitCode {
         }
     }
     let envelope = Envelope {
-        max_angle_deg: args.max_angle_deg,
+        // An exact tilt replaces the θx, θy ranges.
+        max_angle_deg: if args.tilt_deg.is_some() {
+            0.0
+        } else {
+            args.max_angle_deg
+        },
+        tilt_deg: args.tilt_deg,
         max_yaw_deg: args.max_yaw_deg,
         max_offset_mm: args.max_offset_mm,
     };
@@ -352,10 +363,14 @@ fn batch_table(summaries: &[BatchSummary]) -> String {
         return s;
     };
     let e = first.envelope;
+    let tilt = e.tilt_deg.map_or_else(
+        || format!("θx, θy within ±{}°", e.max_angle_deg),
+        |t| format!("tilted {t}° in any direction"),
+    );
     let _ = writeln!(
         s,
-        "{} trials, θx, θy within ±{}°, yaw ±{}°, offset ±{} mm (each uniform)\n",
-        first.trials, e.max_angle_deg, e.max_yaw_deg, e.max_offset_mm
+        "{} trials, {tilt}, yaw ±{}°, offset ±{} mm (each uniform)\n",
+        first.trials, e.max_yaw_deg, e.max_offset_mm
     );
     let _ = writeln!(
         s,

@@ -18,6 +18,11 @@ use crate::control::Mode;
 pub struct Envelope {
     /// θx and θy, each (deg).
     pub max_angle_deg: f64,
+    /// When set, every trial is tilted by exactly this (deg) — the angle between `z_c`
+    /// and `z_s` — in a direction drawn uniformly, instead of θx, θy each in
+    /// `±max_angle_deg`: the way to measure "at 10°" in every direction at once.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tilt_deg: Option<f64>,
     /// Yaw (deg).
     pub max_yaw_deg: f64,
     /// Lateral offset, x and y each (mm).
@@ -36,18 +41,37 @@ pub fn draw_scenarios(n: usize, envelope: &Envelope, seed: u64) -> Vec<Scenario>
         }
     };
     (0..n)
-        .map(|i| Scenario {
-            angle_x_deg: uniform(envelope.max_angle_deg),
-            angle_y_deg: uniform(envelope.max_angle_deg),
-            yaw_deg: uniform(envelope.max_yaw_deg),
-            offset_mm: [
-                uniform(envelope.max_offset_mm),
-                uniform(envelope.max_offset_mm),
-            ],
-            // Each trial's sensor noise has its own seed, derived from the batch's.
-            seed: seed
-                .wrapping_mul(0x9E37_79B9_7F4A_7C15)
-                .wrapping_add(i as u64),
+        .map(|i| {
+            // Drawn in this order, per trial, so that a trial is the same whatever `n` is.
+            let (angle_x_deg, angle_y_deg) = match envelope.tilt_deg {
+                // θx, θy as `run::angles_rad` measures them: the tilted axis is
+                // (tan θy, −tan θx, 1), so its tilt α has tan²α = tan²θx + tan²θy.
+                Some(tilt_deg) => {
+                    let direction = uniform(180.0).to_radians();
+                    let tan_tilt = tilt_deg.to_radians().tan();
+                    (
+                        (tan_tilt * direction.cos()).atan().to_degrees(),
+                        (tan_tilt * direction.sin()).atan().to_degrees(),
+                    )
+                }
+                None => (
+                    uniform(envelope.max_angle_deg),
+                    uniform(envelope.max_angle_deg),
+                ),
+            };
+            Scenario {
+                angle_x_deg,
+                angle_y_deg,
+                yaw_deg: uniform(envelope.max_yaw_deg),
+                offset_mm: [
+                    uniform(envelope.max_offset_mm),
+                    uniform(envelope.max_offset_mm),
+                ],
+                // Each trial's sensor noise has its own seed, derived from the batch's.
+                seed: seed
+                    .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+                    .wrapping_add(i as u64),
+            }
         })
         .collect()
 }
@@ -188,6 +212,7 @@ mod tests {
     fn scenarios_are_reproducible_and_inside_the_envelope() {
         let env = Envelope {
             max_angle_deg: 10.0,
+            tilt_deg: None,
             max_yaw_deg: 3.0,
             max_offset_mm: 5.0,
         };
@@ -205,6 +230,7 @@ mod tests {
         assert!(a.iter().any(|s| s.angle_x_deg > 8.0) && a.iter().any(|s| s.angle_x_deg < -8.0));
         let zero = Envelope {
             max_angle_deg: 0.0,
+            tilt_deg: None,
             max_yaw_deg: 0.0,
             max_offset_mm: 0.0,
         };
@@ -212,6 +238,41 @@ mod tests {
             draw_scenarios(5, &zero, 1)
                 .iter()
                 .all(|s| s.angle_x_deg == 0.0)
+        );
+    }
+
+    #[test]
+    fn an_exact_tilt_is_that_tilt_in_every_direction() {
+        use crate::evaluation::run::orientation_from_angles;
+        use nalgebra::Vector3;
+        let env = Envelope {
+            max_angle_deg: 0.0,
+            tilt_deg: Some(10.0),
+            max_yaw_deg: 3.0,
+            max_offset_mm: 5.0,
+        };
+        let a = draw_scenarios(400, &env, 3);
+        assert_eq!(a[..40], draw_scenarios(40, &env, 3)[..]);
+        let mut quadrants = [0_usize; 4];
+        for s in &a {
+            let q = orientation_from_angles(
+                s.angle_x_deg.to_radians(),
+                s.angle_y_deg.to_radians(),
+                0.0,
+            );
+            let tilt_deg = (q * Vector3::z()).angle(&Vector3::z()).to_degrees();
+            assert!(
+                (tilt_deg - 10.0).abs() < 1e-9,
+                "{s:?} is tilted {tilt_deg}°"
+            );
+            quadrants[usize::from(s.angle_x_deg < 0.0) + 2 * usize::from(s.angle_y_deg < 0.0)] += 1;
+            // The other errors are drawn as before.
+            assert!(s.yaw_deg.abs() <= 3.0 && s.offset_mm.iter().all(|o| o.abs() <= 5.0));
+        }
+        // Uniform in direction: each quadrant holds about a quarter.
+        assert!(
+            quadrants.iter().all(|&n| (70..=130).contains(&n)),
+            "{quadrants:?}"
         );
     }
 }

@@ -181,12 +181,12 @@ pub struct PhaseReport {
     /// Plug-in only: the plug face's true depth in the socket at the end (mm).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub depth_mm: Option<f64>,
-    /// Plug-in only: from the first physical contact with the socket to the end of the
-    /// phase (s).
+    /// Plug-in only: from the first physical contact with the socket (of the first
+    /// attempt, when plug-in was retried) to the end of the phase (s).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub contact_to_end_s: Option<f64>,
-    /// Plug-in only: from the first physical contact with the socket to the first instant
-    /// the plug is truly seated — within the seated tolerance of full depth, all seven pins
+    /// Plug-in only: from the first physical contact with the socket (of the first
+    /// attempt, when plug-in was retried) to the first instant the plug is truly seated — within the seated tolerance of full depth, all seven pins
     /// in their sleeves (s). The phase goes on from there until the tilt has settled.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub contact_to_seated_s: Option<f64>,
@@ -377,6 +377,8 @@ struct Station<'a> {
     /// The last few samples, for the ones that have reached the host by now.
     in_flight: VecDeque<FtSample>,
     trace: Option<&'a mut Vec<TraceRow>>,
+    /// When plug-in first touched the socket, over all its attempts (s, simulated).
+    plug_in_contact_s: Option<f64>,
 }
 
 impl Station<'_> {
@@ -629,6 +631,9 @@ impl Station<'_> {
             let truth = self.world.truth();
             if first_contact_s.is_none() && (truth.contacts > 0 || truth.pins_engaged > 0) {
                 first_contact_s = Some(truth.t_s);
+                if phase == Phase::PlugIn {
+                    self.plug_in_contact_s.get_or_insert(truth.t_s);
+                }
             }
             if seated_s.is_none() && self.is_seated(&truth) {
                 seated_s = Some(truth.t_s);
@@ -640,6 +645,11 @@ impl Station<'_> {
             }
         }
         let duration_s = self.world.time_s() - t0;
+        // A retried plug-in counts from the first attempt's contact: the failed attempts
+        // and the back-offs are part of the time it took.
+        if phase == Phase::PlugIn {
+            first_contact_s = self.plug_in_contact_s.or(first_contact_s);
+        }
         let contact_to_end_s = first_contact_s.map(|t| self.world.time_s() - t);
         // Let the arm come to rest before judging the truth.
         self.advance(0.05);
@@ -729,6 +739,7 @@ pub fn run(
         samples: Vec::new(),
         in_flight: VecDeque::new(),
         trace,
+        plug_in_contact_s: None,
     };
     // Zero in free air, holding still: removes the sensor's bias and the charger's weight.
     station.advance(cfg.zeroing_s);
