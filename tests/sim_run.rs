@@ -170,6 +170,33 @@ fn improved_mode_corrects_10_degrees_on_one_axis_and_3_degrees_of_yaw() {
 }
 
 #[test]
+fn improved_mode_seats_within_1_5_s_of_contact_from_10_degrees_in_any_direction_but_the_flat() {
+    // Tilted exactly 10°, every 45° around the axis. Towards the flat (θx = +10°) the nose
+    // wedges between the cavity's flat and the opposite wall, and the friction on the flat
+    // nearly cancels the wedge's torque about the face; that direction seats too, but
+    // later (control::plug, `INSIDE_TILT`) — it is left out of the time bound, not hidden.
+    let cfg = RunConfig::new(Mode::Improved);
+    let tan_tilt = 10f64.to_radians().tan();
+    for k in 0..8 {
+        let direction = f64::from(k) * std::f64::consts::FRAC_PI_4;
+        let s = Scenario {
+            angle_x_deg: (tan_tilt * direction.cos()).atan().to_degrees(),
+            angle_y_deg: (tan_tilt * direction.sin()).atan().to_degrees(),
+            ..Scenario::default()
+        };
+        let r = run(&s, &cfg, None).unwrap();
+        assert!(r.success, "{s:?}: {r:?}");
+        let seated_s = r.plug_in.contact_to_seated_s.unwrap();
+        if k != 0 {
+            assert!(
+                seated_s <= 1.5,
+                "{s:?}: seated {seated_s:.2} s after contact"
+            );
+        }
+    }
+}
+
+#[test]
 fn improved_mode_finds_a_socket_beyond_the_chamfer() {
     use teslacharge::control::Positive;
     // 3 mm + 3 mm: 4.2 mm off, more than the 3 mm chamfer and 0.5 mm clearance take up.
@@ -326,18 +353,20 @@ fn a_retry_starts_from_the_estimated_orientation_not_the_one_the_failed_attempt_
 
 #[test]
 fn a_second_retry_turns_past_the_estimate_against_the_turn_that_failed_from_it() {
-    // Tilted 10° about x with 2.8° of yaw: the push on the rim turns θx the wrong way
-    // (−10° → −13°) and the plug stops 8 mm in, from the estimate's orientation every
-    // time. The second retry turns as far past the estimate as that attempt had turned
-    // away (at most `MAX_COUNTER_TURN_RAD`), and seats. (Trial 566 of `sim batch --trials
-    // 1000 --max-offset-mm 5 --max-yaw-deg 3 --seed 2`; if tuning ever seats it sooner,
-    // pick another.)
+    // Tilted 9.8° about x with 2.8° of yaw and 4.6 mm off: from the estimate's
+    // orientation the push on the rim turns θx further the wrong way (by about 3°) and the
+    // plug wedges, at the first attempt and again at the first retry. The second retry
+    // turns as far past the estimate as that attempt had turned away (at most
+    // `MAX_COUNTER_TURN_RAD`), and seats. (Trial 786 of `sim batch --trials 1000
+    // --max-offset-mm 5 --max-yaw-deg 3 --seed 3`; if tuning ever seats it sooner, pick
+    // another: `server/control/plug.rs`'s `INSIDE_TILT` seated the earlier one, trial 566
+    // of seed 2, not at all.)
     let wedged = Scenario {
-        angle_x_deg: -9.996_393_655_196_076,
-        angle_y_deg: -3.787_095_340_771_182_7,
-        yaw_deg: 2.836_726_506_804_94,
-        offset_mm: [0.270_891_374_204_998_3, 0.829_156_842_535_471_8],
-        seed: 4_354_685_564_936_845_920,
+        angle_x_deg: -9.754_381_235_652_737,
+        angle_y_deg: 0.372_157_194_771_443_05,
+        yaw_deg: 2.833_603_579_586_805_3,
+        offset_mm: [-3.661_756_227_440_424_7, 2.750_691_509_476_953],
+        seed: 15_755_400_384_260_044_625,
     };
     let mut from_the_estimate_only = RunConfig::new(Mode::Improved);
     from_the_estimate_only.plug_in_retries = 1;
@@ -365,6 +394,19 @@ fn a_second_retry_turns_past_the_estimate_against_the_turn_that_failed_from_it()
     assert!(
         countered > 1.0 && countered <= MAX_COUNTER_TURN_RAD.to_degrees() + 0.1,
         "the third attempt started {countered}° past the estimate"
+    );
+    // Contact-to-seated counts from the first attempt's contact: the failed attempts and
+    // the back-offs are part of the time the charge took.
+    let first_contact_s = trace
+        .iter()
+        .find(|t| t.contacts > 0)
+        .expect("a contact")
+        .t_s;
+    let seated_s = r.plug_in.contact_to_seated_s.expect("seated");
+    assert!(
+        seated_s > start_of_third.t_s - first_contact_s,
+        "contact-to-seated {seated_s:.2} s, the third attempt began {:.2} s after contact",
+        start_of_third.t_s - first_contact_s
     );
 }
 

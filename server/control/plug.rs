@@ -87,7 +87,10 @@
 //! all about the plug face ([`ComplianceParams`]). A tip force then moves the plug without
 //! turning it, and a wedge's moment turns it without moving the tip. While the tilt torque
 //! is large (above 2 N·m, stopping at 8 N·m) insertion slows down, so that the turn can
-//! catch up before the wedge tightens. A face that rests partly on the car's body beside
+//! catch up before the wedge tightens. Once the nose is 5 mm past the chamfer the tilt
+//! yields twice as fast: in there the wedge's moment about the face is the right way but
+//! small, and turning out of it was most of the time from contact to seated at 10°
+//! (`INSIDE_TILT`). A face that rests partly on the car's body beside
 //! the mouth slides away from its centre of pressure, towards the hole; a plug that has
 //! missed the chamfer altogether searches for it along a spiral ([`super::search`]).
 //!
@@ -354,6 +357,24 @@ const FORCE_RAMP_N_S: f64 = 250.0;
 /// compliance, which then yields `SEATED_TILT_GAIN` times as fast.
 const SEATED_ZONE_M: f64 = 0.001;
 const SEATED_TILT_GAIN: f64 = 0.2;
+
+/// Improved mode, plug-in: deeper than `.0` (m; the nose 5 mm past the chamfer's end) the
+/// tilt compliance yields `.1` times as fast. There the plug is in two-point contact with
+/// the cavity — nose on the wall at its tip, inner mouth edge on its side — and the
+/// torque about the face is the wedge's moment: the right way, but only a few tenths of a
+/// N·m, because the mouth edge's lever is the few millimetres the nose is in. At the
+/// default gain that turned at about 5 °/s and the turn was most of contact-to-seated at
+/// 10°. Outside it stays at 1: there a rim resting on the chamfer turns the compliance
+/// the wrong way, and turning faster makes that worse. Measured at exactly 10° of tilt in
+/// 500 uniformly drawn directions, seed 1: contact-to-seated p50 1.62 → 1.32 s, p95
+/// 1.80 → 1.45 s (`sim batch --trials 1000 --tilt-deg 10 --mode improved` gives 1.32 /
+/// 1.45 s); over ±10° × ±5 mm × ±3°, seeds 1–3, ideal and 8.3 ms links, 6 000 trials:
+/// 17 failures → 14. At 2.5 or 3 the peak force of one search trial rose to 107–109 N.
+/// Not cured: towards the inlet's flat (θx ≈ +10°) the nose wedges between the flat and
+/// the opposite wall, where the friction on the flat nearly cancels the wedge's moment
+/// about the face; the torque then rings about zero and the plug creeps (2.9 s from
+/// contact to seated). Lowering the push force to release that wedge only made it later.
+const INSIDE_TILT: (f64, f64) = (0.008, 2.0);
 
 /// Past `.0` (m; 2 mm before the first pin, PE, meets its sleeve) the yaw compliance
 /// yields `.1` times as fast. Pins in their sleeves hold the yaw stiffly
@@ -707,7 +728,16 @@ impl PlugController {
                 0.0,
             ) + search.velocity_c_m_s
                 + towards_the_hole;
-            let tilt_gain = if seated { SEATED_TILT_GAIN } else { 1.0 };
+            // Inside the cavity, past the mouth where a rim resting on the chamfer can turn
+            // the compliance the wrong way, the wedge's torque about the face is the right
+            // way and small: turn faster there (`INSIDE_TILT`).
+            let tilt_gain = if seated {
+                SEATED_TILT_GAIN
+            } else if input.depth_m > INSIDE_TILT.0 {
+                INSIDE_TILT.1
+            } else {
+                1.0
+            };
             let yaw_gain = if input.depth_m >= PINNED_YAW.0 {
                 PINNED_YAW.1
             } else {

@@ -9,23 +9,28 @@
 //!
 //! 1000 trials, seed 1, CB3 at 125 Hz (`teslacharge sim batch --trials 1000 --max-angle-deg
 //! 10 [--max-yaw-deg 3 --max-offset-mm 5] --mode paper,literal,improved --seed 1
-//! [--ft-latency-ms 8.3]`):
+//! [--ft-latency-ms 8.3]`; "exactly 10°" is `--tilt-deg 10` instead of `--max-angle-deg 10`):
 //!
 //! | envelope | FT link | paper | literal | improved | improved: peak \|F\| max | final angle max | contact→seated p50 / p95 | contact→end p50 / p95 |
 //! |---|---|---|---|---|---|---|---|---|
-//! | θx, θy each ±10° | ideal | 3.2 % | 0 % | 99.9 % | 87.7 N | 0.22° | 1.3 / 2.7 s | 2.2 / 3.7 s |
-//! | ±10° × ±5 mm × ±3° yaw | ideal | 1.4 % | 0 % | 99.9 % | 91.3 N | 0.22° | 1.8 / 4.7 s | 2.7 / 5.7 s |
-//! | θx, θy each ±10° | 8.3 ms | 0.6 % | 0 % | 100 % | 88.8 N | 0.18° | 1.3 / 2.7 s | 2.4 / 4.2 s |
-//! | ±10° × ±5 mm × ±3° yaw | 8.3 ms | 0.2 % | 0 % | 99.7 % | 93.4 N | 0.18° | 1.7 / 4.5 s | 2.8 / 5.8 s |
+//! | θx, θy each ±10° | ideal | 3.2 % | 0 % | 100 % | 87.6 N | 0.21° | 1.2 / 2.1 s | 2.0 / 3.0 s |
+//! | ±10° × ±5 mm × ±3° yaw | ideal | 1.4 % | 0 % | 99.9 % | 99.9 N | 0.21° | 1.7 / 15.7 s | 2.6 / 16.7 s |
+//! | tilted exactly 10° | ideal | 0 % | 0 % | 100 % | 84.8 N | 0.21° | 1.32 / 1.45 s | 2.1 / 2.5 s |
+//! | θx, θy each ±10° | 8.3 ms | 0.6 % | 0 % | 100 % | 90.3 N | 0.17° | 1.2 / 1.8 s | 2.2 / 3.6 s |
+//! | ±10° × ±5 mm × ±3° yaw | 8.3 ms | 0.2 % | 0 % | 99.7 % | 93.7 N | 0.17° | 1.7 / 15.6 s | 2.7 / 17.0 s |
+//! | tilted exactly 10° | 8.3 ms | 0 % | 0 % | 99.9 % | 88.4 N | 0.18° | 1.33 / 1.48 s | 2.3 / 3.3 s |
 //!
 //! Contact→seated ends when the plug is truly at full depth with every pin in; contact→end
-//! when the phase ends, once the tilt has settled as well.
+//! when the phase ends, once the tilt has settled as well. Both start at the first
+//! attempt's contact, so a retried plug-in counts its failed attempts — each runs to the
+//! phase's 10 s budget, which is what the full envelope's p95 measures (14 % of its
+//! trials are retried, 19 % with 8.3 ms).
 //!
 //! The FT link's latency (`RunConfig::ft_latency_s`) is 0 by default, an ideal link; a
 //! real FT-150 frame takes 8.3 ms on its 19200-baud line. The paper's z law rings against
 //! the seated plug with it, and the improved mode's last failures are there: 3 phase
-//! timeouts in 1 000 (1 with an ideal link). Seeds 2 and 3 give 99.7 and 99.9 % with an
-//! ideal link, 99.7 and 99.5 % with 8.3 ms.
+//! timeouts in 1 000 (1 with an ideal link). Seeds 2 and 3 give 99.4 and 99.9 % with an
+//! ideal link, 99.8 and 99.9 % with 8.3 ms.
 //!
 //! These are the figures of the linearly implicit 1 ms physics step (`sim::world`,
 //! "Integration"). At one in a thousand the count of the rarest failures moves with any
@@ -60,12 +65,14 @@
 //!   30 failures in 6 000 became 16).
 //!   With a real link's latency the yaw rang once the pins were in their sleeves; it
 //!   now yields more slowly there (`control::plug`).
-//!   Not reached yet: contact-to-seated within 1.5 s at 10° (p50 1.3 s, p95 2.7 s over
-//!   ±10° on both axes, whose corners are 14°). The time goes to turning out of the first
-//!   wedge and the 25 mm/s insertion once in contact; a tilt compliance twice as fast
-//!   seats ±10° sooner (contact→end p50 2.2 → 2.0 s) but turns the wrong way more often at
-//!   the mouth (full envelope: 0 → 7 failures in 1 000), and a faster tilt only once inside
-//!   the cavity still costs 4.
+//!   At exactly 10° of tilt it seats 1.32 s after contact at the median, 1.45 s at the
+//!   95th percentile: the time went to turning out of the first wedge, so once the nose is
+//!   inside the cavity the tilt yields twice as fast (`control::plug`, `INSIDE_TILT`;
+//!   everywhere, that turned the wrong way more often at the mouth: full envelope 0 → 7
+//!   failures in 1 000). Not reached yet: within 1.5 s towards the inlet's flat (θx ≈
+//!   +10°, 2.9 s), where the nose wedges between the flat and the opposite wall; and a
+//!   failed attempt is only given up at the phase's 10 s budget, which is what makes a
+//!   retried charge slow.
 
 pub mod batch;
 pub mod run;
