@@ -159,6 +159,47 @@ fn batch_rejects_an_envelope_out_of_range() {
         .stderr(predicates::str::contains(
             "--max-offset-mm must be in [0, 20]",
         ));
+    teslacharge()
+        .args(["sim", "batch", "--tilt-deg", "31"])
+        .assert()
+        .code(2)
+        .stderr(predicates::str::contains("--tilt-deg must be in [0, 30]"));
+    // An exact tilt replaces the θx, θy ranges; both at once is a contradiction.
+    teslacharge()
+        .args(["sim", "batch", "--tilt-deg", "10", "--max-angle-deg", "5"])
+        .assert()
+        .code(2)
+        .stderr(predicates::str::contains("--max-angle-deg"));
+}
+
+#[test]
+fn batch_at_an_exact_tilt_says_so_in_its_envelope() {
+    let out = teslacharge()
+        .args(["sim", "batch", "--trials", "2", "--tilt-deg", "10"])
+        .args(["--mode", "improved", "--json"])
+        .assert()
+        .success()
+        .get_output()
+        .stdout
+        .clone();
+    let v: serde_json::Value = serde_json::from_slice(&out).expect("stdout is JSON");
+    assert_eq!(v["envelope"]["tilt_deg"], 10.0, "{v}");
+    assert_eq!(v["envelope"]["max_angle_deg"], 0.0, "{v}");
+    // Human-readable, too.
+    teslacharge()
+        .args([
+            "sim",
+            "batch",
+            "--trials",
+            "1",
+            "--tilt-deg",
+            "10",
+            "--mode",
+            "improved",
+        ])
+        .assert()
+        .success()
+        .stdout(predicates::str::contains("tilted 10° in any direction"));
 }
 
 /// `sim serve` prints one JSON line with every address, then serves them: the dashboard
