@@ -43,7 +43,7 @@
 //! max_torque_nm = 12.0           # (0, 15]
 //! move_timeout_s = 20.0          # (0, 600]
 //! max_charge_s = 3600.0          # (0, 86400]
-//! plug_in_retries = 2            # 0 to 5: back off and try again (improved mode only)
+//! plug_in_retries = 4            # 0 to 5: back off and try again (improved mode only)
 //!
 //! [[stations]]                   # the same, its sensor through the Robotiq URCap
 //! id = "bay-2"

@@ -666,7 +666,7 @@ async fn stations_show_config_status_and_the_simulated_bay() {
     assert_eq!(sim["simulated"], true);
     assert_eq!(sim["queue_capacity"], 4);
     assert_eq!(sim["limits"]["max_charge_s"], 3600.0);
-    assert_eq!(sim["limits"]["plug_in_retries"], 2);
+    assert_eq!(sim["limits"]["plug_in_retries"], 4);
     assert!(sim["status"]["healthy"].is_boolean());
     let pose = &sim["bay"]["socket_pose"];
     let p: Vec<f64> = serde_json::from_value(pose["position_m"].clone()).expect("position");

@@ -14,7 +14,7 @@ use teslacharge::store::params::Provenance;
 use teslacharge::store::{
     NewSession, SessionId, SessionState, Store, TelemetryRow, TelemetryWriter,
 };
-use teslacharge::supervisor::station::{LiveMessage, StopOutcome};
+use teslacharge::supervisor::station::{LiveMessage, StationLimits, StopOutcome};
 use teslacharge::supervisor::{
     CycleRecorder, LoopMetrics, Order, SimScenario, StationConfig, StationHandle, StationId,
     Supervisor,
@@ -330,9 +330,9 @@ async fn a_failed_plug_in_backs_off_and_tries_again_from_the_estimate_then_past_
     let session = svc.store.get_session(&id).await.unwrap().unwrap();
     // Each attempt slides the face a little on the car's paint and the retry keeps that,
     // so a later attempt may find the mouth (on this machine the third usually did); if
-    // none does, the session fails on the last attempt's own limit — its time budget, or
-    // a force or torque limit (the station runs in real time, so runs differ) — with the
-    // arm backed out.
+    // none does, the session fails on the last attempt's own limit — its time budget or
+    // no progress, or a force or torque limit (the station runs in real time, so runs
+    // differ) — with the arm backed out.
     let attempts = match session.state {
         SessionState::Completed => {
             let result = session.result.as_ref().unwrap();
@@ -341,11 +341,12 @@ async fn a_failed_plug_in_backs_off_and_tries_again_from_the_estimate_then_past_
         SessionState::Failed => {
             let reason = session.failure_reason.as_deref();
             assert!(
-                matches!(reason, Some("phase_timeout")),
+                matches!(reason, Some("phase_timeout" | "no_progress")),
                 "{reason:?}: {:?}",
                 session.failure_detail
             );
-            3
+            // Every attempt the station allows.
+            u64::from(StationLimits::default().plug_in_retries) + 1
         }
         other => panic!("ended {other:?}: {:?}", session.failure_detail),
     };

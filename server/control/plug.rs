@@ -401,6 +401,19 @@ const WEDGE_TORQUE_NM: (f64, f64) = (2.0, 8.0);
 /// --max-angle-deg 10 --mode improved --ft-latency-ms 8.3`).
 const CONTACT_SPEED: (f64, f64) = (5.0, 0.025);
 
+/// Improved mode, plug-in: an attempt that has not gone `.1` (m) deeper for `.0` (s), short
+/// of full depth, gives up ([`ControlFault::NoProgress`]) and the caller backs off and
+/// retries. A wedge the compliance cannot undo otherwise held the reference force until
+/// the phase's 10 s budget ran out, and a retried charge took 15 s more than one that
+/// seated at once (contact-to-seated p95 over ±10° × ±5 mm × ±3°). 3 s is longer than a
+/// wedge that is still creeping out takes to gain a millimetre, and than the spiral search
+/// needs to reach the chamfer from 5 mm off. Measured over that envelope, seeds 1–3, ideal
+/// and 8.3 ms links, 6 000 trials, with four retries instead of two (the retries are now
+/// cheap): failures 14 → 2, contact-to-seated p95 15.6 → 10.7 s (p50 unchanged, 1.67 s);
+/// exactly 10° of tilt unchanged. 4 s failed 5 times, 2 s with two retries 11 times in
+/// 1 000 (it gave up on attempts that would have seated).
+const NO_PROGRESS: (f64, f64) = (3.0, 0.001);
+
 /// The default rotation centre: the FT sensor's origin, 160 mm behind the plug face on
 /// the paper's setup — "the end effector" the paper's movements are relative to.
 pub const DEFAULT_PIVOT_M: f64 = 0.16;
@@ -473,6 +486,20 @@ pub enum ControlFault {
         /// Its budget (s).
         budget_s: f64,
     },
+    /// Improved mode, plug-in: the plug has not gone deeper for too long, short of full
+    /// depth — a wedge the compliance cannot undo. Ends the attempt long before the
+    /// phase's budget, so that the retry (back off, re-approach) comes early.
+    #[error(
+        "plug_in made no progress for {window_s:.1} s: {depth_mm:.1} mm deep, never {min_progress_mm:.1} mm deeper"
+    )]
+    NoProgress {
+        /// The measured depth when it gave up (mm).
+        depth_mm: f64,
+        /// How long it had not gone deeper (s).
+        window_s: f64,
+        /// The depth it must gain within the window (mm).
+        min_progress_mm: f64,
+    },
     /// An input that is NaN or infinite.
     #[error("input {field} is not finite: {value}")]
     NonFiniteInput {
@@ -499,6 +526,7 @@ impl ControlFault {
             Self::ForceLimit { .. } => "force_limit",
             Self::TorqueLimit { .. } => "torque_limit",
             Self::PhaseTimeout { .. } => "phase_timeout",
+            Self::NoProgress { .. } => "no_progress",
             Self::NonFiniteInput { .. } => "invalid_input",
             Self::BadStep { .. } => "control_stalled",
         }
@@ -598,6 +626,10 @@ pub struct PlugController {
     last_lateral_m_s: Vector3<f64>,
     /// Improved mode: a contact force has been felt in this phase.
     contact_felt: bool,
+    /// Improved mode, plug-in: the deepest measured depth so far, less than
+    /// `NO_PROGRESS.1` ago (m), and how long since it was reached (s).
+    progress_depth_m: f64,
+    since_progress_s: f64,
 }
 
 impl PlugController {
@@ -632,6 +664,8 @@ impl PlugController {
             done: false,
             last_omega_rad_s: Vector3::zeros(),
             contact_felt: false,
+            progress_depth_m: depth_m,
+            since_progress_s: 0.0,
             last_vz_m_s: 0.0,
             last_lateral_m_s: Vector3::zeros(),
         })
@@ -820,6 +854,12 @@ impl PlugController {
         let limited = angular_limited || linear_limited || lateral_limited;
 
         self.elapsed_s = elapsed_s;
+        if input.depth_m > self.progress_depth_m + NO_PROGRESS.1 {
+            self.progress_depth_m = input.depth_m;
+            self.since_progress_s = 0.0;
+        } else {
+            self.since_progress_s += dt_s;
+        }
         let end_condition = self.end_condition(input);
         self.held_s = if end_condition {
             self.held_s + dt_s
@@ -922,6 +962,20 @@ impl PlugController {
                     limit_nm: max_t,
                 });
             }
+        }
+        let (window_s, min_progress_m) = NO_PROGRESS;
+        let p = &self.config.params;
+        if self.config.mode == Mode::Improved
+            && self.phase == Phase::PlugIn
+            && !self.done
+            && self.since_progress_s + dt_s > window_s
+            && input.depth_m < p.depth_m.get() - self.config.termination.depth_tolerance_m.get()
+        {
+            return Err(ControlFault::NoProgress {
+                depth_mm: input.depth_m * 1e3,
+                window_s,
+                min_progress_mm: min_progress_m * 1e3,
+            });
         }
         let budget_s = limits.phase_timeout_s.get();
         if !self.done && self.elapsed_s + dt_s > budget_s {
@@ -1376,6 +1430,69 @@ mod tests {
     }
 
     #[test]
+    fn an_improved_plug_in_that_stops_going_deeper_gives_up_before_its_budget() {
+        let (window_s, min_progress_m) = NO_PROGRESS;
+        let dt = 0.002;
+        #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+        let window_steps = (window_s / dt).round() as usize;
+        let wedged = |depth_m| input([0.0, 0.0, -75.6], depth_m);
+        let mut cfg = ControllerConfig::paper(Mode::Improved);
+        cfg.search.trigger_s = Positive::new("trigger_s", 1e3).unwrap();
+        let mut ctl = PlugController::new(cfg, Phase::PlugIn, 0.010).unwrap();
+        // Creeping by less than the minimum progress is no progress.
+        let creep = 0.9 * min_progress_m / window_steps as f64;
+        let mut fault = None;
+        for i in 0..2 * window_steps {
+            if let Err(e) = ctl.step(&wedged(0.010 + creep * i as f64), dt) {
+                fault = Some((i, e));
+                break;
+            }
+        }
+        match fault {
+            Some((i, ControlFault::NoProgress { window_s: w, .. })) => {
+                assert!(
+                    i + 1 >= window_steps && i <= window_steps + 1,
+                    "after {i} steps"
+                );
+                assert!((w - window_s).abs() < 1e-12);
+            }
+            other => panic!("expected no progress, got {other:?}"),
+        }
+        // A millimetre at a time within the window keeps it going; so does being seated;
+        // and the paper's modes keep the paper's single budget.
+        let mut going = PlugController::new(cfg, Phase::PlugIn, 0.010).unwrap();
+        for i in 0..2 * window_steps {
+            let depth_m = 0.010 + 1.01 * min_progress_m * (i / (window_steps / 2)) as f64;
+            going.step(&wedged(depth_m), dt).unwrap();
+        }
+        let depth_m = cfg.params.depth_m.get();
+        let mut seated = PlugController::new(cfg, Phase::PlugIn, depth_m).unwrap();
+        let mut paper =
+            PlugController::new(ControllerConfig::paper(Mode::Paper), Phase::PlugIn, 0.010)
+                .unwrap();
+        for _ in 0..2 * window_steps {
+            // Seated with a tilt torque that has not settled: not done, not stalled.
+            let tilted = ControlInput {
+                wrench_c: wrench([0.0, 0.0, -75.6], [1.0, 0.0, 0.0]),
+                depth_m,
+            };
+            seated.step(&tilted, dt).unwrap();
+            paper.step(&wedged(0.010), dt).unwrap();
+        }
+        // Its message says what happened.
+        let msg = ControlFault::NoProgress {
+            depth_mm: 10.0,
+            window_s,
+            min_progress_mm: min_progress_m * 1e3,
+        }
+        .to_string();
+        assert!(
+            msg.contains("no progress") && msg.contains("10.0 mm"),
+            "{msg}"
+        );
+    }
+
+    #[test]
     fn improved_plug_in_goes_no_faster_than_the_contact_speed_once_a_contact_is_felt() {
         let cfg = ControllerConfig::paper(Mode::Improved);
         let (felt_n, contact_m_s) = CONTACT_SPEED;
@@ -1453,7 +1570,10 @@ mod tests {
                 for _ in 0..3 {
                     let out = match ctl.step(&sample, dt) {
                         Ok(out) => out,
-                        Err(ControlFault::PhaseTimeout { .. }) => return Ok(()),
+                        // The phase's own ends: out of time, or no progress.
+                        Err(ControlFault::PhaseTimeout { .. } | ControlFault::NoProgress { .. }) => {
+                            return Ok(());
+                        }
                         Err(e) => return Err(TestCaseError::fail(e.to_string())),
                     };
                     let (w, v) = (out.twist_c.angular_rad_s, out.twist_c.linear_m_s.z);

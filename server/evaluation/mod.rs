@@ -13,32 +13,34 @@
 //!
 //! | envelope | FT link | paper | literal | improved | improved: peak \|F\| max | final angle max | contact→seated p50 / p95 | contact→end p50 / p95 |
 //! |---|---|---|---|---|---|---|---|---|
-//! | θx, θy each ±10° | ideal | 3.2 % | 0 % | 100 % | 87.6 N | 0.21° | 1.2 / 2.1 s | 2.0 / 3.0 s |
-//! | ±10° × ±5 mm × ±3° yaw | ideal | 1.4 % | 0 % | 99.9 % | 99.9 N | 0.21° | 1.7 / 15.7 s | 2.6 / 16.7 s |
+//! | θx, θy each ±10° | ideal | 3.2 % | 0 % | 100 % | 85.7 N | 0.21° | 1.2 / 2.1 s | 2.0 / 3.0 s |
+//! | ±10° × ±5 mm × ±3° yaw | ideal | 1.4 % | 0 % | 99.9 % | 91.8 N | 0.21° | 1.7 / 10.7 s | 2.6 / 11.6 s |
 //! | tilted exactly 10° | ideal | 0 % | 0 % | 100 % | 84.8 N | 0.21° | 1.32 / 1.45 s | 2.1 / 2.5 s |
 //! | θx, θy each ±10° | 8.3 ms | 0.6 % | 0 % | 100 % | 90.3 N | 0.17° | 1.2 / 1.8 s | 2.2 / 3.6 s |
-//! | ±10° × ±5 mm × ±3° yaw | 8.3 ms | 0.2 % | 0 % | 99.7 % | 93.7 N | 0.17° | 1.7 / 15.6 s | 2.7 / 17.0 s |
-//! | tilted exactly 10° | 8.3 ms | 0 % | 0 % | 99.9 % | 88.4 N | 0.18° | 1.33 / 1.48 s | 2.3 / 3.3 s |
+//! | ±10° × ±5 mm × ±3° yaw | 8.3 ms | 0.2 % | 0 % | 100 % | 93.2 N | 0.17° | 1.7 / 11.3 s | 2.7 / 12.6 s |
+//! | tilted exactly 10° | 8.3 ms | 0 % | 0 % | 100 % | 87.9 N | 0.18° | 1.33 / 1.49 s | 2.3 / 3.3 s |
 //!
 //! Contact→seated ends when the plug is truly at full depth with every pin in; contact→end
 //! when the phase ends, once the tilt has settled as well. Both start at the first
-//! attempt's contact, so a retried plug-in counts its failed attempts — each runs to the
-//! phase's 10 s budget, which is what the full envelope's p95 measures (14 % of its
-//! trials are retried, 19 % with 8.3 ms).
+//! attempt's contact, so a retried plug-in counts its failed attempts and back-offs,
+//! which is what the full envelope's p95 measures (15 % of its trials are retried, 20 %
+//! with 8.3 ms).
 //!
 //! The FT link's latency (`RunConfig::ft_latency_s`) is 0 by default, an ideal link; a
 //! real FT-150 frame takes 8.3 ms on its 19200-baud line. The paper's z law rings against
-//! the seated plug with it, and the improved mode's last failures are there: 3 phase
-//! timeouts in 1 000 (1 with an ideal link). Seeds 2 and 3 give 99.4 and 99.9 % with an
-//! ideal link, 99.8 and 99.9 % with 8.3 ms.
+//! the seated plug with it. Over the full envelope the improved mode failed 1 of 1 000
+//! trials with an ideal link and none with 8.3 ms; seeds 2 and 3 give 100 and 100 % with
+//! an ideal link, 99.9 and 100 % with 8.3 ms (before an attempt gave up on no progress
+//! and could retry four times: 14 failures in those 6 000).
 //!
 //! These are the figures of the linearly implicit 1 ms physics step (`sim::world`,
 //! "Integration"). At one in a thousand the count of the rarest failures moves with any
 //! change of the step — it is the same physics, and the runs that fail are the ones that
 //! balance on the edge of a wedge: before the counter-turning retry, seed 1's full
 //! envelope failed 1, 4, 7 times with explicit steps of 0.2, 0.1, 0.15 ms and 1, 2, 3, 5,
-//! 4 times with implicit ones of 0.2, 0.5, 1, 0.25, 0.8 ms. So the success rate is
-//! 99.5–99.9 % over seeds, links and steps rather than one figure.
+//! 4 times with implicit ones of 0.2, 0.5, 1, 0.25, 0.8 ms. So the success rate is a
+//! range over seeds, links and steps rather than one figure (99.9–100 % over seeds 1–3
+//! and both links at the 1 ms step).
 
 //! * **literal** never seats: its z spring balances the sleeves' resistance part-way in
 //!   (the control module derives why), so every trial times out.
@@ -52,7 +54,8 @@
 //! * **improved** turns with the torque about the face and slides with the lateral force
 //!   (a remote-centre compliance), slows insertion while wedged, slides away from an
 //!   off-centre push and spirals when it has missed the chamfer; a failed plug-in backs
-//!   off and tries again, twice; after a search it ramps back to the reference force;
+//!   off and tries again, up to four times, giving up an attempt that has stopped going
+//!   deeper for 3 s; after a search it ramps back to the reference force;
 //!   it arrives slowly at the latch and ends only once the tilt torque has settled.
 //!   What it overcame last: a face beside the mouth by more than the chamfer takes
 //!   up, tilted, rests its rim on the chamfer at one side; the push on the rim turns the
@@ -70,9 +73,12 @@
 //!   inside the cavity the tilt yields twice as fast (`control::plug`, `INSIDE_TILT`;
 //!   everywhere, that turned the wrong way more often at the mouth: full envelope 0 → 7
 //!   failures in 1 000). Not reached yet: within 1.5 s towards the inlet's flat (θx ≈
-//!   +10°, 2.9 s), where the nose wedges between the flat and the opposite wall; and a
-//!   failed attempt is only given up at the phase's 10 s budget, which is what makes a
-//!   retried charge slow.
+//!   +10°, 2.9 s), where the nose wedges between the flat and the opposite wall.
+//!   A wedge the compliance cannot undo used to hold the reference force until the
+//!   phase's 10 s budget ran out; an attempt now gives up once it has not gone 1 mm
+//!   deeper for 3 s (`control::plug`, `NO_PROGRESS`), so four retries cost less than two
+//!   did (full envelope, seeds 1–3, both links: failures 14 → 2 in 6 000,
+//!   contact→seated p95 15.6 → 10.7 s).
 
 pub mod batch;
 pub mod run;

@@ -94,7 +94,7 @@ impl RunConfig {
             ft_latency_s: 0.0,
             speedl_accel: 4.0,
             seated_tolerance_m: 0.001,
-            plug_in_retries: if mode == Mode::Improved { 2 } else { 0 },
+            plug_in_retries: if mode == Mode::Improved { 4 } else { 0 },
         }
     }
 }
@@ -109,6 +109,8 @@ pub enum FailureReason {
     TorqueLimit,
     /// A phase did not finish in its time budget (a jam, a stall).
     PhaseTimeout,
+    /// Improved mode: plug-in stopped going deeper short of full depth (a wedge).
+    NoProgress,
     /// The robot's own protective stop.
     ProtectiveStop,
     /// The controller thought the plug was in, but it is not seated.
@@ -129,6 +131,7 @@ impl FailureReason {
             ControlFault::ForceLimit { .. } => Self::ForceLimit,
             ControlFault::TorqueLimit { .. } => Self::TorqueLimit,
             ControlFault::PhaseTimeout { .. } => Self::PhaseTimeout,
+            ControlFault::NoProgress { .. } => Self::NoProgress,
             ControlFault::NonFiniteInput { .. } | ControlFault::BadStep { .. } => {
                 Self::InvalidInput
             }
@@ -142,6 +145,7 @@ impl FailureReason {
             Self::ForceLimit => "force_limit",
             Self::TorqueLimit => "torque_limit",
             Self::PhaseTimeout => "phase_timeout",
+            Self::NoProgress => "no_progress",
             Self::ProtectiveStop => "protective_stop",
             Self::NotSeated => "not_seated",
             Self::NotClear => "not_clear",
@@ -533,6 +537,7 @@ impl Station<'_> {
                 outcome.failure,
                 Some((
                     FailureReason::PhaseTimeout
+                        | FailureReason::NoProgress
                         | FailureReason::NotSeated
                         | FailureReason::ForceLimit
                         | FailureReason::TorqueLimit,

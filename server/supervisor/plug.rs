@@ -164,6 +164,7 @@ impl PhaseError {
             Self::Control(F::ForceLimit { .. }) => "force_limit",
             Self::Control(F::TorqueLimit { .. }) => "torque_limit",
             Self::Control(F::PhaseTimeout { .. }) => "phase_timeout",
+            Self::Control(F::NoProgress { .. }) => "no_progress",
             Self::Control(_) => "controller_fault",
             Self::RobotStopped(_) => "robot_stopped",
             Self::BadPose(_) => "bad_robot_state",

@@ -1305,13 +1305,18 @@ struct FailedAttempt<'a> {
 }
 
 /// Whether a failed plug-in may be retried: a fault of the controller's own limits (its
-/// time budget, a force or torque component), after which the arm still answers. A lost
-/// link, a stale sensor or a robot stop is not.
+/// time budget, no progress, a force or torque component), after which the arm still
+/// answers. A lost link, a stale sensor or a robot stop is not.
 fn retryable(error: &PhaseError) -> bool {
     use crate::control::plug::ControlFault as F;
     matches!(
         error,
-        PhaseError::Control(F::PhaseTimeout { .. } | F::ForceLimit { .. } | F::TorqueLimit { .. })
+        PhaseError::Control(
+            F::PhaseTimeout { .. }
+                | F::NoProgress { .. }
+                | F::ForceLimit { .. }
+                | F::TorqueLimit { .. }
+        )
     )
 }
 

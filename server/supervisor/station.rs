@@ -137,7 +137,7 @@ pub struct StationLimits {
     /// The longest charging dwell a session may ask for (s; simulated stations).
     pub max_charge_s: f64,
     /// In the improved mode, a plug-in that fails on the controller's own limits (its
-    /// time budget, a force or torque limit) backs off and tries again this many times
+    /// time budget, no progress, a force or torque limit) backs off and tries again this many times
     /// (`control::motion::retry_pose`: from the estimate, then against the failed turn);
     /// the paper's modes run once, as the paper did.
     pub plug_in_retries: u32,
@@ -145,14 +145,14 @@ pub struct StationLimits {
 
 impl Default for StationLimits {
     /// 120 N, 12 N·m (the controller's defaults), 20 s per move, 1 h of charging, and
-    /// 2 retries (what `sim batch` measures the improved mode with).
+    /// 4 retries (what `sim batch` measures the improved mode with).
     fn default() -> Self {
         Self {
             max_force_n: 120.0,
             max_torque_nm: 12.0,
             move_timeout_s: 20.0,
             max_charge_s: 3600.0,
-            plug_in_retries: 2,
+            plug_in_retries: 4,
         }
     }
 }
