@@ -351,23 +351,29 @@ fn a_retry_starts_from_the_estimated_orientation_not_the_one_the_failed_attempt_
     );
 }
 
+/// Trial 786 of `sim batch --trials 1000 --max-offset-mm 5 --max-yaw-deg 3 --seed 3`:
+/// tilted 9.8° about x with 2.8° of yaw and 4.6 mm off, it wedges from the estimate's
+/// orientation.
+fn wedged_from_the_estimate() -> Scenario {
+    Scenario {
+        angle_x_deg: -9.754_381_235_652_737,
+        angle_y_deg: 0.372_157_194_771_443_05,
+        yaw_deg: 2.833_603_579_586_805_3,
+        offset_mm: [-3.661_756_227_440_424_7, 2.750_691_509_476_953],
+        seed: 15_755_400_384_260_044_625,
+    }
+}
+
 #[test]
 fn a_second_retry_turns_past_the_estimate_against_the_turn_that_failed_from_it() {
     // Tilted 9.8° about x with 2.8° of yaw and 4.6 mm off: from the estimate's
     // orientation the push on the rim turns θx further the wrong way (by about 3°) and the
     // plug wedges, at the first attempt and again at the first retry. The second retry
     // turns as far past the estimate as that attempt had turned away (at most
-    // `MAX_COUNTER_TURN_RAD`), and it or a later one seats. (Trial 786 of `sim batch --trials 1000
-    // --max-offset-mm 5 --max-yaw-deg 3 --seed 3`; if tuning ever seats it sooner, pick
-    // another: `server/control/plug.rs`'s `INSIDE_TILT` seated the earlier one, trial 566
-    // of seed 2, not at all.)
-    let wedged = Scenario {
-        angle_x_deg: -9.754_381_235_652_737,
-        angle_y_deg: 0.372_157_194_771_443_05,
-        yaw_deg: 2.833_603_579_586_805_3,
-        offset_mm: [-3.661_756_227_440_424_7, 2.750_691_509_476_953],
-        seed: 15_755_400_384_260_044_625,
-    };
+    // `MAX_COUNTER_TURN_RAD`), and it or a later one seats. (If tuning ever seats it
+    // sooner, pick another: `server/control/plug.rs`'s `INSIDE_TILT` seated the earlier
+    // one, trial 566 of seed 2, not at all.)
+    let wedged = wedged_from_the_estimate();
     let mut from_the_estimate_only = RunConfig::new(Mode::Improved);
     from_the_estimate_only.plug_in_retries = 1;
     let r = run(&wedged, &from_the_estimate_only, None).unwrap();
@@ -416,15 +422,9 @@ fn a_second_retry_turns_past_the_estimate_against_the_turn_that_failed_from_it()
 
 #[test]
 fn a_wedged_attempt_gives_up_long_before_its_time_budget() {
-    // The first attempt of the second-retry scenario above wedges 8 mm in: it stops going
+    // The first attempt of the second-retry scenario above wedges at the mouth: it stops going
     // deeper, and gives up on that instead of holding the force for the whole budget.
-    let wedged = Scenario {
-        angle_x_deg: -9.754_381_235_652_737,
-        angle_y_deg: 0.372_157_194_771_443_05,
-        yaw_deg: 2.833_603_579_586_805_3,
-        offset_mm: [-3.661_756_227_440_424_7, 2.750_691_509_476_953],
-        seed: 15_755_400_384_260_044_625,
-    };
+    let wedged = wedged_from_the_estimate();
     let mut once = RunConfig::new(Mode::Improved);
     once.plug_in_retries = 0;
     let r = run(&wedged, &once, None).unwrap();

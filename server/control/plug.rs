@@ -626,8 +626,8 @@ pub struct PlugController {
     last_lateral_m_s: Vector3<f64>,
     /// Improved mode: a contact force has been felt in this phase.
     contact_felt: bool,
-    /// Improved mode, plug-in: the deepest measured depth so far, less than
-    /// `NO_PROGRESS.1` ago (m), and how long since it was reached (s).
+    /// Improved mode, plug-in: the measured depth at the last progress — the last time it
+    /// had gone `NO_PROGRESS.1` deeper (m) — and how long ago that was (s).
     progress_depth_m: f64,
     since_progress_s: f64,
 }

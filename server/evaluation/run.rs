@@ -190,8 +190,9 @@ pub struct PhaseReport {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub contact_to_end_s: Option<f64>,
     /// Plug-in only: from the first physical contact with the socket (of the first
-    /// attempt, when plug-in was retried) to the first instant the plug is truly seated — within the seated tolerance of full depth, all seven pins
-    /// in their sleeves (s). The phase goes on from there until the tilt has settled.
+    /// attempt, when plug-in was retried) to the first instant the plug is truly seated —
+    /// within the seated tolerance of full depth, all seven pins in their sleeves (s). The
+    /// phase goes on from there until the tilt has settled.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub contact_to_seated_s: Option<f64>,
     /// How many times the phase was tried (more than 1 after a back-off and retry).
