@@ -26,16 +26,17 @@
 //! Whenever a session ends early while the plug may be in the car — an e-stop or a fault
 //! in `plugging_in`, `charging` or `plugging_out` from which the arm could not back out
 //! clear — the station is locked as after an interrupted session, until an operator
-//! acknowledges it. After a controller fault (force, torque, time) the supervisor first
-//! tries to back out to the pre-insertion pose, watching the force; only if that fails is
-//! the station locked.
+//! acknowledges it. After a controller fault (force, torque, time, no progress) the
+//! supervisor first tries to back out to the pre-insertion pose, watching the force; only
+//! if that fails is the station locked.
 //!
-//! In the improved mode a plug-in that fails on the controller's own limits is first
-//! retried, up to [`super::station::StationLimits::plug_in_retries`] times, the way
-//! `sim batch` measures it: straight back out along the charger's axis to the standoff,
-//! turn back to the camera's orientation (on a second retry, as far past it as the
-//! failed attempt had turned away) keeping the sideways position found, and plug in
-//! again ([`crate::control::motion::retry_pose`]). The session stays `plugging_in`
+//! In the improved mode a plug-in that fails on the controller's own limits (including
+//! an attempt that has stopped going deeper, `no_progress`) is first retried, up to
+//! [`super::station::StationLimits::plug_in_retries`] times, the way `sim batch`
+//! measures it: straight back out along the charger's axis to the standoff, turn back
+//! to the camera's orientation (on a later retry, as far past it as the failed attempt
+//! had turned away) keeping the sideways position found, and plug in again
+//! ([`crate::control::motion::retry_pose`]). The session stays `plugging_in`
 //! throughout; its result counts the `attempts`.
 //!
 //! Before the next car, preparing checks where the charger is: less than
