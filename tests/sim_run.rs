@@ -3,6 +3,7 @@
 
 use teslacharge::control::Mode;
 use teslacharge::control::motion::MAX_COUNTER_TURN_RAD;
+use teslacharge::evaluation::run::angles_for_tilt_deg;
 use teslacharge::evaluation::{FailureReason, RunConfig, RunResult, Scenario, TraceRow, run};
 use teslacharge::sim::world::Integrator;
 
@@ -176,12 +177,12 @@ fn improved_mode_seats_within_1_5_s_of_contact_from_10_degrees_in_any_direction_
     // nearly cancels the wedge's torque about the face; that direction seats too, but
     // later (control::plug, `INSIDE_TILT`) — it is left out of the time bound, not hidden.
     let cfg = RunConfig::new(Mode::Improved);
-    let tan_tilt = 10f64.to_radians().tan();
     for k in 0..8 {
-        let direction = f64::from(k) * std::f64::consts::FRAC_PI_4;
+        let (angle_x_deg, angle_y_deg) =
+            angles_for_tilt_deg(10.0, f64::from(k) * std::f64::consts::FRAC_PI_4);
         let s = Scenario {
-            angle_x_deg: (tan_tilt * direction.cos()).atan().to_degrees(),
-            angle_y_deg: (tan_tilt * direction.sin()).atan().to_degrees(),
+            angle_x_deg,
+            angle_y_deg,
             ..Scenario::default()
         };
         let r = run(&s, &cfg, None).unwrap();

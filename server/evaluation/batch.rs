@@ -9,7 +9,7 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use super::run::{RunResult, Scenario};
+use super::run::{RunResult, Scenario, angles_for_tilt_deg};
 use crate::calibration::stats::percentile;
 use crate::control::Mode;
 
@@ -44,16 +44,7 @@ pub fn draw_scenarios(n: usize, envelope: &Envelope, seed: u64) -> Vec<Scenario>
         .map(|i| {
             // Drawn in this order, per trial, so that a trial is the same whatever `n` is.
             let (angle_x_deg, angle_y_deg) = match envelope.tilt_deg {
-                // θx, θy as `run::angles_rad` measures them: the tilted axis is
-                // (tan θy, −tan θx, 1), so its tilt α has tan²α = tan²θx + tan²θy.
-                Some(tilt_deg) => {
-                    let direction = uniform(180.0).to_radians();
-                    let tan_tilt = tilt_deg.to_radians().tan();
-                    (
-                        (tan_tilt * direction.cos()).atan().to_degrees(),
-                        (tan_tilt * direction.sin()).atan().to_degrees(),
-                    )
-                }
+                Some(tilt_deg) => angles_for_tilt_deg(tilt_deg, uniform(180.0).to_radians()),
                 None => (
                     uniform(envelope.max_angle_deg),
                     uniform(envelope.max_angle_deg),

@@ -322,6 +322,20 @@ pub fn orientation_from_angles(theta_x: f64, theta_y: f64, yaw: f64) -> UnitQuat
     align * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw)
 }
 
+/// θx, θy (deg, as [`angles_rad`] measures them) of a charger tilted by exactly
+/// `tilt_deg` — the angle between `z_c` and `z_s` — towards `direction_rad` about the
+/// socket's axis (0: pure θx). The tilted axis is (tan θy, −tan θx, 1), so
+/// tan²(tilt) = tan²θx + tan²θy.
+#[must_use]
+pub fn angles_for_tilt_deg(tilt_deg: f64, direction_rad: f64) -> (f64, f64) {
+    let tan_tilt = tilt_deg.to_radians().tan();
+    let (sin, cos) = direction_rad.sin_cos();
+    (
+        (tan_tilt * cos).atan().to_degrees(),
+        (tan_tilt * sin).atan().to_degrees(),
+    )
+}
+
 /// Where the station's camera says the socket is: 0.8 m in front of the robot, 0.6 m
 /// up, its axis along the base's +x, its flat on top (`y_s` up).
 #[must_use]
