@@ -27,19 +27,30 @@ use tower::ServiceExt as _;
 /// Every wait in these tests is bounded by this.
 pub const WAIT: Duration = Duration::from_secs(20);
 
-/// One simulated station (whose physics is paced to the wall clock), or one process that
-/// runs one, at a time: the machine may have only two cores. Every test of this binary
-/// that starts one holds this for its whole length.
-static ONE_STATION: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+/// At most two simulated stations (whose physics is paced to the wall clock), or
+/// processes that run one, at a time: the machine may have only two cores, and a station
+/// uses about a quarter of one (the suite's whole run takes about 30 CPU-seconds in two
+/// minutes), so two keep their real-time loops on time where three or more might not.
+/// Every test of this binary that starts one holds a permit for its whole length.
+static STATIONS: tokio::sync::Semaphore = tokio::sync::Semaphore::const_new(2);
 
-/// Waits for the station's turn (async tests).
-pub async fn one_station() -> tokio::sync::MutexGuard<'static, ()> {
-    ONE_STATION.lock().await
+/// A permit to run a simulated station.
+pub type StationPermit = tokio::sync::SemaphorePermit<'static>;
+
+/// Waits for a station's turn (async tests).
+pub async fn one_station() -> StationPermit {
+    STATIONS
+        .acquire()
+        .await
+        .expect("the semaphore is never closed")
 }
 
-/// Waits for the station's turn (plain `#[test]`s, outside any runtime).
-pub fn one_station_blocking() -> tokio::sync::MutexGuard<'static, ()> {
-    ONE_STATION.blocking_lock()
+/// Waits for a station's turn (plain `#[test]`s, outside any runtime).
+pub fn one_station_blocking() -> StationPermit {
+    tokio::runtime::Builder::new_current_thread()
+        .build()
+        .expect("a current-thread runtime")
+        .block_on(one_station())
 }
 
 pub struct TestApp {
@@ -51,7 +62,7 @@ pub struct TestApp {
     pub app1: String,
     pub app2: String,
     pub dir: std::sync::Arc<tempfile::TempDir>,
-    _one: tokio::sync::MutexGuard<'static, ()>,
+    _one: StationPermit,
 }
 
 pub fn real_station() -> StationConfig {
