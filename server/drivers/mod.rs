@@ -5,5 +5,9 @@
 //! * [`ft`] — the Robotiq FT-150: its serial stream (Modbus RTU) and the URCap TCP stream.
 //! * [`ur`] — the UR10: RTDE, the control script, the dashboard server.
 
+//! * [`link`] — what every driver's connection shares: TCP connect and write with a bound,
+//!   and one [`link::LinkError`] for whatever is the link's fault, on any device.
+
 pub mod ft;
+pub mod link;
 pub mod ur;

@@ -114,7 +114,7 @@ pub struct PhaseSummary {
 }
 
 /// Why a phase stopped the arm early.
-#[derive(Debug, Error)]
+#[derive(Debug, Clone, Error)]
 pub enum PhaseError {
     /// The FT stream is stale or its driver stopped.
     #[error("force/torque sensor: {0}")]

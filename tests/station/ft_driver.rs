@@ -14,8 +14,8 @@ use teslacharge::drivers::ft::serial::{SerialConfig, StopStreamConfig, connect_s
 use teslacharge::drivers::ft::tcp::{UrcapConfig, connect_urcap};
 use teslacharge::drivers::ft::{
     DEFAULT_STALE_AFTER, DeviceFault, DriverConfig, FtError, FtHandle, FtReading, FtStatus,
-    LinkError,
 };
+use teslacharge::drivers::link::{LinkError, Peer};
 use teslacharge::sim::ft::FtSample;
 use teslacharge::simstation::ft_serve::{SerialSim, UrcapSim, serve_serial, serve_urcap};
 use teslacharge::simstation::ft150::{Ft150, Ft150Config, default_identity};
@@ -355,11 +355,9 @@ async fn serial_with_nothing_answering_times_out_instead_of_hanging() {
         .expect("must not hang");
     assert!(
         matches!(
-            result,
-            Err(FtError::Link(LinkError::Timeout {
-                waiting_for: "Modbus reply",
-                ..
-            }))
+            &result,
+            Err(FtError::Link(LinkError::ReadTimeout { waiting_for, .. }))
+                if waiting_for == "Modbus reply"
         ),
         "{result:?}"
     );
@@ -369,8 +367,8 @@ async fn serial_with_nothing_answering_times_out_instead_of_hanging() {
 async fn serial_missing_device_is_an_open_error() {
     let config = SerialConfig::new("/dev/teslacharge-no-such-ft150");
     match connect_serial(&config, CancellationToken::new()).await {
-        Err(FtError::Link(LinkError::Open { what, .. })) => {
-            assert!(what.contains("no-such-ft150"));
+        Err(FtError::Link(LinkError::Open { peer, .. })) => {
+            assert!(peer.to_string().contains("no-such-ft150"));
         }
         other => panic!("{other:?}"),
     }
@@ -505,7 +503,7 @@ async fn urcap_refused_connection_is_an_open_error() {
         .await
         .unwrap()
     {
-        Err(FtError::Link(LinkError::Open { what, .. })) => assert_eq!(what, addr.to_string()),
+        Err(FtError::Link(LinkError::Open { peer, .. })) => assert_eq!(peer, Peer::Tcp(addr)),
         other => panic!("{other:?}"),
     }
 }

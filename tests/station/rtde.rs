@@ -11,6 +11,7 @@ use std::time::Duration;
 
 use nalgebra::Vector3;
 use teslacharge::devices::ControllerKind;
+use teslacharge::drivers::link::LinkError;
 use teslacharge::drivers::ur::rtde::client::{CB3_FREQUENCY_HZ, E_SERIES_FREQUENCY_HZ};
 use teslacharge::drivers::ur::rtde::variables::Direction;
 use teslacharge::drivers::ur::rtde::{
@@ -388,7 +389,10 @@ async fn the_server_closing_the_socket_is_a_link_error_at_once() {
     station.stop().await;
     let status = timeout(WAIT, h.closed()).await.unwrap();
     assert!(
-        matches!(status, LinkStatus::Failed(RtdeError::Closed)),
+        matches!(
+            status,
+            LinkStatus::Failed(RtdeError::Link(LinkError::Closed { .. }))
+        ),
         "{status:?}"
     );
     // The state channel is closed, so a supervisor waiting on it wakes at once.
@@ -397,10 +401,13 @@ async fn the_server_closing_the_socket_is_a_link_error_at_once() {
     }
     let e = h.send_speed(1, &Twist::zero(), 0.5).await.unwrap_err();
     assert!(
-        matches!(e, RtdeError::Closed) && e.is_link_failure(),
+        matches!(e, RtdeError::Link(LinkError::Closed { .. })) && e.is_link_failure(),
         "{e:?}"
     );
-    assert!(matches!(h.fault(), Some(RtdeError::Closed)));
+    assert!(matches!(
+        h.fault(),
+        Some(RtdeError::Link(LinkError::Closed { .. }))
+    ));
 }
 
 #[tokio::test]
@@ -529,7 +536,10 @@ async fn retry_waits_the_backoff_and_gives_up_after_its_attempts() {
         &CancellationToken::new(),
     )
     .await;
-    assert!(matches!(r, Err(RtdeError::Connect { .. })), "{r:?}");
+    assert!(
+        matches!(r, Err(RtdeError::Link(LinkError::Open { .. }))),
+        "{r:?}"
+    );
     // 100 + 200 + 300 ms between the four attempts, on the paused clock.
     assert_eq!(start.elapsed(), Duration::from_millis(600));
 

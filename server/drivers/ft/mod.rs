@@ -13,8 +13,9 @@
 //! stream) and [`urcap`] (the ASCII stream and the 63350 commands); a test feeds them bytes.
 //!
 //! # Errors: link versus device
-//! [`FtError`] is either a [`LinkError`] (the connection: open failed, I/O, closed, a
-//! timeout waiting for a reply, malformed bytes, the driver stopped) or a [`DeviceFault`]
+//! [`FtError`] is either a [`LinkError`] (the connection, the same type as the UR
+//! drivers': open failed, I/O, closed, a timeout waiting for a reply, malformed bytes) or
+//! a [`DeviceFault`]
 //! (the sensor answered, and the answer is the problem: a Modbus exception, a stream gone
 //! stale, firmware that is not a force/torque sensor's). The supervisor reacts differently:
 //! a link error calls for reconnection, a stale stream for a safe stop of the arm now.
@@ -48,7 +49,6 @@ pub mod serial;
 pub mod tcp;
 pub mod urcap;
 
-use std::io;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
@@ -58,6 +58,7 @@ use tokio::sync::{mpsc, oneshot, watch};
 use tokio::time::{Instant, sleep_until};
 use tokio_util::sync::CancellationToken;
 
+use crate::drivers::link::{LinkError, Peer};
 use crate::frames::{Sensor, Wrench};
 
 pub use codec::{DeviceInfo, ExceptionCode, FirmwareVersion, SerialNumber};
@@ -81,68 +82,6 @@ impl Default for DriverConfig {
         Self {
             stale_after: DEFAULT_STALE_AFTER,
             zero_samples: DEFAULT_ZERO_SAMPLES,
-        }
-    }
-}
-
-/// The connection failed; the sensor may be fine.
-#[derive(Debug, Clone, thiserror::Error)]
-pub enum LinkError {
-    /// The device or address could not be opened.
-    #[error("cannot open {what}: {reason}")]
-    Open {
-        /// The device path or address.
-        what: String,
-        /// Why, as the OS said it.
-        reason: String,
-    },
-    /// An I/O error on an open connection.
-    #[error("I/O error while {during}: {source}")]
-    Io {
-        /// What the driver was doing.
-        during: &'static str,
-        /// The error.
-        #[source]
-        source: Arc<io::Error>,
-    },
-    /// The other end closed the connection.
-    #[error("connection closed while {during}")]
-    Closed {
-        /// What the driver was doing.
-        during: &'static str,
-    },
-    /// Nothing (valid) arrived in time.
-    #[error("no {waiting_for} within {after:?}")]
-    Timeout {
-        /// What the driver waited for.
-        waiting_for: &'static str,
-        /// How long it waited in all.
-        after: Duration,
-    },
-    /// Bytes arrived that are not what the protocol allows.
-    #[error("malformed {what}: {detail}")]
-    Malformed {
-        /// Which message.
-        what: &'static str,
-        /// What was wrong.
-        detail: String,
-    },
-    /// The connection was cancelled before it was up.
-    #[error("cancelled while {during}")]
-    Cancelled {
-        /// What the driver was doing.
-        during: &'static str,
-    },
-    /// The driver's task has ended (its status says why).
-    #[error("the FT driver has stopped")]
-    Stopped,
-}
-
-impl LinkError {
-    pub(crate) fn io(during: &'static str, source: io::Error) -> Self {
-        Self::Io {
-            during,
-            source: Arc::new(source),
         }
     }
 }
@@ -185,6 +124,15 @@ pub enum FtError {
     /// The sensor's answer is the problem.
     #[error(transparent)]
     Device(#[from] DeviceFault),
+    /// Connecting was cancelled before the link was up.
+    #[error("cancelled while {during}")]
+    Cancelled {
+        /// What the driver was doing.
+        during: &'static str,
+    },
+    /// The driver's task has ended (its status says why).
+    #[error("the FT driver has stopped")]
+    Stopped,
 }
 
 /// One reading as the driver publishes it.
@@ -271,10 +219,10 @@ impl FtHandle {
     ///
     /// # Errors
     /// [`DeviceFault::Stale`] when the newest reading is too old; the error that stopped the
-    /// driver (or [`LinkError::Stopped`]) when it has stopped.
+    /// driver (or [`FtError::Stopped`]) when it has stopped.
     pub fn latest(&self) -> Result<FtReading, FtError> {
         if let FtStatus::Stopped(why) = &*self.status.borrow() {
-            return Err(why.clone().unwrap_or(FtError::Link(LinkError::Stopped)));
+            return Err(why.clone().unwrap_or(FtError::Stopped));
         }
         let reading = *self.readings.borrow();
         let now = Instant::now();
@@ -359,7 +307,7 @@ impl FtHandle {
     /// Zeroes with the configured number of readings; returns the new offset (N, N·m).
     ///
     /// # Errors
-    /// [`DeviceFault::Stale`] if the stream is or goes stale first; [`LinkError::Stopped`]
+    /// [`DeviceFault::Stale`] if the stream is or goes stale first; [`FtError::Stopped`]
     /// if the driver has stopped.
     pub async fn zero(&self) -> Result<Wrench<Sensor>, FtError> {
         self.zero_with(self.config.zero_samples).await
@@ -377,8 +325,8 @@ impl FtHandle {
                 reply,
             })
             .await
-            .map_err(|_| LinkError::Stopped)?;
-        rx.await.map_err(|_| LinkError::Stopped)?
+            .map_err(|_| FtError::Stopped)?;
+        rx.await.map_err(|_| FtError::Stopped)?
     }
 
     /// Ends the driver (every clone sees `Stopped(None)`).
@@ -516,7 +464,7 @@ impl Core {
     }
 
     fn finish(&mut self, why: Option<FtError>) {
-        let err = why.clone().unwrap_or(FtError::Link(LinkError::Stopped));
+        let err = why.clone().unwrap_or(FtError::Stopped);
         for p in self.zeroing.drain(..) {
             let _ = p.reply.send(Err(err.clone()));
         }
@@ -526,7 +474,9 @@ impl Core {
 
 /// Starts the actor on a connection whose first valid readings (`first`, arrived at
 /// `first_at`) the transport has already decoded.
+#[allow(clippy::too_many_arguments)] // one call per transport, each naming every part
 fn spawn_actor<R, D>(
+    peer: Peer,
     reader: R,
     decoder: D,
     first: Vec<[f64; 6]>,
@@ -563,6 +513,7 @@ where
     }
     publish_counts(&core, &decoder);
     tokio::spawn(run_actor(
+        peer,
         reader,
         decoder,
         core,
@@ -590,6 +541,7 @@ fn publish_counts<D: WrenchDecoder>(core: &Core, decoder: &D) {
 }
 
 async fn run_actor<R, D>(
+    peer: Peer,
     mut reader: R,
     mut decoder: D,
     mut core: Core,
@@ -611,7 +563,15 @@ async fn run_actor<R, D>(
                 None => break None,
             },
             read = reader.read(&mut buf) => match read {
-                Ok(0) => break Some(LinkError::Closed { during: "streaming" }.into()),
+                Ok(0) => {
+                    break Some(
+                        LinkError::Closed {
+                            peer: peer.clone(),
+                            during: "streaming",
+                        }
+                        .into(),
+                    );
+                }
                 Ok(n) => {
                     let now = Instant::now();
                     decoder.feed(buf.get(..n).unwrap_or_default(), &mut decoded);
@@ -626,7 +586,7 @@ async fn run_actor<R, D>(
                         core.on_stale(now);
                     }
                 }
-                Err(e) => break Some(LinkError::io("streaming", e).into()),
+                Err(e) => break Some(LinkError::from_io(peer.clone(), "streaming", e).into()),
             },
             () = sleep_until(deadline.unwrap_or_else(Instant::now)), if deadline.is_some() => {
                 core.on_stale(Instant::now());
@@ -656,6 +616,7 @@ mod tests {
     fn actor_on_pipe() -> (FtHandle, tokio::io::DuplexStream) {
         let (ours, theirs) = tokio::io::duplex(4096);
         let handle = spawn_actor(
+            Peer::Serial("/dev/pipe".into()),
             theirs,
             codec::StreamDecoder::new(),
             vec![[0.0; 6]],
@@ -760,10 +721,7 @@ mod tests {
             ft.latest(),
             Err(FtError::Link(LinkError::Closed { .. }))
         ));
-        assert!(matches!(
-            ft.zero().await,
-            Err(FtError::Link(LinkError::Stopped))
-        ));
+        assert!(matches!(ft.zero().await, Err(FtError::Stopped)));
 
         let (ft, _pipe) = actor_on_pipe();
         ft.shutdown();

@@ -26,6 +26,7 @@
 //! (`ATTR{latency_timer}="1"`) on the station.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Duration;
 
 use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
@@ -37,7 +38,8 @@ use super::codec::{
     self, DeviceInfo, FirmwareVersion, Request, Response, SerialNumber, StreamDecoder, function,
     reg,
 };
-use super::{DeviceFault, DriverConfig, FtError, FtHandle, LinkError, spawn_actor};
+use super::{DeviceFault, DriverConfig, FtError, FtHandle, spawn_actor};
+use crate::drivers::link::{LinkError, Peer};
 
 /// How a stream left running is stopped (defaults: Robotiq's driver and manual).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -124,19 +126,19 @@ fn open(path: &Path) -> Result<tokio_serial::SerialStream, LinkError> {
         .flow_control(tokio_serial::FlowControl::None)
         .open_native_async()
         .map_err(|e| LinkError::Open {
-            what: path.display().to_string(),
-            reason: e.to_string(),
+            peer: Peer::Serial(path.to_owned()),
+            source: Arc::new(e.into()),
         })
 }
 
 /// Connects over an already open line (a serial port, or any byte pipe in tests).
 ///
 /// # Errors
-/// [`LinkError::Timeout`] when the stream does not stop, a reply or the first frame does
+/// [`LinkError::ReadTimeout`] when the stream does not stop, a reply or the first frame does
 /// not come; [`LinkError::Io`] / [`LinkError::Closed`] on the line; [`LinkError::Malformed`]
 /// for a reply of the wrong shape; [`DeviceFault::Exception`] for a refusal;
 /// [`DeviceFault::WrongFirmware`] if the device is not a force/torque sensor;
-/// [`LinkError::Cancelled`] if `cancel` fires first.
+/// [`FtError::Cancelled`] if `cancel` fires first.
 pub async fn connect_serial_stream<P>(
     port: P,
     config: &SerialConfig,
@@ -147,6 +149,7 @@ where
 {
     let mut line = Line {
         port,
+        peer: Peer::Serial(config.path.clone()),
         buf: Vec::new(),
     };
     let handshake = async {
@@ -160,9 +163,10 @@ where
     };
     let (info, decoder, first, first_at) = tokio::select! {
         r = handshake => r?,
-        () = cancel.cancelled() => return Err(LinkError::Cancelled { during: "connecting" }.into()),
+        () = cancel.cancelled() => return Err(FtError::Cancelled { during: "connecting" }),
     };
     Ok(spawn_actor(
+        line.peer,
         line.port,
         decoder,
         first,
@@ -175,6 +179,8 @@ where
 
 struct Line<P> {
     port: P,
+    /// The device path, for errors.
+    peer: Peer,
     buf: Vec<u8>,
 }
 
@@ -190,9 +196,12 @@ impl<P: AsyncRead + AsyncWrite + Unpin> Line<P> {
             .port
             .read(&mut chunk)
             .await
-            .map_err(|e| LinkError::io(during, e))?;
+            .map_err(|e| LinkError::from_io(self.peer.clone(), during, e))?;
         if n == 0 {
-            return Err(LinkError::Closed { during });
+            return Err(LinkError::Closed {
+                peer: self.peer.clone(),
+                during,
+            });
         }
         self.buf
             .extend_from_slice(chunk.get(..n).unwrap_or_default());
@@ -203,11 +212,11 @@ impl<P: AsyncRead + AsyncWrite + Unpin> Line<P> {
         self.port
             .write_all(bytes)
             .await
-            .map_err(|e| LinkError::io(during, e))?;
+            .map_err(|e| LinkError::from_io(self.peer.clone(), during, e))?;
         self.port
             .flush()
             .await
-            .map_err(|e| LinkError::io(during, e))
+            .map_err(|e| LinkError::from_io(self.peer.clone(), during, e))
     }
 
     /// Reads and drops bytes until none came for `quiet`, or `deadline` passes.
@@ -259,9 +268,10 @@ impl<P: AsyncRead + AsyncWrite + Unpin> Line<P> {
                     tracing::debug!("FT sensor still streaming after the jam signal");
                 }
                 Listen::StillTalking => {
-                    return Err(LinkError::Timeout {
-                        waiting_for: "the stream to stop after the jam signal",
-                        after: stop.give_up_after,
+                    return Err(LinkError::ReadTimeout {
+                        peer: self.peer.clone(),
+                        waiting_for: "the stream to stop after the jam signal".into(),
+                        timeout: stop.give_up_after,
                     });
                 }
             }
@@ -312,9 +322,10 @@ impl<P: AsyncRead + AsyncWrite + Unpin> Line<P> {
             }
             tracing::debug!(attempt, function, address, "no Modbus reply in time");
         }
-        Err(LinkError::Timeout {
-            waiting_for: "Modbus reply",
-            after: config.reply_timeout * config.request_attempts.max(1),
+        Err(LinkError::ReadTimeout {
+            peer: self.peer.clone(),
+            waiting_for: "Modbus reply".into(),
+            timeout: config.reply_timeout * config.request_attempts.max(1),
         }
         .into())
     }
@@ -331,11 +342,13 @@ impl<P: AsyncRead + AsyncWrite + Unpin> Line<P> {
         {
             Response::ReadHolding { values } if values.len() == usize::from(count) => Ok(values),
             Response::ReadHolding { values } => Err(LinkError::Malformed {
+                peer: self.peer.clone(),
                 what: "function 03 reply",
                 detail: format!("{} registers from {address}, asked {count}", values.len()),
             }
             .into()),
             other => Err(LinkError::Malformed {
+                peer: self.peer.clone(),
                 what: "function 03 reply",
                 detail: format!("{other:?}"),
             }
@@ -344,7 +357,9 @@ impl<P: AsyncRead + AsyncWrite + Unpin> Line<P> {
     }
 
     async fn identify(&mut self, config: &SerialConfig) -> Result<DeviceInfo, FtError> {
+        let peer = self.peer.clone();
         let malformed = |e: codec::IdentityError| LinkError::Malformed {
+            peer: peer.clone(),
             what: "identity registers",
             detail: e.to_string(),
         };
@@ -415,9 +430,10 @@ impl<P: AsyncRead + AsyncWrite + Unpin> Line<P> {
             }
             tracing::debug!(attempt, "no stream frame after the start request");
         }
-        Err(LinkError::Timeout {
-            waiting_for: "the first stream frame",
-            after: config.first_frame_timeout * START_ATTEMPTS,
+        Err(LinkError::ReadTimeout {
+            peer: self.peer.clone(),
+            waiting_for: "the first stream frame".into(),
+            timeout: config.first_frame_timeout * START_ATTEMPTS,
         }
         .into())
     }

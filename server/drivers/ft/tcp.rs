@@ -17,12 +17,13 @@ use std::time::Duration;
 
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::TcpStream;
-use tokio::time::{Instant, timeout, timeout_at};
+use tokio::time::{Instant, timeout_at};
 use tokio_util::sync::CancellationToken;
 
 use super::codec::DeviceInfo;
 use super::urcap::{self, LineParser, StreamParser, UrcapCommand, UrcapReply};
-use super::{DeviceFault, DriverConfig, FtError, FtHandle, LinkError, spawn_actor};
+use super::{DeviceFault, DriverConfig, FtError, FtHandle, spawn_actor};
+use crate::drivers::link::{self, LinkError};
 
 /// Everything the URCap connection needs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -68,40 +69,45 @@ impl UrcapConfig {
 /// Connects to the URCap (module docs). `cancel` ends the attempt and, later, the driver.
 ///
 /// # Errors
-/// [`LinkError::Open`] if a port refuses; [`LinkError::Timeout`] if a connection, reply or
-/// the first reading does not come; [`LinkError::Malformed`] for a reply that does not
-/// parse; [`DeviceFault::WrongFirmware`]; [`LinkError::Cancelled`].
+/// [`LinkError::Open`] if a port refuses; [`LinkError::OpenTimeout`] /
+/// [`LinkError::ReadTimeout`] if a connection, reply or the first reading does not come;
+/// [`LinkError::Malformed`] for a reply that does not parse; [`DeviceFault::WrongFirmware`];
+/// [`FtError::Cancelled`].
 pub async fn connect_urcap(
     config: &UrcapConfig,
     cancel: CancellationToken,
 ) -> Result<FtHandle, FtError> {
     let handshake = async {
-        let mut commands = connect(config.command_addr, config.connect_timeout).await?;
+        let mut commands = link::connect(config.command_addr, config.connect_timeout).await?;
         let info = identify(&mut commands, config).await?;
         drop(commands);
         tracing::info!(firmware = %info.firmware, serial = %info.serial_number,
             year = info.production_year, "FT sensor identified through the URCap");
-        let mut stream = connect(config.stream_addr, config.connect_timeout).await?;
+        let peer = config.stream_addr;
+        let mut stream = link::connect(peer, config.connect_timeout).await?;
         let mut parser = StreamParser::new();
         let deadline = Instant::now() + config.first_reading_timeout;
         let mut chunk = [0_u8; 1024];
         loop {
             let n = match timeout_at(deadline, stream.read(&mut chunk)).await {
                 Err(_) => {
-                    return Err(FtError::from(LinkError::Timeout {
-                        waiting_for: "the first URCap reading",
-                        after: config.first_reading_timeout,
+                    return Err(FtError::from(LinkError::ReadTimeout {
+                        peer: peer.into(),
+                        waiting_for: "the first URCap reading".into(),
+                        timeout: config.first_reading_timeout,
                     }));
                 }
                 Ok(Ok(0)) => {
                     return Err(LinkError::Closed {
+                        peer: peer.into(),
                         during: "waiting for the first URCap reading",
                     }
                     .into());
                 }
                 Ok(Ok(n)) => n,
                 Ok(Err(e)) => {
-                    return Err(LinkError::io("waiting for the first URCap reading", e).into());
+                    let during = "waiting for the first URCap reading";
+                    return Err(LinkError::from_io(peer, during, e).into());
                 }
             };
             let first = parser.feed(chunk.get(..n).unwrap_or_default());
@@ -112,9 +118,10 @@ pub async fn connect_urcap(
     };
     let (info, stream, parser, first, first_at) = tokio::select! {
         r = handshake => r?,
-        () = cancel.cancelled() => return Err(LinkError::Cancelled { during: "connecting" }.into()),
+        () = cancel.cancelled() => return Err(FtError::Cancelled { during: "connecting" }),
     };
     Ok(spawn_actor(
+        config.stream_addr.into(),
         stream,
         parser,
         first,
@@ -125,51 +132,37 @@ pub async fn connect_urcap(
     ))
 }
 
-async fn connect(addr: SocketAddr, connect_timeout: Duration) -> Result<TcpStream, LinkError> {
-    match timeout(connect_timeout, TcpStream::connect(addr)).await {
-        Err(_) => Err(LinkError::Timeout {
-            waiting_for: "a TCP connection to the URCap",
-            after: connect_timeout,
-        }),
-        Ok(Err(e)) => Err(LinkError::Open {
-            what: addr.to_string(),
-            reason: e.to_string(),
-        }),
-        Ok(Ok(s)) => {
-            // Readings are small and latency matters more than packing.
-            let _ = s.set_nodelay(true);
-            Ok(s)
-        }
-    }
-}
-
 async fn identify(commands: &mut TcpStream, config: &UrcapConfig) -> Result<DeviceInfo, FtError> {
+    let peer = config.command_addr;
     let mut lines = LineParser::new();
     let mut ask = async |command: UrcapCommand| -> Result<UrcapReply, FtError> {
         commands
             .write_all(&command.to_wire())
             .await
-            .map_err(|e| LinkError::io("sending a URCap command", e))?;
+            .map_err(|e| LinkError::from_io(peer, "sending a URCap command", e))?;
         let deadline = Instant::now() + config.reply_timeout;
         let mut chunk = [0_u8; 256];
         loop {
             let n = match timeout_at(deadline, commands.read(&mut chunk)).await {
                 Err(_) => {
-                    return Err(LinkError::Timeout {
-                        waiting_for: "a URCap command reply",
-                        after: config.reply_timeout,
+                    return Err(LinkError::ReadTimeout {
+                        peer: peer.into(),
+                        waiting_for: "a URCap command reply".into(),
+                        timeout: config.reply_timeout,
                     }
                     .into());
                 }
                 Ok(Ok(0)) => {
                     return Err(LinkError::Closed {
+                        peer: peer.into(),
                         during: "waiting for a URCap command reply",
                     }
                     .into());
                 }
                 Ok(Ok(n)) => n,
                 Ok(Err(e)) => {
-                    return Err(LinkError::io("waiting for a URCap command reply", e).into());
+                    let during = "waiting for a URCap command reply";
+                    return Err(LinkError::from_io(peer, during, e).into());
                 }
             };
             // The first non-empty line is the reply.
@@ -180,6 +173,7 @@ async fn identify(commands: &mut TcpStream, config: &UrcapConfig) -> Result<Devi
             {
                 return urcap::parse_reply(command, &line).map_err(|e| {
                     LinkError::Malformed {
+                        peer: peer.into(),
                         what: "URCap reply",
                         detail: e.to_string(),
                     }
@@ -189,7 +183,7 @@ async fn identify(commands: &mut TcpStream, config: &UrcapConfig) -> Result<Devi
         }
     };
     let UrcapReply::FirmwareVersion(firmware) = ask(UrcapCommand::GetFirmwareVersion).await? else {
-        return Err(unexpected(UrcapCommand::GetFirmwareVersion));
+        return Err(unexpected(peer, UrcapCommand::GetFirmwareVersion));
     };
     if !firmware.is_ft_sensor() {
         return Err(DeviceFault::WrongFirmware {
@@ -198,11 +192,11 @@ async fn identify(commands: &mut TcpStream, config: &UrcapConfig) -> Result<Devi
         .into());
     }
     let UrcapReply::SerialNumber(serial_number) = ask(UrcapCommand::GetSerialNumber).await? else {
-        return Err(unexpected(UrcapCommand::GetSerialNumber));
+        return Err(unexpected(peer, UrcapCommand::GetSerialNumber));
     };
     let UrcapReply::ProductionYear(production_year) = ask(UrcapCommand::GetProductionYear).await?
     else {
-        return Err(unexpected(UrcapCommand::GetProductionYear));
+        return Err(unexpected(peer, UrcapCommand::GetProductionYear));
     };
     Ok(DeviceInfo {
         firmware,
@@ -211,8 +205,9 @@ async fn identify(commands: &mut TcpStream, config: &UrcapConfig) -> Result<Devi
     })
 }
 
-fn unexpected(command: UrcapCommand) -> FtError {
+fn unexpected(peer: SocketAddr, command: UrcapCommand) -> FtError {
     LinkError::Malformed {
+        peer: peer.into(),
         what: "URCap reply",
         detail: format!("not a reply to {command}"),
     }

@@ -38,8 +38,8 @@ use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::TcpStream;
 use tokio::time::{Instant, timeout_at};
 
-use super::link::{self, LinkError};
 use crate::devices::{RobotMode, SafetyMode};
+use crate::drivers::link::{self, LinkError};
 
 /// The dashboard server's port.
 pub const DASHBOARD_PORT: u16 = 29999;
@@ -268,7 +268,10 @@ impl DashboardClient {
             });
         }
         if self.out_of_step {
-            return Err(LinkError::OutOfStep { addr: self.addr }.into());
+            return Err(LinkError::OutOfStep {
+                peer: self.addr.into(),
+            }
+            .into());
         }
         let line = format!("{command}\n");
         link::write_all(
@@ -297,7 +300,7 @@ impl DashboardClient {
             if self.buf.len() > MAX_LINE_LEN {
                 self.out_of_step = true;
                 return Err(LinkError::LineTooLong {
-                    addr: self.addr,
+                    peer: self.addr.into(),
                     limit: MAX_LINE_LEN,
                 });
             }
@@ -305,13 +308,18 @@ impl DashboardClient {
                 Err(_) => {
                     self.out_of_step = true;
                     return Err(LinkError::ReadTimeout {
-                        addr: self.addr,
-                        waiting_for: waiting_for.to_owned(),
+                        peer: self.addr.into(),
+                        waiting_for: waiting_for.to_owned().into(),
                         timeout: bound,
                     });
                 }
-                Ok(Err(e)) => return Err(LinkError::from_io(self.addr, e)),
-                Ok(Ok(0)) => return Err(LinkError::Closed { addr: self.addr }),
+                Ok(Err(e)) => return Err(LinkError::from_io(self.addr, "reading a reply", e)),
+                Ok(Ok(0)) => {
+                    return Err(LinkError::Closed {
+                        peer: self.addr.into(),
+                        during: "reading a reply",
+                    });
+                }
                 Ok(Ok(n)) => self.buf.extend_from_slice(&chunk[..n]),
             }
         }

@@ -38,7 +38,6 @@ use thiserror::Error;
 use crate::frames::{Base, Charger, Pose, Twist};
 
 pub mod dashboard;
-pub mod link;
 pub mod primary;
 pub mod rtde;
 pub mod script;

@@ -62,9 +62,9 @@ use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::sync::watch;
 use tokio::time::{Instant, timeout_at};
 
-use super::link::{self, LinkError};
 use super::rtde::{RobotState, RuntimeState};
 use super::script::{self, ProgramError, ScriptStatus};
+use crate::drivers::link::{self, LinkError};
 
 /// The primary interface's port (programs and robot state).
 pub const PRIMARY_PORT: u16 = 30001;
@@ -676,8 +676,14 @@ impl Connection {
             }
             let n = match timeout_at(deadline, self.stream.read(&mut self.buf)).await {
                 Err(_) => return Ok(None),
-                Ok(Err(e)) => return Err(LinkError::from_io(self.addr, e).into()),
-                Ok(Ok(0)) => return Err(LinkError::Closed { addr: self.addr }.into()),
+                Ok(Err(e)) => return Err(LinkError::from_io(self.addr, "reading", e).into()),
+                Ok(Ok(0)) => {
+                    return Err(LinkError::Closed {
+                        peer: self.addr.into(),
+                        during: "reading",
+                    }
+                    .into());
+                }
                 Ok(Ok(n)) => n,
             };
             let mut out = Vec::new();
@@ -721,7 +727,7 @@ pub async fn upload(
             Some(_) => {}
             None => {
                 return Err(LinkError::ReadTimeout {
-                    addr,
+                    peer: addr.into(),
                     waiting_for: "primary-interface version message".into(),
                     timeout: config.greeting_timeout,
                 }
@@ -1065,7 +1071,13 @@ mod tests {
     #[test]
     fn errors_say_whether_the_link_or_the_controller_failed() {
         let addr: SocketAddr = "127.0.0.1:30002".parse().unwrap();
-        assert!(UploadError::Link(LinkError::Closed { addr }).is_link_failure());
+        assert!(
+            UploadError::Link(LinkError::Closed {
+                peer: addr.into(),
+                during: "reading"
+            })
+            .is_link_failure()
+        );
         let refused = UploadError::Refused {
             program: "p".into(),
             line: 1,

@@ -72,9 +72,12 @@ use super::metrics::{LoopMetrics, PublishRecord, StationLabel};
 use super::plug::{LoopOptions, PhaseError, PhaseLoop, SampleStamp, StationGeometry};
 use super::rig::{ConnectError, DEVICE_BOUND, Rig};
 
+mod failure;
 mod recovery;
 mod report;
 mod session;
+
+use failure::Failure;
 
 use super::simulated::{SimulatedBay, Simulator};
 use super::station::{
@@ -202,10 +205,10 @@ const fn kind_name(kind: ControllerKind) -> &'static str {
 /// How a session ended when it did not complete.
 #[derive(Debug)]
 enum End {
-    /// A fault: `failed` with a reason and a sentence.
+    /// A fault: `failed`, with why (boxed: the drivers' errors are large, and every
+    /// stage's `Result` carries this).
     Failed {
-        reason: &'static str,
-        detail: String,
+        failure: Box<Failure>,
         /// The plug may be in the car: lock the station.
         lock: bool,
     },
@@ -219,12 +222,22 @@ enum End {
 }
 
 impl End {
-    fn failed(reason: &'static str, detail: impl Into<String>) -> Self {
+    /// Failed; `lock`: the plug may be in the car, so the station is locked.
+    fn failed_with(failure: Failure, lock: bool) -> Self {
         Self::Failed {
-            reason,
-            detail: detail.into(),
-            lock: false,
+            failure: Box::new(failure),
+            lock,
         }
+    }
+
+    /// Failed with the plug out of the car.
+    fn failed(failure: Failure) -> Self {
+        Self::failed_with(failure, false)
+    }
+
+    /// Failed where the plug may be in the car: the station is locked.
+    fn failed_locked(failure: Failure) -> Self {
+        Self::failed_with(failure, true)
     }
 }
 
@@ -409,6 +422,16 @@ impl StationTask {
                     .acknowledge_station(self.config.id.as_str())
                     .await
                     .map_err(SupervisorError::from);
+                match &result {
+                    Ok(Some(session)) => {
+                        tracing::info!(station = %self.config.id, %session,
+                            "lock acknowledged by an operator: the station serves cars again");
+                    }
+                    Ok(None) => {}
+                    Err(e) => {
+                        tracing::error!(station = %self.config.id, "cannot acknowledge the lock: {e}");
+                    }
+                }
                 if result.is_ok() {
                     self.status.send_modify(|s| s.locked_by = None);
                 }
@@ -533,15 +556,13 @@ impl StationTask {
                 }
                 None
             }
-            Err(End::Failed {
-                reason,
-                detail,
-                lock,
-            }) => {
+            Err(End::Failed { failure, lock }) => {
                 if lock {
                     self.lock(&id).await;
                 }
-                self.finish(&ctx, Ending::Failed, reason, &detail).await;
+                let detail = failure.to_string();
+                self.finish(&ctx, Ending::Failed, failure.reason(), &detail)
+                    .await;
                 None
             }
             Err(End::StoppedEarly) => {
@@ -559,7 +580,11 @@ impl StationTask {
 
     async fn lock(&self, id: &SessionId) {
         match self.store.lock_station(self.config.id.as_str(), id).await {
-            Ok(()) => self.status.send_modify(|s| s.locked_by = Some(*id)),
+            Ok(()) => {
+                tracing::warn!(station = %self.config.id, session = %id,
+                    "station locked: the plug may be in the car; an operator must acknowledge");
+                self.status.send_modify(|s| s.locked_by = Some(*id));
+            }
             Err(e) => tracing::error!(station = %self.config.id, "cannot lock the station: {e}"),
         }
     }
@@ -570,6 +595,12 @@ impl StationTask {
             Ending::Failed => SessionState::Failed,
             Ending::Aborted => SessionState::Aborted,
         };
+        // One line per session that does not complete, with what the operator needs.
+        tracing::warn!(session = %ctx.id, station = %self.config.id, state = ?ctx.state,
+        reason, "session {}: {detail}", match ending {
+            Ending::Failed => "failed",
+            Ending::Aborted => "aborted",
+        });
         match self
             .store
             .end_session(&ctx.id, ending, reason, detail)
@@ -593,11 +624,11 @@ impl StationTask {
         self.store
             .transition_session(&ctx.id, to, None)
             .await
-            .map_err(|e| {
-                End::failed(
-                    "store_failed",
-                    format!("The session's state could not be stored: {e}."),
-                )
+            .map_err(|error| {
+                End::failed(Failure::Store {
+                    what: "The session's state",
+                    error,
+                })
             })?;
         let from = ctx.state;
         ctx.state = to;
@@ -697,21 +728,17 @@ impl StationTask {
         let mut config = match self.store.active_parameter_set().await {
             Ok(Some(set)) => set.config,
             Ok(None) => ControllerConfig::paper(Mode::Improved),
-            Err(e) => {
-                return Err(End::failed(
-                    "store_failed",
-                    format!("The parameter set could not be read: {e}."),
-                ));
+            Err(error) => {
+                return Err(End::failed(Failure::Store {
+                    what: "The active parameter set",
+                    error,
+                }));
             }
         };
         let l = &self.config.limits;
         let limit = |name, ours: Positive, station: f64| {
-            Positive::new(name, ours.get().min(station)).map_err(|e| {
-                End::failed(
-                    "bad_configuration",
-                    format!("The station's limit is invalid: {e}."),
-                )
-            })
+            Positive::new(name, ours.get().min(station))
+                .map_err(|e| End::failed(Failure::BadConfiguration(e)))
         };
         config.limits.max_force_n = limit("max_force_n", config.limits.max_force_n, l.max_force_n)?;
         config.limits.max_torque_nm = limit(
@@ -774,10 +801,12 @@ impl StationTask {
             .ensure_control_script(&rig.rtde, DEVICE_BOUND)
             .await
             .map(|_| ())
-            .map_err(|e| End::Failed {
-                reason: "robot_unavailable",
-                detail: format!("Starting the control script: {e}."),
-                lock,
+            .map_err(|error| {
+                let failure = Failure::Robot {
+                    step: "Starting the control script",
+                    error: failure::RobotStepError::Script(error),
+                };
+                End::failed_with(failure, lock)
             })
     }
 }
@@ -785,10 +814,9 @@ impl StationTask {
 /// `race(.., ends_on_stop: false, ..)` never returns `None` (only `Interrupt::Stopped`
 /// does, which it never produces); should it ever, the session fails rather than panics.
 fn never_stopped() -> End {
-    End::failed(
-        "internal_error",
+    End::failed(Failure::Internal(
         "A stage ended on a stop it should have ignored.",
-    )
+    ))
 }
 
 /// A plug-in attempt that failed and is to be retried: why, and how the retry turns.
@@ -814,17 +842,6 @@ fn retryable(error: &PhaseError) -> bool {
 }
 
 /// A phase's fault as a session's end; `lock`: the plug may be in the car.
-fn fault(error: &PhaseError, lock: bool) -> End {
-    End::Failed {
-        reason: error.reason(),
-        detail: format!("{}.", capitalised(&error.to_string())),
-        lock,
-    }
-}
-
-fn capitalised(s: &str) -> String {
-    let mut chars = s.chars();
-    chars
-        .next()
-        .map_or_else(String::new, |c| c.to_uppercase().chain(chars).collect())
+fn fault(error: PhaseError, lock: bool) -> End {
+    End::failed_with(Failure::Phase(error), lock)
 }

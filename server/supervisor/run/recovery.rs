@@ -7,6 +7,7 @@ use tokio::sync::mpsc;
 
 use super::super::plug::{PhaseError, PhaseLoop};
 use super::super::station::Control;
+use super::failure::BackOut;
 use super::*;
 use crate::control::motion::{MoveLimits, back_off_pose, retry_pose};
 
@@ -26,18 +27,12 @@ impl StationTask {
         // Not a session's motion: its cycles are not published, so the clock is moot.
         let phases = self.phases(rig, *previous, 0.0);
         let tcp = crate::drivers::ur::tcp_pose_from_rtde(&rig.rtde.latest().tcp_pose_base)
-            .ok_or_else(|| End::failed("bad_robot_state", "The robot's TCP pose is not finite."))?;
+            .ok_or_else(|| End::failed(Failure::BadRobotState))?;
         if phases.geometry.depth_m(&tcp) < -RECOVERY_CLEARANCE_M {
             return Ok(());
         }
         tracing::info!(station = %self.config.id, "the charger is at the last car's socket: plugging out before the next car");
-        let failed = |e: PhaseError| End::Failed {
-            reason: "recovery_failed",
-            detail: format!(
-                "The charger was still at the last car's socket and could not be taken out: {e}."
-            ),
-            lock: true,
-        };
+        let failed = |e| End::failed_locked(Failure::Recovery(e));
         // No zeroing here: the plug may be touching the car. The last zero, taken in free
         // air before that car, still holds.
         self.script_running(rig, true).await?;
@@ -78,19 +73,18 @@ impl StationTask {
         let estimate = &phases.geometry.estimated_socket;
         let id = ctx.id;
         let limits = &self.config.limits;
-        let (reason, detail) = (error.reason(), capitalised(&error.to_string()));
-        let failed = |what: &str, e: &PhaseError| End::Failed {
-            reason,
-            detail: format!(
-                "{detail}. {what} to try again failed too ({e}); the plug may be in the car."
-            ),
-            lock: true,
+        let failed = |step, then| {
+            End::failed_locked(Failure::Retry {
+                error: error.clone(),
+                step,
+                then,
+            })
         };
         self.race(ctx, controls, false, async |seq: &mut i32| {
             self.script_running(rig, true).await?;
             let tcp = phases
                 .tcp_now()
-                .map_err(|e| failed("Reading the arm's pose", &e))?;
+                .map_err(|e| failed("Reading the arm's pose", e))?;
             let back = back_off_pose(&tcp, estimate, PRE_INSERTION_STANDOFF_M);
             let publish = |sample: &TelemetrySample| self.publish(id, sample);
             phases
@@ -103,7 +97,7 @@ impl StationTask {
                     publish,
                 )
                 .await
-                .map_err(|e| failed("Backing off", &e))?;
+                .map_err(|e| failed("Backing off", e))?;
             let again = retry_pose(&back, estimate, PRE_INSERTION_STANDOFF_M, turn);
             phases
                 .move_to(
@@ -115,7 +109,7 @@ impl StationTask {
                     publish,
                 )
                 .await
-                .map_err(|e| failed("Turning to the retry's orientation", &e))
+                .map_err(|e| failed("Turning to the retry's orientation", e))
         })
         .await?
         .ok_or_else(never_stopped)
@@ -131,26 +125,18 @@ impl StationTask {
         phases: &PhaseLoop<'_>,
         pre_insertion: &Pose<Base, Charger>,
         ctx: &mut Ctx,
-        error: &PhaseError,
+        error: PhaseError,
     ) -> End {
-        let End::Failed { reason, detail, .. } = fault(error, true) else {
-            return fault(error, true);
-        };
         if !matches!(error, PhaseError::Control(_)) {
-            return End::Failed {
-                reason,
-                detail,
-                lock: true,
-            };
+            return fault(error, true);
         }
         let id = ctx.id;
         if let Err(e) = rig.ur.ensure_control_script(&rig.rtde, DEVICE_BOUND).await {
             tracing::warn!(session = %id, "cannot restart the control script to back out: {e}");
-            return End::Failed {
-                reason,
-                detail,
-                lock: true,
-            };
+            return End::failed_locked(Failure::PlugIn {
+                error,
+                back_out: BackOut::NoScript(e),
+            });
         }
         let backed_out = phases
             .move_to(
@@ -163,18 +149,14 @@ impl StationTask {
             )
             .await;
         match backed_out {
-            Ok(()) => End::Failed {
-                reason,
-                detail: format!("{detail} The arm backed out to the pre-insertion pose."),
-                lock: false,
-            },
-            Err(e) => End::Failed {
-                reason,
-                detail: format!(
-                    "{detail} Backing out failed too ({e}); the plug may be in the car."
-                ),
-                lock: true,
-            },
+            Ok(()) => End::failed(Failure::PlugIn {
+                error,
+                back_out: BackOut::Done,
+            }),
+            Err(e) => End::failed_locked(Failure::PlugIn {
+                error,
+                back_out: BackOut::Failed(e),
+            }),
         }
     }
 }

@@ -2,6 +2,7 @@
 //! stage does on the robot, in order, and the result to store. Faults at each stage end
 //! the session as `End` says; recovery from a failed plug-in is in `recovery`.
 
+use super::failure::RobotStepError;
 use super::*;
 
 impl StationTask {
@@ -17,12 +18,9 @@ impl StationTask {
             if let Some(rig) = self.rig.take() {
                 rig.close().await;
             }
-            self.connect().await.map_err(|problem| {
-                End::failed(
-                    "station_unavailable",
-                    format!("The station's drivers are not connected: {problem}."),
-                )
-            })?;
+            self.connect()
+                .await
+                .map_err(|e| End::failed(Failure::StationUnavailable(Some(e))))?;
         }
         let config = self.controller_config().await?;
         let previous = self.last_estimate;
@@ -32,10 +30,7 @@ impl StationTask {
         });
         let this = &*self;
         let Some(rig) = this.rig.as_ref() else {
-            return Err(End::failed(
-                "station_unavailable",
-                "The station's drivers are not connected.",
-            ));
+            return Err(End::failed(Failure::StationUnavailable(None)));
         };
         let estimate = order.socket_estimate;
         let t0_s = rig.rtde.latest().controller_time_s;
@@ -72,7 +67,7 @@ impl StationTask {
                         publish,
                     )
                     .await
-                    .map_err(|e| fault(&e, false))
+                    .map_err(|e| fault(e, false))
             })
             .await?;
         if approached.is_none() || ctx.stop_requested {
@@ -121,7 +116,7 @@ impl StationTask {
                 }
                 Some(Err(e)) => {
                     return Err(self
-                        .after_plug_fault(rig, &plugging_in, &pre_insertion, ctx, &e)
+                        .after_plug_fault(rig, &plugging_in, &pre_insertion, ctx, e)
                         .await);
                 }
                 None => return Err(never_stopped()),
@@ -154,7 +149,7 @@ impl StationTask {
                     .at(SessionState::PluggingOut)
                     .run(config, Phase::PlugOut, seq, publish)
                     .await
-                    .map_err(|e| fault(&e, true))
+                    .map_err(|e| fault(e, true))
             })
             .await?
             .ok_or_else(never_stopped)?;
@@ -175,7 +170,7 @@ impl StationTask {
                     publish,
                 )
                 .await
-                .map_err(|e| fault(&e, false))
+                .map_err(|e| fault(e, false))
         })
         .await?;
 
@@ -200,13 +195,12 @@ impl StationTask {
         config: ControllerConfig,
         sequence: &mut i32,
     ) -> Result<(), End> {
-        let unavailable = |what: &str, e: &dyn std::fmt::Display| {
-            End::failed("robot_unavailable", format!("{what}: {e}."))
-        };
+        let robot = |step, error| End::failed(Failure::Robot { step, error });
+        let unavailable = |step| move |e| robot(step, RobotStepError::Dashboard(e));
         let mut dashboard = timeout(DEVICE_BOUND, rig.ur.dashboard())
             .await
-            .map_err(|_| End::failed("robot_unavailable", "The dashboard server did not answer."))?
-            .map_err(|e| unavailable("The dashboard server", &e))?;
+            .map_err(|_| robot("The dashboard server", RobotStepError::DashboardTimeout))?
+            .map_err(unavailable("The dashboard server"))?;
         let state = rig.rtde.latest();
         if state.is_protective_stopped() {
             // The stop was reported by the session it ended; a new car starts afresh. The
@@ -214,45 +208,43 @@ impl StationTask {
             dashboard
                 .unlock_protective_stop()
                 .await
-                .map_err(|e| unavailable("Clearing the protective stop", &e))?;
+                .map_err(unavailable("Clearing the protective stop"))?;
         }
         let mode = dashboard
             .robot_mode()
             .await
-            .map_err(|e| unavailable("Reading the robot mode", &e))?;
+            .map_err(unavailable("Reading the robot mode"))?;
         if mode != RobotMode::Running {
             dashboard
                 .power_on()
                 .await
-                .map_err(|e| unavailable("Powering on", &e))?;
+                .map_err(unavailable("Powering on"))?;
             dashboard
                 .brake_release()
                 .await
-                .map_err(|e| unavailable("Releasing the brakes", &e))?;
+                .map_err(unavailable("Releasing the brakes"))?;
             dashboard
                 .wait_for_robot_mode(RobotMode::Running, DEVICE_BOUND, Duration::from_millis(50))
                 .await
-                .map_err(|e| unavailable("Waiting for the robot to run", &e))?;
+                .map_err(unavailable("Waiting for the robot to run"))?;
         }
         rig.ur
             .ensure_control_script(&rig.rtde, DEVICE_BOUND)
             .await
-            .map_err(|e| unavailable("Starting the control script", &e))?;
+            .map_err(|e| robot("Starting the control script", RobotStepError::Script(e)))?;
         if let Some(previous) = previous {
             self.clear_of(rig, previous, config, sequence).await?;
         }
         if let Some(station) = &self.sim {
-            station.park(estimate, &sim.scenario).await.map_err(|e| {
-                End::failed(
-                    "bay_not_clear",
-                    format!("The simulated car could not park: {e}."),
-                )
-            })?;
+            station
+                .park(estimate, &sim.scenario)
+                .await
+                .map_err(|e| End::failed(Failure::BayNotClear(e)))?;
         }
         rig.ft
             .zero()
             .await
-            .map_err(|e| End::failed("ft_fault", format!("Zeroing the sensor failed: {e}.")))?;
+            .map_err(|e| End::failed(Failure::Zeroing(e)))?;
         Ok(())
     }
 }
@@ -266,13 +258,12 @@ async fn charge(rig: &Rig, charge: Duration) -> Result<(), End> {
         tokio::select! {
             () = tokio::time::sleep_until(until) => return Ok(()),
             _ = check.tick() => {
-                let lost = |reason, detail: String| Err(End::Failed { reason, detail, lock: true });
                 if let Some(e) = rig.rtde.fault() {
-                    return lost("robot_link_lost", format!("The robot link failed while charging: {e}."));
+                    return Err(End::failed_locked(Failure::ChargingLinkLost(e)));
                 }
                 let state = rig.rtde.latest();
                 if state.is_protective_stopped() || state.is_emergency_stopped() {
-                    return lost("robot_stopped", "The robot stopped while charging.".to_owned());
+                    return Err(End::failed_locked(Failure::ChargingRobotStopped));
                 }
             }
         }

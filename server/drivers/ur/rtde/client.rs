@@ -49,7 +49,6 @@
 //! Every wait uses tokio's clock (`tokio::time`), so `start_paused` tests can drive it.
 
 use std::collections::VecDeque;
-use std::io;
 use std::net::SocketAddr;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -59,9 +58,10 @@ use thiserror::Error;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::TcpStream;
 use tokio::sync::{mpsc, oneshot, watch};
-use tokio::time::{Instant, sleep_until, timeout};
+use tokio::time::{Instant, sleep_until};
 use tokio_util::sync::CancellationToken;
 
+use crate::drivers::link::{self, LinkError};
 use crate::frames::{Base, Twist};
 
 use super::codec::{
@@ -178,29 +178,9 @@ impl Counters {
 /// Errors of the RTDE driver: the link and the protocol, never the robot's state.
 #[derive(Debug, Clone, Error)]
 pub enum RtdeError {
-    /// The TCP connect failed.
-    #[error("cannot connect to the RTDE interface at {addr}: {source}")]
-    Connect {
-        /// Where.
-        addr: SocketAddr,
-        /// Why.
-        #[source]
-        source: Arc<io::Error>,
-    },
-    /// The TCP connect did not finish in time.
-    #[error("no TCP connection to {addr} within {timeout:?}")]
-    ConnectTimeout {
-        /// Where.
-        addr: SocketAddr,
-        /// The bound.
-        timeout: Duration,
-    },
-    /// The controller closed the connection.
-    #[error("the controller closed the RTDE connection")]
-    Closed,
-    /// Reading or writing the socket failed.
-    #[error("RTDE connection I/O failed: {0}")]
-    Io(Arc<io::Error>),
+    /// The connection failed: connect, close, I/O or a write that did not finish.
+    #[error("RTDE: {0}")]
+    Link(#[from] LinkError),
     /// No output package while streaming.
     #[error("no RTDE package for {waited:?} (one was due every {period:?})")]
     ReceiveTimeout {
@@ -214,12 +194,6 @@ pub enum RtdeError {
     ReplyTimeout {
         /// The request's type letter.
         request: char,
-        /// The bound.
-        timeout: Duration,
-    },
-    /// A write did not complete (the controller stopped reading).
-    #[error("writing to the controller did not finish within {timeout:?}")]
-    WriteTimeout {
         /// The bound.
         timeout: Duration,
     },
@@ -327,13 +301,9 @@ impl RtdeError {
     pub const fn is_retryable(&self) -> bool {
         matches!(
             self,
-            Self::Connect { .. }
-                | Self::ConnectTimeout { .. }
-                | Self::Closed
-                | Self::Io(_)
+            Self::Link(_)
                 | Self::ReceiveTimeout { .. }
                 | Self::ReplyTimeout { .. }
-                | Self::WriteTimeout { .. }
                 | Self::Codec(_)
                 | Self::InUse { .. }
                 | Self::RecipeRefused { .. }
@@ -553,6 +523,7 @@ fn check_accel(a: f64) -> Result<(), RtdeError> {
 /// The socket with its decoder: request/answer during setup, reads in the task.
 struct Link {
     stream: TcpStream,
+    addr: SocketAddr,
     decoder: FrameDecoder,
     inbox: VecDeque<RawPackage>,
     /// A framing error, reported once the packages before it are handled.
@@ -564,8 +535,9 @@ struct Link {
 }
 
 impl Link {
-    fn new(stream: TcpStream, reply_timeout: Duration) -> Self {
+    fn new(stream: TcpStream, addr: SocketAddr, reply_timeout: Duration) -> Self {
         Self {
+            addr,
             stream,
             decoder: FrameDecoder::new(),
             inbox: VecDeque::new(),
@@ -581,13 +553,13 @@ impl Link {
     async fn send(&mut self, req: &Request) -> Result<(), RtdeError> {
         self.write_buf.clear();
         req.encode(self.protocol, &mut self.write_buf)?;
-        match timeout(self.reply_timeout, self.stream.write_all(&self.write_buf)).await {
-            Ok(Ok(())) => Ok(()),
-            Ok(Err(e)) => Err(io_error(e)),
-            Err(_) => Err(RtdeError::WriteTimeout {
-                timeout: self.reply_timeout,
-            }),
-        }
+        Ok(link::write_all(
+            &mut self.stream,
+            self.addr,
+            &self.write_buf,
+            self.reply_timeout,
+        )
+        .await?)
     }
 
     /// The next package; cancel-safe (a read either completes or takes nothing).
@@ -603,9 +575,13 @@ impl Link {
                 .stream
                 .read(&mut self.read_buf)
                 .await
-                .map_err(io_error)?;
+                .map_err(|e| LinkError::from_io(self.addr, "reading", e))?;
             if n == 0 {
-                return Err(RtdeError::Closed);
+                return Err(LinkError::Closed {
+                    peer: self.addr.into(),
+                    during: "reading",
+                }
+                .into());
             }
             let mut out = Vec::new();
             let decoded = self.decoder.decode(&self.read_buf[..n], &mut out);
@@ -642,16 +618,6 @@ impl Link {
                 Err(e) => return Err(e.into()),
             }
         }
-    }
-}
-
-fn io_error(e: io::Error) -> RtdeError {
-    match e.kind() {
-        io::ErrorKind::UnexpectedEof
-        | io::ErrorKind::ConnectionReset
-        | io::ErrorKind::ConnectionAborted
-        | io::ErrorKind::BrokenPipe => RtdeError::Closed,
-        _ => RtdeError::Io(Arc::new(e)),
     }
 }
 
@@ -713,24 +679,9 @@ fn check_answers(
 /// # Errors
 /// Any [`RtdeError`] of the setup (module docs).
 pub async fn connect(addr: SocketAddr, config: &RtdeConfig) -> Result<RtdeHandle, RtdeError> {
-    let stream = match timeout(config.connect_timeout, TcpStream::connect(addr)).await {
-        Ok(Ok(s)) => s,
-        Ok(Err(e)) => {
-            return Err(RtdeError::Connect {
-                addr,
-                source: Arc::new(e),
-            });
-        }
-        Err(_) => {
-            return Err(RtdeError::ConnectTimeout {
-                addr,
-                timeout: config.connect_timeout,
-            });
-        }
-    };
-    stream.set_nodelay(true).map_err(io_error)?;
+    let stream = link::connect(addr, config.connect_timeout).await?;
     let counters = Arc::new(Counters::default());
-    let mut link = Link::new(stream, config.reply_timeout);
+    let mut link = Link::new(stream, addr, config.reply_timeout);
 
     // 1. Protocol: 2, else 1.
     let mut agreed = None;
@@ -1262,7 +1213,11 @@ mod tests {
 
     #[test]
     fn link_failures_are_told_apart_from_refused_commands() {
-        assert!(RtdeError::Closed.is_link_failure() && RtdeError::Closed.is_retryable());
+        let closed = RtdeError::Link(LinkError::Closed {
+            peer: "127.0.0.1:30004".parse::<SocketAddr>().unwrap().into(),
+            during: "reading",
+        });
+        assert!(closed.is_link_failure() && closed.is_retryable());
         assert!(!RtdeError::NotStreaming.is_link_failure());
         let nf = RtdeError::NotFound {
             name: "x".into(),
