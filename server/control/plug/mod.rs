@@ -130,6 +130,8 @@
 
 mod config;
 mod fault;
+mod improved;
+mod paper;
 #[cfg(test)]
 mod tests;
 mod tuning;
@@ -144,7 +146,7 @@ pub use fault::{ControlFault, WrenchAxis};
 use tuning::IMPROVED;
 
 use super::integrator::{MassDamper, SecondOrder};
-use super::search::{SearchStep, SpiralSearch};
+use super::search::SpiralSearch;
 use crate::frames::{Charger, Twist, Wrench};
 
 /// One cycle's measurements.
@@ -319,22 +321,8 @@ impl PlugController {
         let f = input.wrench_c.force_n;
         let f_ref_z = self.f_ref_z_n();
 
-        let torque = input.wrench_c.torque_nm;
         let improved = cfg.mode == Mode::Improved;
-        let search = if improved && self.phase == Phase::PlugIn {
-            let p = &cfg.params;
-            let blocked = self.last_vz_m_s.abs() < IMPROVED.search_blocked_speed_m_s
-                && (f.z - f_ref_z).abs()
-                    < cfg.termination.force_tolerance_fraction.get() * p.f_ref_n.get()
-                && torque.xy().norm() < cfg.search.max_tilt_torque_nm.get()
-                && input.depth_m < p.depth_m.get() - IMPROVED.search_not_near_seated_m;
-            self.search.step(&cfg.search, blocked, input.depth_m, dt_s)
-        } else {
-            SearchStep {
-                push_n: None,
-                velocity_c_m_s: Vector3::zeros(),
-            }
-        };
+        let search = self.search_step(input, f_ref_z, dt_s);
         // While searching, the z law tracks the light search force instead; back to the
         // reference it ramps (at IMPROVED.force_ramp_n_s), so a plug that has just dropped into the
         // chamfer is not rammed home.
@@ -358,112 +346,30 @@ impl PlugController {
         let before = [&self.rot_x, &self.rot_y, &self.z].map(SecondOrder::position);
         // The anchor enters as the held input K·anchor (module docs).
         let (z_model, v_z) = self.z.step(input_z + k_z * z_anchor, dt_s);
-        let (mut theta_x, mut theta_y, omega, lateral) = if improved {
-            // Seated, the socket holds the plug as stiffly as the arm does: the same tilt
-            // admittance would ring against it (module docs), so it yields more slowly;
-            // and a face at full depth cannot be resting on the car beside the mouth, so
-            // the centre-of-pressure slide (which would only push it into the wall) is off.
-            let seated = input.depth_m >= cfg.params.depth_m.get() - IMPROVED.seated_zone_m;
-            // Comply: move along the force, turn along the torque about the face.
-            let towards_the_hole = if seated {
-                Vector3::zeros()
-            } else {
-                cfg.search.towards_the_hole(&input.wrench_c)
-            };
-            let lateral = Vector3::new(
-                self.lateral[0].step(f.x, dt_s),
-                self.lateral[1].step(f.y, dt_s),
-                0.0,
-            ) + search.velocity_c_m_s
-                + towards_the_hole;
-            // Inside the cavity, past the mouth where a rim resting on the chamfer can turn
-            // the compliance the wrong way, the wedge's torque about the face is the right
-            // way and small: turn faster there (`IMPROVED.inside_tilt`).
-            let tilt_gain = if seated {
-                IMPROVED.seated_tilt_gain
-            } else if input.depth_m > IMPROVED.inside_tilt.depth_m {
-                IMPROVED.inside_tilt.gain
-            } else {
-                1.0
-            };
-            let yaw_gain = if input.depth_m >= IMPROVED.pinned_yaw.depth_m {
-                IMPROVED.pinned_yaw.gain
-            } else {
-                1.0
-            };
-            let omega = Vector3::new(
-                self.tilt[0].step(tilt_gain * torque.x, dt_s),
-                self.tilt[1].step(tilt_gain * torque.y, dt_s),
-                self.yaw.step(yaw_gain * torque.z, dt_s),
-            );
-            (0.0, 0.0, omega, lateral)
+        // The compliance: the improved mode's at the face (`improved`), the paper's
+        // rotation about the pivot (`paper`).
+        let (theta_x, theta_y, omega, lateral, v_z_wanted) = if improved {
+            let (omega, lateral) = self.comply_at_face(input, &search, dt_s);
+            let v_z_wanted = self.shape_insertion_speed(input, v_z);
+            (0.0, 0.0, omega, lateral, v_z_wanted)
         } else {
-            let (theta_x, omega_x) = self.rot_x.step(input_rot_x, dt_s);
-            let (theta_y, omega_y) = self.rot_y.step(input_rot_y, dt_s);
-            (
-                theta_x,
-                theta_y,
-                Vector3::new(omega_x, omega_y, 0.0),
-                Vector3::zeros(),
-            )
-        };
-
-        // Improved mode: while the tilt torque says the plug is wedged, insert slower, so
-        // the turn can catch up before the wedge tightens (full speed below
-        // `IMPROVED.wedge_torque.slow_above_nm`, none above `.stop_at_nm`).
-        let v_z_wanted = if improved {
-            let tilt = torque.xy().norm();
-            let (lo, hi) = (
-                IMPROVED.wedge_torque.slow_above_nm,
-                IMPROVED.wedge_torque.stop_at_nm,
-            );
-            let wedge = v_z * (1.0 - (tilt - lo) / (hi - lo)).clamp(0.0, 1.0);
-            // Arrive gently: over the last `seating_zone.length_m` of the way in, the speed
-            // limit falls to `.speed_m_s`, so the latch and the floor are not hit hard.
-            let (zone_m, slow_m_s) = (
-                IMPROVED.seating_zone.length_m,
-                IMPROVED.seating_zone.speed_m_s,
-            );
-            let fast_m_s = cfg.limits.max_linear_speed_m_s.get();
-            let to_go_m = cfg.params.depth_m.get() - input.depth_m;
-            self.contact_felt |= f.norm() > IMPROVED.contact_speed.felt_above_n;
-            let fast_m_s = if self.contact_felt {
-                fast_m_s.min(IMPROVED.contact_speed.max_m_s)
-            } else {
-                fast_m_s
-            };
-            let cap =
-                slow_m_s + (fast_m_s - slow_m_s).max(0.0) * (to_go_m / zone_m).clamp(0.0, 1.0);
-            if self.phase == Phase::PlugIn {
-                wedge.min(cap)
-            } else {
-                wedge
-            }
-        } else {
-            v_z
+            let (theta_x, theta_y, omega) = self.rotate_about_pivot(input_rot_x, input_rot_y, dt_s);
+            (theta_x, theta_y, omega, Vector3::zeros(), v_z)
         };
         let (omega_c, v_z_c, lateral_c) = self.limit(omega, v_z_wanted, lateral, dt_s);
         let angular_limited = (omega_c - omega).norm() > 1e-12;
         let linear_limited = (v_z_c - v_z).abs() > 1e-12;
         let lateral_limited = (lateral_c - lateral).norm() > 1e-12;
-        // Anti-windup: where a limit acted, the model moves as the robot will, ramping
+        // Anti-windup: where a limit acted, the models move as the robot will, ramping
         // from the last command to this one over the step, instead of running ahead.
-        let ramp = |x0: f64, v0: f64, v1: f64| x0 + 0.5 * (v0 + v1) * dt_s;
-        if improved {
-            self.lateral[0].set_velocity(lateral_c.x);
-            self.lateral[1].set_velocity(lateral_c.y);
-            self.tilt[0].set_velocity(omega_c.x);
-            self.tilt[1].set_velocity(omega_c.y);
-            self.yaw.set_velocity(omega_c.z);
-            self.turned_rad += 0.5 * (self.last_omega_rad_s + omega_c) * dt_s;
-            (theta_x, theta_y) = (self.turned_rad.x, self.turned_rad.y);
+        let (theta_x, theta_y) = if improved {
+            self.follow_limited_at_face(omega_c, lateral_c, dt_s)
         } else if angular_limited {
-            let w0 = self.last_omega_rad_s;
-            theta_x = ramp(before[0], w0.x, omega_c.x);
-            theta_y = ramp(before[1], w0.y, omega_c.y);
-            self.rot_x.set_state(theta_x, omega_c.x);
-            self.rot_y.set_state(theta_y, omega_c.y);
-        }
+            self.follow_limited_about_pivot([before[0], before[1]], omega_c, dt_s)
+        } else {
+            (theta_x, theta_y)
+        };
+        let ramp = |x0: f64, v0: f64, v1: f64| x0 + 0.5 * (v0 + v1) * dt_s;
         let z_model = if linear_limited {
             let z = ramp(before[2], self.last_vz_m_s, v_z_c);
             self.z.set_state(z, v_z_c);
