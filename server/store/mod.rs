@@ -129,15 +129,23 @@ const BUSY_TIMEOUT: Duration = Duration::from_secs(5);
 /// The schema's migrations, in order: `(version, description, file contents)`, as
 /// `sqlx migrate` names them (`migrations/{version:04}_{description}.sql`, the
 /// description with `_` for spaces). A test checks this list against the folder.
-pub const MIGRATIONS: &[(i64, &str, &str)] = &[(
-    1,
-    "initial",
-    include_str!("../../migrations/0001_initial.sql"),
-)];
+pub const MIGRATIONS: &[(i64, &str, &str)] = &[
+    (
+        1,
+        "initial",
+        include_str!("../../migrations/0001_initial.sql"),
+    ),
+    (
+        2,
+        "true angles",
+        include_str!("../../migrations/0002_true_angles.sql"),
+    ),
+];
 
-/// [`MIGRATIONS`] as sqlx's migration source.
+/// Migrations (all of [`MIGRATIONS`]; its first few in a test of an older schema) as
+/// sqlx's migration source.
 #[derive(Debug)]
-struct Embedded;
+struct Embedded(&'static [(i64, &'static str, &'static str)]);
 
 impl MigrationSource<'static> for Embedded {
     fn resolve(
@@ -148,7 +156,8 @@ impl MigrationSource<'static> for Embedded {
                 + Send,
         >,
     > {
-        let migrations = MIGRATIONS
+        let migrations = self
+            .0
             .iter()
             .map(|&(version, description, sql)| {
                 Migration::new(
@@ -203,7 +212,10 @@ impl Store {
     }
 
     async fn migrate(pool: SqlitePool) -> Result<Self, StoreError> {
-        Migrator::new(Embedded).await?.run(&pool).await?;
+        Migrator::new(Embedded(MIGRATIONS))
+            .await?
+            .run(&pool)
+            .await?;
         Ok(Self { pool })
     }
 

@@ -71,6 +71,16 @@ pub struct TelemetrySample {
     /// Yaw about z against the estimated socket (rad).
     #[schema(value_type = Option<f64>)]
     pub yaw_rad: f64,
+    /// Tilt about x of the plug against the *true* socket (rad), where the station knows
+    /// it: a simulated station's physics; `null` on a real station.
+    #[schema(value_type = Option<f64>)]
+    pub true_theta_x_rad: f64,
+    /// Tilt about y of the plug against the true socket (rad), or `null`.
+    #[schema(value_type = Option<f64>)]
+    pub true_theta_y_rad: f64,
+    /// Yaw about z of the plug against the true socket (rad), or `null`.
+    #[schema(value_type = Option<f64>)]
+    pub true_yaw_rad: f64,
     /// Insertion depth (m; positive inside).
     #[schema(value_type = Option<f64>)]
     pub depth_m: f64,
@@ -295,8 +305,9 @@ async fn flush(store: &Store, batch: &mut Vec<SessionSample>, counters: &Counter
 
 const INSERT: &str = "INSERT INTO telemetry (session_id, t_s, state, fx_n, fy_n, fz_n, \
     tx_nm, ty_nm, tz_nm, theta_x_rad, theta_y_rad, yaw_rad, depth_m, \
-    vx_m_s, vy_m_s, vz_m_s, wx_rad_s, wy_rad_s, wz_rad_s) \
-    VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)";
+    vx_m_s, vy_m_s, vz_m_s, wx_rad_s, wy_rad_s, wz_rad_s, \
+    true_theta_x_rad, true_theta_y_rad, true_yaw_rad) \
+    VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)";
 
 /// SQLite has no NaN: it becomes NULL (and is read back as NaN).
 fn real(x: f64) -> Option<f64> {
@@ -325,6 +336,9 @@ impl Store {
             }
             for x in r.twist_linear_m_s.iter().chain(&r.twist_angular_rad_s) {
                 query = query.bind(real(*x));
+            }
+            for x in [r.true_theta_x_rad, r.true_theta_y_rad, r.true_yaw_rad] {
+                query = query.bind(real(x));
             }
             query.execute(&mut *tx).await?;
         }
@@ -363,6 +377,9 @@ impl Store {
                     theta_x_rad: get("theta_x_rad")?,
                     theta_y_rad: get("theta_y_rad")?,
                     yaw_rad: get("yaw_rad")?,
+                    true_theta_x_rad: get("true_theta_x_rad")?,
+                    true_theta_y_rad: get("true_theta_y_rad")?,
+                    true_yaw_rad: get("true_yaw_rad")?,
                     depth_m: get("depth_m")?,
                     twist_linear_m_s: [get("vx_m_s")?, get("vy_m_s")?, get("vz_m_s")?],
                     twist_angular_rad_s: [get("wx_rad_s")?, get("wy_rad_s")?, get("wz_rad_s")?],
@@ -372,9 +389,11 @@ impl Store {
     }
 }
 
-/// The CSV header: SI but for the angles (degrees) and the depth (mm), as named.
+/// The CSV header: SI but for the angles (degrees) and the depth (mm), as named. The
+/// angles against the true socket come last (`NaN` where the station does not know it).
 pub const CSV_HEADER: &str = "t_s,phase,fx_n,fy_n,fz_n,tx_nm,ty_nm,tz_nm,theta_x_deg,\
-theta_y_deg,yaw_deg,depth_mm,vx_m_s,vy_m_s,vz_m_s,wx_rad_s,wy_rad_s,wz_rad_s";
+theta_y_deg,yaw_deg,depth_mm,vx_m_s,vy_m_s,vz_m_s,wx_rad_s,wy_rad_s,wz_rad_s,\
+true_theta_x_deg,true_theta_y_deg,true_yaw_deg";
 
 /// Renders rows as CSV under [`CSV_HEADER`], one line per row, `\n`-terminated.
 #[must_use]
@@ -398,7 +417,8 @@ pub fn telemetry_csv(rows: &[TelemetrySample]) -> String {
         // Writing to a String cannot fail.
         let _ = write!(out, "{},{}", r.t_s, r.phase.as_str());
         let twist = r.twist_linear_m_s.iter().chain(&r.twist_angular_rad_s);
-        for x in values.iter().chain(twist) {
+        let truth = [r.true_theta_x_rad, r.true_theta_y_rad, r.true_yaw_rad].map(f64::to_degrees);
+        for x in values.iter().chain(twist).chain(&truth) {
             let _ = write!(out, ",{x}");
         }
         out.push('\n');

@@ -50,6 +50,9 @@ fn sample(session_id: SessionId, t_s: f64) -> SessionSample {
             theta_x_rad: 0.5_f64.to_radians(),
             theta_y_rad: -0.25_f64.to_radians(),
             yaw_rad: 0.0,
+            true_theta_x_rad: 0.4_f64.to_radians(),
+            true_theta_y_rad: -0.2_f64.to_radians(),
+            true_yaw_rad: 0.1_f64.to_radians(),
             depth_m: 0.0125,
             twist_linear_m_s: [0.0, 0.0, 0.005],
             twist_angular_rad_s: [0.0, 0.0, 0.001],
@@ -682,6 +685,8 @@ async fn csv_has_the_header_and_converted_units() {
     let id = session_in(&store, SessionState::PluggingIn).await;
     let mut nan = sample(id, 0.004);
     nan.sample.force_n[0] = f64::NAN;
+    // A real station does not know the true socket.
+    nan.sample.true_theta_x_rad = f64::NAN;
     store
         .insert_telemetry(&[sample(id, 0.002), nan])
         .await
@@ -696,7 +701,8 @@ async fn csv_has_the_header_and_converted_units() {
     assert_eq!(
         lines[0],
         "t_s,phase,fx_n,fy_n,fz_n,tx_nm,ty_nm,tz_nm,theta_x_deg,theta_y_deg,yaw_deg,depth_mm,\
-         vx_m_s,vy_m_s,vz_m_s,wx_rad_s,wy_rad_s,wz_rad_s"
+         vx_m_s,vy_m_s,vz_m_s,wx_rad_s,wy_rad_s,wz_rad_s,\
+         true_theta_x_deg,true_theta_y_deg,true_yaw_deg"
     );
     assert_eq!(lines[0], CSV_HEADER);
     assert_eq!(lines.len(), 3);
@@ -709,13 +715,17 @@ async fn csv_has_the_header_and_converted_units() {
     assert_eq!(lines[1].split(',').nth(1), Some("plugging_in"));
     let expected = [
         0.002, 0.5, -0.25, -30.0, 0.01, 0.02, 0.03, 0.5, -0.25, 0.0, 12.5, 0.0, 0.0, 0.005, 0.0,
-        0.0, 0.001,
+        0.0, 0.001, 0.4, -0.2, 0.1,
     ];
     assert_eq!(fields.len(), expected.len());
     for (got, want) in fields.iter().zip(expected) {
-        assert!((got - want).abs() < 1e-9, "{got} vs {want}");
+        assert!(
+            (got - want).abs() < 1e-9 || (got.is_nan() && want.is_nan()),
+            "{got} vs {want}"
+        );
     }
     assert!(lines[2].split(',').nth(2) == Some("NaN"));
+    assert!(lines[2].split(',').nth(18) == Some("NaN"));
     assert_eq!(telemetry_csv(&[]), format!("{CSV_HEADER}\n"));
 }
 
@@ -857,4 +867,56 @@ fn every_migration_file_is_embedded_in_order_with_its_contents() {
             "{name}"
         );
     }
+}
+
+#[tokio::test]
+async fn telemetry_stored_under_the_first_schema_reads_back_after_the_migrations() {
+    let dir = tempfile::tempdir().expect("dir");
+    let path = dir.path().join("old.db");
+    // A database as the first release left it: migration 1 only, a session, a sample.
+    let options = sqlx::sqlite::SqliteConnectOptions::new()
+        .filename(&path)
+        .create_if_missing(true)
+        .foreign_keys(true);
+    let pool = sqlx::sqlite::SqlitePoolOptions::new()
+        .connect_with(options)
+        .await
+        .expect("pool");
+    Migrator::new(Embedded(&MIGRATIONS[..1]))
+        .await
+        .expect("migrator")
+        .run(&pool)
+        .await
+        .expect("the first schema");
+    let old = Store { pool };
+    let id = session_in(&old, SessionState::PluggingIn).await;
+    sqlx::query(
+        "INSERT INTO telemetry (session_id, t_s, state, fx_n, fy_n, fz_n, tx_nm, ty_nm, \
+         tz_nm, theta_x_rad, theta_y_rad, yaw_rad, depth_m, vx_m_s, vy_m_s, vz_m_s, \
+         wx_rad_s, wy_rad_s, wz_rad_s) \
+         VALUES (?, 0.5, 'plugging_in', 1, 2, -75.6, 0, 0, 0, 0.01, 0.02, 0, 0.012, \
+         0, 0, 0.004, 0, 0, 0)",
+    )
+    .bind(id.to_string())
+    .execute(old.pool())
+    .await
+    .expect("an old-schema row");
+    old.close().await;
+
+    let store = Store::open(&path).await.expect("migrated on open");
+    let rows = store.telemetry(&id).await.expect("read back");
+    assert_eq!(rows.len(), 1);
+    let r = &rows[0];
+    assert!((r.force_n[2] + 75.6).abs() < 1e-12 && (r.depth_m - 0.012).abs() < 1e-12);
+    assert!(
+        r.true_theta_x_rad.is_nan() && r.true_theta_y_rad.is_nan() && r.true_yaw_rad.is_nan(),
+        "a sample stored before the true angles has none: {r:?}"
+    );
+    // And new samples of the same session keep theirs.
+    store
+        .insert_telemetry(&[sample(id, 0.6)])
+        .await
+        .expect("insert after migration");
+    let rows = store.telemetry(&id).await.expect("read back");
+    assert_eq!(rows[1], sample(id, 0.6).sample);
 }

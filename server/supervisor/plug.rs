@@ -34,6 +34,7 @@ use crate::frames::{Base, Charger, Pose, Sensor, Socket, Twist, Wrench};
 use crate::stats::plateau_median;
 use crate::store::{SessionState, TelemetrySample};
 use crate::supervisor::metrics::{CycleRecord, CycleRecorder, LoopMetrics, StationLabel};
+use crate::supervisor::simulated::SimulatedBay;
 
 /// How long a stale FT reading may be waited for before it is a fault: one frame at
 /// 100 Hz (`FtHandle::latest_within`). Meanwhile the arm goes on at its last command, which
@@ -208,6 +209,27 @@ pub struct PhaseLoop<'a> {
     pub metrics: Option<(&'a LoopMetrics, &'a StationLabel)>,
     /// What the cycles' telemetry samples are stamped with.
     pub stamp: SampleStamp,
+    /// Where the plug really is, if the station knows it (a simulated one): each sample
+    /// then carries the true angle error beside the one against the estimate.
+    pub truth: Option<KnownTruth<'a>>,
+}
+
+/// A simulated bay's physics, read for the plug's true pose in the true socket.
+#[derive(Clone, Copy)]
+pub struct KnownTruth<'a>(pub &'a dyn SimulatedBay);
+
+impl std::fmt::Debug for KnownTruth<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("KnownTruth(the simulated bay)")
+    }
+}
+
+impl KnownTruth<'_> {
+    /// θx, θy and yaw of the plug against the true socket (rad).
+    fn angles_rad(self) -> [f64; 3] {
+        let (x, y, yaw) = angles_rad(&self.0.socket_from_plug());
+        [x, y, yaw]
+    }
 }
 
 impl PhaseLoop<'_> {
@@ -235,6 +257,8 @@ impl PhaseLoop<'_> {
     ) -> TelemetrySample {
         let (f, t) = (wrench_c.force_n, wrench_c.torque_nm);
         let [theta_x_rad, theta_y_rad, yaw_rad] = self.geometry.angles_rad(tcp);
+        let [true_theta_x_rad, true_theta_y_rad, true_yaw_rad] =
+            self.truth.map_or([f64::NAN; 3], KnownTruth::angles_rad);
         let (v, w) = (twist_c.linear_m_s, twist_c.angular_rad_s);
         TelemetrySample {
             t_s: controller_time_s - self.stamp.t0_s,
@@ -244,6 +268,9 @@ impl PhaseLoop<'_> {
             theta_x_rad,
             theta_y_rad,
             yaw_rad,
+            true_theta_x_rad,
+            true_theta_y_rad,
+            true_yaw_rad,
             depth_m,
             twist_linear_m_s: [v.x, v.y, v.z],
             twist_angular_rad_s: [w.x, w.y, w.z],

@@ -738,6 +738,9 @@ async fn telemetry_as_csv_and_json() {
             theta_x_rad: 0.01,
             theta_y_rad: -0.02,
             yaw_rad: 0.0,
+            true_theta_x_rad: f64::NAN,
+            true_theta_y_rad: f64::NAN,
+            true_yaw_rad: f64::NAN,
             depth_m: 0.0123,
             twist_linear_m_s: [0.0, 0.0, 0.01],
             twist_angular_rad_s: [0.0, 0.0, f64::NAN],
@@ -785,6 +788,8 @@ async fn telemetry_as_csv_and_json() {
     assert_eq!(j["samples"].as_array().expect("samples").len(), 2);
     let sample = &j["samples"][1];
     assert_eq!(sample["phase"], "plugging_in");
+    // A station that does not know the true socket says so.
+    assert!(sample["true_theta_x_rad"].is_null(), "{sample}");
     assert_eq!(sample["force_n"], json!([0.5, -0.25, -75.6]));
     assert_eq!(sample["depth_m"], 0.0123);
     assert_eq!(sample["twist_linear_m_s"], json!([0.0, 0.0, 0.01]));

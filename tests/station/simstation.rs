@@ -119,6 +119,7 @@ impl Connected {
                 phase: SessionState::PluggingIn,
                 t0_s: 0.0,
             },
+            truth: None,
         }
     }
 

@@ -175,6 +175,31 @@ async fn a_session_runs_through_every_state_to_completed_with_telemetry_and_live
     assert!(rows.iter().any(|r| r.phase == S::PluggingOut));
     assert!(rows.windows(2).all(|w| w[0].t_s <= w[1].t_s));
 
+    // A simulated station knows the true socket: each sample carries the plug's angles
+    // against it beside those against the estimate. Plug-in starts aligned with the
+    // estimate, so 4° off the true socket on both axes, and ends as the result says.
+    assert!(rows.iter().all(|r| r.true_theta_x_rad.is_finite()
+        && r.true_theta_y_rad.is_finite()
+        && r.true_yaw_rad.is_finite()));
+    let deg = |r: f64| r.to_degrees();
+    let first = plug_in[0];
+    assert!(
+        deg(first.theta_x_rad.hypot(first.theta_y_rad)) < 0.5,
+        "against the estimate: {first:?}"
+    );
+    for true_angle in [first.true_theta_x_rad, first.true_theta_y_rad] {
+        assert!(
+            (deg(true_angle).abs() - 4.0).abs() < 0.5,
+            "against the true socket: {first:?}"
+        );
+    }
+    let last = plug_in[plug_in.len() - 1];
+    assert!(
+        (deg(last.true_theta_x_rad) - ax).abs() < 0.5,
+        "last plug-in sample {:.2}° vs the result's {ax:.2}°",
+        deg(last.true_theta_x_rad)
+    );
+
     // The bench recorder saw every cycle the metrics counted, one loop run per motion
     // phase (approach, plug-in, plug-out, retract), and every published sample.
     let cycles = svc.recorder.take_cycles();

@@ -1,5 +1,5 @@
 // The content hash of everything the built dashboard is made from. `vite build` writes
-// it to dist/source-hash.txt, and the Rust test `tests/dashboard.rs` recomputes it from
+// it to dist/source-hash.txt, and the Rust test `tests/station/dashboard.rs` recomputes it from
 // the same files: a commit that changes web/src without rebuilding web/dist fails there.
 // Keep SOURCE_INPUTS and the encoding below in step with `source_hash` in that test.
 import { createHash } from 'node:crypto';

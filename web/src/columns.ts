@@ -17,8 +17,10 @@ export const COL = {
   wx: 10,
   wy: 11,
   wz: 12,
+  trueThx: 13,
+  trueThy: 14,
 } as const;
-export const COLUMNS = 13;
+export const COLUMNS = 15;
 
 /** A phase boundary: the first sample of a new phase, at controller time `t`. */
 export interface PhaseMarker {
@@ -50,5 +52,7 @@ export function plotRow(s: TelemetrySample): (number | null)[] {
     scale(wx, deg),
     scale(wy, deg),
     scale(wz, deg),
+    scale(s.true_theta_x_rad, deg),
+    scale(s.true_theta_y_rad, deg),
   ];
 }

@@ -88,6 +88,13 @@ function parseSample(m: Obj): ParseResult {
   for (const k of ['t_s', 'theta_x_rad', 'theta_y_rad', 'yaw_rad', 'depth_m'] as const) {
     if (!isFiniteNumber(m[k])) return fail(`sample: ${k}`);
   }
+  // The true angles are `null` where the station does not know the true socket.
+  const truth = (k: 'true_theta_x_rad' | 'true_theta_y_rad' | 'true_yaw_rad') =>
+    isFiniteNumber(m[k]) ? m[k] : m[k] === null ? null : undefined;
+  const [tx, ty, tyaw] = [truth('true_theta_x_rad'), truth('true_theta_y_rad'), truth('true_yaw_rad')];
+  if (tx === undefined || ty === undefined || tyaw === undefined) {
+    return fail('sample: true_theta_x_rad, true_theta_y_rad or true_yaw_rad');
+  }
   return {
     ok: true,
     message: {
@@ -100,6 +107,9 @@ function parseSample(m: Obj): ParseResult {
       theta_x_rad: m.theta_x_rad as number,
       theta_y_rad: m.theta_y_rad as number,
       yaw_rad: m.yaw_rad as number,
+      true_theta_x_rad: tx,
+      true_theta_y_rad: ty,
+      true_yaw_rad: tyaw,
       depth_m: m.depth_m as number,
       twist_linear_m_s: linear as Triple,
       twist_angular_rad_s: angular as Triple,

@@ -32,6 +32,8 @@ interface ChartSpec {
   axes: uPlot.Axis[];
   scales: Record<string, uPlot.Scale>;
   reference?: boolean;
+  /** Columns shown only while they hold a value (the true angles: a simulated station's). */
+  optional?: number[];
 }
 
 function line(label: string, stroke: string, scale: string, dash?: number[]): uPlot.Series {
@@ -48,11 +50,15 @@ const SPECS: ChartSpec[] = [
     reference: true,
   },
   {
-    title: "Charger's tilt against the camera's socket estimate (deg) and insertion depth (mm)",
-    cols: [COL.t, COL.thx, COL.thy, COL.depth],
+    title:
+      "Charger's tilt against the camera's socket estimate and, on a simulated station, " +
+      'against the true socket (deg); insertion depth (mm)',
+    cols: [COL.t, COL.thx, COL.thy, COL.trueThx, COL.trueThy, COL.depth],
     series: [
-      line('θx (deg)', BLUE, 'deg'),
-      line('θy (deg)', VERMILLION, 'deg'),
+      line('θx vs estimate (deg)', BLUE, 'deg'),
+      line('θy vs estimate (deg)', VERMILLION, 'deg'),
+      line('θx vs true socket (deg)', BLUE, 'deg', [2, 2]),
+      line('θy vs true socket (deg)', VERMILLION, 'deg', [2, 2]),
       line('depth (mm)', GREEN, 'mm', [6, 3]),
     ],
     axes: [
@@ -60,6 +66,7 @@ const SPECS: ChartSpec[] = [
       { scale: 'mm', label: 'mm', side: 1, grid: { show: false } },
     ],
     scales: { deg: {}, mm: {} },
+    optional: [COL.trueThx, COL.trueThy],
   },
   {
     title: 'Commanded twist: linear (mm/s), angular (deg/s)',
@@ -79,6 +86,15 @@ const SPECS: ChartSpec[] = [
     scales: { 'mm/s': {}, 'deg/s': {} },
   },
 ];
+
+/** Whether a column holds any finite value. */
+function hasValue(col: Column): boolean {
+  for (let i = 0; i < col.length; i++) {
+    const v = col[i];
+    if (v !== null && v !== undefined && Number.isFinite(v)) return true;
+  }
+  return false;
+}
 
 export class PlotSet {
   private readonly charts: uPlot[] = [];
@@ -163,7 +179,15 @@ export class PlotSet {
     this.points = cols[0]?.length ?? 0;
     SPECS.forEach((spec, i) => {
       const data = spec.cols.map((c) => cols[c] ?? []) as unknown as uPlot.AlignedData;
-      this.charts[i]?.setData(data);
+      const chart = this.charts[i];
+      chart?.setData(data);
+      // A series the station cannot know (no true socket on a real station) is hidden,
+      // legend entry and all, rather than drawn as an empty line.
+      spec.cols.forEach((c, k) => {
+        if (!chart || !spec.optional?.includes(c)) return;
+        const show = hasValue(cols[c] ?? []);
+        if (chart.series[k]?.show !== show) chart.setSeries(k, { show });
+      });
     });
   }
 

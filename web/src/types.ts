@@ -102,6 +102,10 @@ export interface TelemetrySample {
   theta_x_rad: number | null;
   theta_y_rad: number | null;
   yaw_rad: number | null;
+  /** Against the true socket: known only on a simulated station, `null` elsewhere. */
+  true_theta_x_rad: number | null;
+  true_theta_y_rad: number | null;
+  true_yaw_rad: number | null;
   depth_m: number | null;
   twist_linear_m_s: [number | null, number | null, number | null];
   twist_angular_rad_s: [number | null, number | null, number | null];

@@ -16,6 +16,9 @@ function sample(session: string, t: number, phase: SessionState = 'plugging_in')
     theta_x_rad: Math.PI / 180,
     theta_y_rad: -Math.PI / 90,
     yaw_rad: 0,
+    true_theta_x_rad: (3 * Math.PI) / 180,
+    true_theta_y_rad: null,
+    true_yaw_rad: null,
     depth_m: 0.0125,
     twist_linear_m_s: [0.001, 0, 0.004],
     twist_angular_rad_s: [Math.PI / 180, 0, 0],
@@ -33,6 +36,9 @@ describe('LiveModel', () => {
     expect(m.ring.last(COL.vz)).toBeCloseTo(4);
     expect(m.ring.last(COL.wx)).toBeCloseTo(1);
     expect(m.ring.last(COL.fz)).toBe(-20);
+    // The true angle where the station knows it; NaN (no point) where it does not.
+    expect(m.ring.last(COL.trueThx)).toBeCloseTo(3);
+    expect(m.ring.last(COL.trueThy)).toBeNaN();
     expect(m.dirty).toBe(true);
   });
 
@@ -76,7 +82,12 @@ describe('one sample, one plot row', () => {
     const live = new LiveModel(4);
     live.add(s);
     const { cols } = telemetryColumns({ session_id: 'a', samples: [s] });
-    for (let c = 0; c < COLUMNS; c++) expect(live.ring.last(c)).toBeCloseTo(cols[c]?.[0] ?? Number.NaN);
+    for (let c = 0; c < COLUMNS; c++) {
+      const stored = cols[c]?.[0];
+      // No value is `null` on the session page and NaN in the live ring: no point either way.
+      if (stored === null || stored === undefined) expect(live.ring.last(c)).toBeNaN();
+      else expect(live.ring.last(c)).toBeCloseTo(stored);
+    }
   });
 });
 
@@ -93,6 +104,9 @@ describe('telemetryColumns', () => {
           theta_x_rad: Math.PI,
           theta_y_rad: null,
           yaw_rad: 0,
+          true_theta_x_rad: Math.PI / 2,
+          true_theta_y_rad: null,
+          true_yaw_rad: null,
           depth_m: 0.002,
           twist_linear_m_s: [0, 0, 0.001],
           twist_angular_rad_s: [0, 0, Math.PI],
@@ -105,6 +119,9 @@ describe('telemetryColumns', () => {
           theta_x_rad: 0,
           theta_y_rad: 0,
           yaw_rad: 0,
+          true_theta_x_rad: null,
+          true_theta_y_rad: null,
+          true_yaw_rad: null,
           depth_m: 0.03,
           twist_linear_m_s: [0, 0, -0.002],
           twist_angular_rad_s: [0, 0, 0],
@@ -118,6 +135,8 @@ describe('telemetryColumns', () => {
     expect(cols[COL.depth]?.[1]).toBeCloseTo(30);
     expect(cols[COL.vz]?.[1]).toBeCloseTo(-2);
     expect(cols[COL.wz]?.[0]).toBeCloseTo(180);
+    expect(cols[COL.trueThx]?.[0]).toBeCloseTo(90);
+    expect(cols[COL.trueThx]?.[1]).toBeNull();
     expect(markers).toEqual([
       { t: 1, phase: 'plugging_in', gapFrom: null },
       { t: 4, phase: 'plugging_out', gapFrom: 1 },

@@ -12,6 +12,9 @@ const SAMPLE = {
   theta_x_rad: 0.0698,
   theta_y_rad: -0.0524,
   yaw_rad: 0,
+  true_theta_x_rad: 0.0612,
+  true_theta_y_rad: -0.05,
+  true_yaw_rad: 0.001,
   depth_m: 0.0121,
   twist_linear_m_s: [0, 0, 0.004],
   twist_angular_rad_s: [0.01, -0.01, 0],
@@ -31,6 +34,9 @@ describe('parseLiveMessage', () => {
   it('reads a sample', () => {
     const r = parseLiveMessage(JSON.stringify(SAMPLE));
     expect(r).toEqual({ ok: true, message: SAMPLE });
+    // A real station does not know the true socket: `null`, kept as such.
+    const real = { ...SAMPLE, true_theta_x_rad: null, true_theta_y_rad: null, true_yaw_rad: null };
+    expect(parseLiveMessage(JSON.stringify(real))).toEqual({ ok: true, message: real });
   });
 
   it('reads the snapshot, a state change, a station status and lagged', () => {
@@ -63,6 +69,8 @@ describe('parseLiveMessage', () => {
       [{ ...SAMPLE, twist_linear_m_s: [0, 0] }, 'twist_linear_m_s'],
       [{ ...SAMPLE, depth_m: 'deep' }, 'depth_m'],
       [{ ...SAMPLE, t_s: null }, 't_s'],
+      [{ ...SAMPLE, true_theta_y_rad: 'level' }, 'true_theta_x_rad, true_theta_y_rad or true_yaw_rad'],
+      [{ ...SAMPLE, true_yaw_rad: undefined }, 'true_yaw_rad'],
       [{ type: 'state', session_id: 'x', to: 'nowhere' }, 'state'],
       [{ type: 'state', snapshot: true, station: {} }, 'snapshot'],
       [{ type: 'lagged', missed: 'many' }, 'lagged'],

@@ -69,7 +69,7 @@ use tokio::sync::{broadcast, mpsc, oneshot, watch};
 use tokio::time::{Instant, timeout};
 
 use super::metrics::{LoopMetrics, PublishRecord, StationLabel};
-use super::plug::{LoopOptions, PhaseError, PhaseLoop, SampleStamp, StationGeometry};
+use super::plug::{KnownTruth, LoopOptions, PhaseError, PhaseLoop, SampleStamp, StationGeometry};
 use super::rig::{ConnectError, DEVICE_BOUND, Rig};
 
 mod failure;
@@ -772,6 +772,7 @@ impl StationTask {
                 phase: SessionState::Preparing,
                 t0_s,
             },
+            truth: self.sim.as_deref().map(KnownTruth),
         }
     }
 
