@@ -7,7 +7,7 @@ use std::process::ExitCode;
 use teslacharge::devices::{ControllerKind, FtTransport};
 use teslacharge::simstation::station::{Fault, Ports, SimStation, SimStationConfig};
 
-use super::sim::{ControllerArg, ScenarioArgs};
+use super::sim::{ControllerArg, ModelArg, ScenarioArgs};
 
 /// `sim serve` arguments.
 #[derive(Debug, clap::Args)]
@@ -46,6 +46,8 @@ pub struct ServeArgs {
     pub ft: FtArg,
     #[command(flatten)]
     pub scenario: ScenarioArgs,
+    #[command(flatten)]
+    pub model: ModelArg,
     /// Fault: the FT-150 sends nothing.
     #[arg(long)]
     pub ft_silent: bool,
@@ -141,6 +143,7 @@ fn config(args: &ServeArgs) -> Result<SimStationConfig, String> {
         FtArg::Both => FtTransport::Both,
     };
     cfg.scenario = args.scenario.scenario()?;
+    args.model.load()?.apply(&mut cfg.world);
     cfg.ft_left_streaming = args.ft_left_streaming;
     if args.ft_silent {
         cfg.faults.push(Fault::FtSilent(true));

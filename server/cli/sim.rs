@@ -9,6 +9,7 @@ use teslacharge::bay::Scenario;
 use teslacharge::control::Mode;
 use teslacharge::evaluation::batch::{BatchSummary, Envelope, Spread, draw_scenarios, summarize};
 use teslacharge::evaluation::{PhaseReport, RunConfig, RunResult, TraceRow, run};
+use teslacharge::sim::model::SocketModel;
 use teslacharge::sim::robot::UrModel;
 
 /// `teslacharge sim` subcommands.
@@ -23,6 +24,39 @@ pub enum SimCommand {
     /// protocols (RTDE, primary/secondary, dashboard, the FT-150 serial line and URCap
     /// streams), for the real drivers to connect to.
     Serve(super::serve::ServeArgs),
+    /// Print the simulator's model file: every uncertain physical parameter with its
+    /// value, unit, plausible range and source (the nominal model, or --model's).
+    Model(ModelCommandArgs),
+}
+
+/// The physical model a simulation runs on.
+#[derive(Debug, clap::Args)]
+pub struct ModelArg {
+    /// A model file (`teslacharge sim model` prints one to start from): the socket's,
+    /// sleeves' and arm's uncertain parameters. Without it, the nominal model.
+    #[arg(long, value_name = "FILE")]
+    pub model: Option<PathBuf>,
+}
+
+impl ModelArg {
+    /// The model: the file's, or the nominal one.
+    pub fn load(&self) -> Result<SocketModel, String> {
+        let Some(path) = &self.model else {
+            return Ok(SocketModel::default());
+        };
+        let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        SocketModel::from_toml(&text).map_err(|e| format!("{}: {e}", path.display()))
+    }
+}
+
+/// `sim model` arguments.
+#[derive(Debug, clap::Args)]
+pub struct ModelCommandArgs {
+    #[command(flatten)]
+    pub model: ModelArg,
+    /// The parameters as the documentation's Markdown table instead.
+    #[arg(long)]
+    pub markdown: bool,
 }
 
 /// `sim batch` arguments.
@@ -63,6 +97,8 @@ pub struct BatchArgs {
     /// Print the summary as JSON (an object per mode, keyed by mode when several).
     #[arg(long)]
     pub json: bool,
+    #[command(flatten)]
+    pub model: ModelArg,
     /// Draw an SVG report: success over the (angle, offset) plane, and F_z traces.
     #[arg(long)]
     pub report: Option<PathBuf>,
@@ -71,7 +107,8 @@ pub struct BatchArgs {
 /// The controller law on the insertion axis.
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
 pub enum ModeArg {
-    /// Force tracking with the spring anchored at the measured depth (reproduces the paper).
+    /// The paper's laws, its z spring anchored at the measured depth (force tracking: the
+    /// plateau its plots show).
     Paper,
     /// The paper's equations read literally (spring anchored at the phase start).
     Literal,
@@ -132,6 +169,8 @@ pub struct RunArgs {
     /// Print the result as JSON.
     #[arg(long)]
     pub json: bool,
+    #[command(flatten)]
+    pub model: ModelArg,
 }
 
 fn parse_pair(s: &str) -> Result<[f64; 2], String> {
@@ -182,6 +221,7 @@ pub fn run_command(cmd: SimCommand) -> ExitCode {
         SimCommand::Run(args) => sim_run(&args),
         SimCommand::Batch(args) => sim_batch(&args),
         SimCommand::Serve(args) => super::serve::run(&args),
+        SimCommand::Model(args) => sim_model(&args),
     }
 }
 
@@ -196,13 +236,28 @@ impl ModeArg {
     }
 }
 
-fn run_config(mode: ModeArg, controller: ControllerArg) -> RunConfig {
+fn run_config(mode: ModeArg, controller: ControllerArg, model: &SocketModel) -> RunConfig {
     let mut cfg = RunConfig::new(mode.mode());
     cfg.world.robot = match controller {
         ControllerArg::Cb3 => UrModel::Cb3Ur10,
         ControllerArg::ESeries => UrModel::ESeriesUr10e,
     };
+    model.apply(&mut cfg.world);
     cfg
+}
+
+fn sim_model(args: &ModelCommandArgs) -> ExitCode {
+    let model = match args.model.load() {
+        Ok(m) => m,
+        Err(e) => return usage_error(&e),
+    };
+    let text = if args.markdown {
+        model.markdown_table()
+    } else {
+        model.to_toml()
+    };
+    let _ = write!(std::io::stdout().lock(), "{text}");
+    ExitCode::SUCCESS
 }
 
 fn sim_run(args: &RunArgs) -> ExitCode {
@@ -222,7 +277,11 @@ fn sim_run(args: &RunArgs) -> ExitCode {
             args.ft_latency_ms
         ));
     }
-    let mut cfg = run_config(args.mode, args.controller);
+    let model = match args.model.load() {
+        Ok(m) => m,
+        Err(e) => return usage_error(&e),
+    };
+    let mut cfg = run_config(args.mode, args.controller, &model);
     cfg.dwell_s = args.dwell_s;
     cfg.ft_latency_s = args.ft_latency_ms * 1e-3;
     let mut trace = Vec::new();
@@ -299,11 +358,15 @@ fn sim_batch(args: &BatchArgs) -> ExitCode {
         max_yaw_deg: args.max_yaw_deg,
         max_offset_mm: args.max_offset_mm,
     };
+    let model = match args.model.load() {
+        Ok(m) => m,
+        Err(e) => return usage_error(&e),
+    };
     let scenarios = draw_scenarios(args.trials, &envelope, args.seed);
     let mut summaries = Vec::new();
     let mut all_results = Vec::new();
     for mode in &modes {
-        let mut cfg = run_config(*mode, args.controller);
+        let mut cfg = run_config(*mode, args.controller, &model);
         cfg.dwell_s = args.dwell_s;
         cfg.ft_latency_s = args.ft_latency_ms * 1e-3;
         let bar = ProgressBar::new(scenarios.len() as u64).with_style(

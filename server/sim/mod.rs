@@ -7,10 +7,14 @@
 //!   host-side zeroing.
 //! * [`socket`] — Type 2 inlet and plug geometry (with the sources of each dimension) and
 //!   the contact query between them.
+//! * [`model`] — the uncertain physical parameters (frictions, clearances, grips, the
+//!   latch, the arm's compliance): a value each, its plausible range and its source, read
+//!   from and written to a TOML model file.
 //! * [`world`] — the bodies, the arm's compliance, penalty contact with bristle friction,
 //!   and the integrator that ties them together.
 
 pub mod ft;
+pub mod model;
 pub mod robot;
 pub mod socket;
 pub mod world;

@@ -5,7 +5,10 @@
 //!
 //! IEC 62196-2's standard sheets are not public; these values come from public
 //! descriptions and are otherwise assumptions, chosen to be plausible and stated here so
-//! they can be replaced by measured ones:
+//! they can be replaced by measured ones. The uncertain ones (clearances, chamfer,
+//! engagement depths, grips, the latch) are parameters of [`super::model`], each with a
+//! plausible range and its source (`docs/simulator-model.md`); the values below are
+//! their nominal ones:
 //!
 //! | feature | value | source |
 //! |---|---|---|

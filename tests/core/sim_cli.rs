@@ -299,3 +299,58 @@ fn sim_serve_prints_its_addresses_and_answers_on_them() {
         std::panic::resume_unwind(e);
     }
 }
+
+#[test]
+fn sim_model_prints_a_file_that_runs_and_a_bad_one_is_refused_with_its_line() {
+    let out = teslacharge()
+        .args(["sim", "model"])
+        .assert()
+        .success()
+        .get_output()
+        .stdout
+        .clone();
+    let nominal = String::from_utf8(out).expect("utf-8");
+    assert!(nominal.contains("mu_shell = 0.3\n"), "{nominal}");
+    assert!(
+        nominal.contains("# Coulomb friction"),
+        "each key says what it is"
+    );
+
+    let dir = tempfile::tempdir().expect("dir");
+    let path = dir.path().join("model.toml");
+    // The printed model runs exactly as the nominal one does.
+    std::fs::write(&path, &nominal).expect("write");
+    let json = |cmd: &mut Command| -> serde_json::Value {
+        let out = cmd.arg("--json").output().expect("run");
+        serde_json::from_slice(&out.stdout).expect("JSON")
+    };
+    let plain = json(&mut aligned_run());
+    let with_file = json(aligned_run().arg("--model").arg(&path));
+    assert_eq!(plain, with_file);
+
+    // A different model is a different physics: a looser, more slippery socket.
+    std::fs::write(&path, "nose_clearance_mm = 1.5\nmu_shell = 0.1\n").expect("write");
+    let loose = json(aligned_run().arg("--model").arg(&path));
+    assert_ne!(loose["plug_in"], plain["plug_in"]);
+
+    // Out of its range: exit 2, naming the file, the line and the range's source.
+    std::fs::write(&path, "mu_shell = 0.2\nsleeve_clearance_mm = 0.9\n").expect("write");
+    let out = aligned_run()
+        .arg("--model")
+        .arg(&path)
+        .output()
+        .expect("run");
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("model.toml: line 2: sleeve_clearance_mm = 0.9 is outside"),
+        "{err}"
+    );
+    let out = teslacharge()
+        .args(["sim", "batch", "--trials", "1", "--model"])
+        .arg(dir.path().join("missing.toml"))
+        .output()
+        .expect("run");
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("missing.toml"));
+}

@@ -44,8 +44,9 @@ impl Phase {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Mode {
-    /// Spring anchored at the measured depth: force tracking, reproduces the paper's
-    /// observed plateau and seats the plug.
+    /// Spring anchored at the measured depth: force tracking, which holds the plateau
+    /// the paper's plots show. (On the simulator's nominal model, started 4° off on both
+    /// axes, it does not seat the plug where the paper's robot did: `docs/simulator-model.md`.)
     #[default]
     Paper,
     /// The paper's equations read literally: a spring anchored at the phase start.
