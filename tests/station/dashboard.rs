@@ -17,8 +17,8 @@ use std::time::{Duration, Instant};
 
 use sha2::{Digest as _, Sha256};
 
-use crate::common::one_station_blocking;
 use crate::common::serve::{ServeProcess, get};
+use crate::common::{one_station_blocking, whole_machine_blocking};
 
 /// `npm ci` on a cold cache.
 const NPM_CI_BOUND: Duration = Duration::from_secs(600);
@@ -298,9 +298,9 @@ fn node_modules() {
 #[test]
 fn the_web_builds_unit_tests_pass() {
     node_modules();
-    // Not beside the browser test: on two cores, vitest's workers starve the simulated
-    // station's wall-clock loops (its sensor stream goes stale).
-    let _one = one_station_blocking();
+    // Beside no station: on two cores, vitest's workers starve a simulated station's
+    // wall-clock loops (its sensor stream goes stale).
+    let _all = whole_machine_blocking();
     let mut cmd = Command::new("npx");
     cmd.args(["--no-install", "vitest", "run"])
         .current_dir(web_dir());
@@ -315,7 +315,8 @@ fn the_web_builds_unit_tests_pass() {
 #[test]
 fn a_charge_watched_stopped_and_acknowledged_in_headless_chromium() {
     node_modules();
-    let _one = one_station_blocking();
+    // Chromium beside a second station starved it: a stale FT stream failed the session.
+    let _all = whole_machine_blocking();
     let dir = tempfile::tempdir().expect("a temporary directory");
     let (serve, key) = serve(&dir.path().join("station.db"));
     let artifacts = artifacts_dir();

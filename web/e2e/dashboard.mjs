@@ -148,12 +148,14 @@ try {
   let sessionId;
   let streaming;
   for (let attempt = 1; ; attempt++) {
-    const pointsBefore = (await stats()).livePoints;
+    // Counted in samples received, which only grow: after a failed attempt the plots
+    // still hold that session's points until the new session's first sample.
+    const samplesBefore = (await stats()).samples;
     sessionId = await startCharge(1);
     log('session', sessionId);
     await page.waitForFunction(
-      () => window.__dashboardStats.livePoints > 50 || /failed/.test(document.querySelector('#session-state')?.textContent ?? ''),
-      null,
+      (n) => window.__dashboardStats.samples > n + 50 || /failed/.test(document.querySelector('#session-state')?.textContent ?? ''),
+      samplesBefore,
       { timeout: CHARGE_MS, polling: 100 },
     );
     const why = await failedWhy();
@@ -165,7 +167,7 @@ try {
     }
     const a = await stats();
     const ta = Date.now();
-    if (a.livePoints <= pointsBefore && a.livePoints <= 50) throw new Error('no points');
+    if (a.samples <= samplesBefore) throw new Error('no samples');
     await page.waitForFunction((n) => window.__dashboardStats.livePoints > n + 20, a.livePoints, { timeout: STEP_MS, polling: 50 });
     await page.waitForTimeout(500);
     const b = await stats();

@@ -53,6 +53,17 @@ pub fn one_station_blocking() -> StationPermit {
         .block_on(one_station())
 }
 
+/// Waits until no station runs, and keeps the machine to itself (plain `#[test]`s): for
+/// a test that is a CPU hog of its own beside its station — headless Chromium, vitest's
+/// workers — under which another station's sensor stream would go stale.
+pub fn whole_machine_blocking() -> StationPermit {
+    tokio::runtime::Builder::new_current_thread()
+        .build()
+        .expect("a current-thread runtime")
+        .block_on(STATIONS.acquire_many(2))
+        .expect("the semaphore is never closed")
+}
+
 pub struct TestApp {
     pub service: Service,
     pub router: Router,
