@@ -27,6 +27,28 @@ pub enum SimCommand {
     /// Print the simulator's model file: every uncertain physical parameter with its
     /// value, unit, plausible range and source (the nominal model, or --model's).
     Model(ModelCommandArgs),
+    /// Search the models' plausible ranges for those that reproduce the paper's robot
+    /// run (the paper's controller from 4° on both axes: seated, below 2°, both F_z
+    /// plateaus within ±10 % of 75.6 N), on all cores.
+    Identify(IdentifyArgs),
+}
+
+/// `sim identify` arguments.
+#[derive(Debug, clap::Args)]
+pub struct IdentifyArgs {
+    /// Models to try, on a Latin hypercube over every parameter's range.
+    #[arg(long, default_value_t = 64)]
+    pub samples: usize,
+    /// Seed of the design.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Write the chosen model here (the feasible one nearest the ranges' middle; none
+    /// feasible: the closest one, and the exit code says so).
+    #[arg(long, value_name = "FILE")]
+    pub out: Option<PathBuf>,
+    /// Print the report as JSON (every model tried, with its runs).
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// The physical model a simulation runs on.
@@ -222,6 +244,7 @@ pub fn run_command(cmd: SimCommand) -> ExitCode {
         SimCommand::Batch(args) => sim_batch(&args),
         SimCommand::Serve(args) => super::serve::run(&args),
         SimCommand::Model(args) => sim_model(&args),
+        SimCommand::Identify(args) => sim_identify(&args),
     }
 }
 
@@ -244,6 +267,171 @@ fn run_config(mode: ModeArg, controller: ControllerArg, model: &SocketModel) -> 
     };
     model.apply(&mut cfg.world);
     cfg
+}
+
+/// Exit codes: 0 a feasible model was found, 1 none was (the report says what failed), 2
+/// bad arguments or an output file that cannot be written.
+fn sim_identify(args: &IdentifyArgs) -> ExitCode {
+    use rayon::prelude::*;
+    use teslacharge::evaluation::identify::{self, ModelJudgement};
+
+    if !(1..=100_000).contains(&args.samples) {
+        return usage_error(&format!(
+            "--samples must be in 1..=100000, got {}",
+            args.samples
+        ));
+    }
+    let models = match identify::design(args.samples, args.seed) {
+        Ok(m) => m,
+        Err(e) => return usage_error(&format!("the design is invalid: {e}")),
+    };
+    let judged: Result<Vec<ModelJudgement>, _> = models.par_iter().map(identify::judge).collect();
+    let judged = match judged {
+        Ok(j) => j,
+        Err(e) => return usage_error(&format!("cannot set up the simulation: {e}")),
+    };
+    let Some(report) = identify::report(&judged) else {
+        return usage_error("no model was judged");
+    };
+    let chosen = match SocketModel::new(
+        report
+            .chosen
+            .values
+            .clone()
+            .try_into()
+            .unwrap_or(*SocketModel::default().values()),
+    ) {
+        Ok(m) => m,
+        Err(e) => return usage_error(&format!("the chosen model is invalid: {e}")),
+    };
+    if let Some(path) = &args.out {
+        let header = format!(
+            "# Chosen by `teslacharge sim identify --samples {} --seed {}`: {} of {} models \
+             met the paper's robot run{}.\n",
+            args.samples,
+            args.seed,
+            report.feasible,
+            report.tried,
+            if report.feasible == 0 {
+                "; none did, so this is the closest (smallest shortfall), NOT a reproduction"
+            } else {
+                "; this is the feasible one nearest the ranges' middle"
+            }
+        );
+        if let Err(e) = std::fs::write(path, header + &chosen.to_toml()) {
+            return usage_error(&format!("{}: {e}", path.display()));
+        }
+    }
+    let out = if args.json {
+        serde_json::json!({"report": report, "models": judged}).to_string()
+    } else {
+        identify_table(&report)
+    };
+    let _ = writeln!(std::io::stdout().lock(), "{out}");
+    if report.feasible > 0 {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    }
+}
+
+fn identify_table(report: &teslacharge::evaluation::identify::IdentifyReport) -> String {
+    let mut out = String::new();
+    let t = &report.target;
+    let _ = writeln!(
+        out,
+        "The paper's robot run: mode paper, CB3 125 Hz, FT link 8.3 ms, start {}°/{}°, seeds {:?}",
+        t.start_deg, t.start_deg, t.seeds
+    );
+    let _ = writeln!(
+        out,
+        "{} models tried, {} met every part on every seed.\n",
+        report.tried, report.feasible
+    );
+    let _ = writeln!(out, "{:<12} {:>12}  check", "part", "runs met");
+    for ((name, met), part) in report.met_per_part.iter().zip(&t.parts) {
+        let _ = writeln!(
+            out,
+            "{name:<12} {:>12}  {}",
+            format!("{met}/{}", report.runs),
+            part.check
+        );
+    }
+    let h = &report.human;
+    let [[pull_lo, pull_hi], [push_lo, push_hi]] = report.pull_push_span_n;
+    let _ = writeln!(
+        out,
+        "{:<12} {:>12}  pulled straight out at {:.0} mm/s: peak within {:.1}..{:.1} N (Table I); over the models {pull_lo:.1}..{pull_hi:.1} N",
+        "pull_out",
+        format!("{}/{}", report.human_met[0], report.tried),
+        h.speed_m_s * 1e3,
+        h.pull_band_n[0],
+        h.pull_band_n[1]
+    );
+    let _ = writeln!(
+        out,
+        "{:<12} {:>12}  pushed straight in: peak at most {:.1} N (Table I); over the models {push_lo:.1}..{push_hi:.1} N",
+        "push_in",
+        format!("{}/{}", report.human_met[1], report.tried),
+        h.push_max_n
+    );
+    let _ = writeln!(
+        out,
+        "\n{:<26} {:>19} {:>19}  {:>13}  {:>13}",
+        "parameter", "range", "feasible", "shortfall", "final angle"
+    );
+    for p in &report.parameters {
+        let feasible = p
+            .feasible
+            .map_or_else(|| "-".to_owned(), |[a, b]| format!("{a:.3}..{b:.3}"));
+        let _ = writeln!(
+            out,
+            "{:<26} {:>19} {:>19}  {:>13}  {:>13}",
+            p.key,
+            format!("{}..{}", p.range[0], p.range[1]),
+            feasible,
+            format!(
+                "{:.2} / {:.2}",
+                p.shortfall_lower_upper[0], p.shortfall_lower_upper[1]
+            ),
+            format!(
+                "{:.2} / {:.2}°",
+                p.final_deg_lower_upper[0], p.final_deg_lower_upper[1]
+            )
+        );
+    }
+    let _ = writeln!(
+        out,
+        "(each: the mean over the models in the lower / upper half of the parameter's range)"
+    );
+    let c = &report.chosen;
+    let _ = writeln!(
+        out,
+        "\n{} model (shortfall {:.3}): pull-out {:.1} N, push-in {:.1} N",
+        if c.feasible { "Chosen" } else { "Closest" },
+        c.shortfall,
+        c.pull_peak_n,
+        c.push_peak_n
+    );
+    for r in &c.runs {
+        let _ = writeln!(
+            out,
+            "  seed {}: met {:?}, depth {} mm, final {} deg, plateaus {} / {} N{}",
+            r.seed,
+            r.met,
+            r.depth_mm
+                .map_or_else(|| "-".to_owned(), |d| format!("{d:.1}")),
+            r.final_deg
+                .map_or_else(|| "-".to_owned(), |[x, y]| format!("{x:.2}, {y:.2}")),
+            r.plateau_in_n
+                .map_or_else(|| "-".to_owned(), |f| format!("{f:.1}")),
+            r.plateau_out_n
+                .map_or_else(|| "-".to_owned(), |f| format!("{f:.1}")),
+            r.failure
+                .map_or_else(String::new, |f| format!(", failed: {f:?}"))
+        );
+    }
+    out
 }
 
 fn sim_model(args: &ModelCommandArgs) -> ExitCode {

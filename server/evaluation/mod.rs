@@ -4,6 +4,8 @@
 //!
 //! * [`mod@run`] — one charge (zeroing, plug-in, dwell, plug-out) for one scenario.
 //! * [`batch`] — scenarios drawn in an error envelope, and statistics over their results.
+//! * [`identify`] — which physical models within their plausible ranges reproduce the
+//!   paper's robot run (`teslacharge sim identify`).
 //!
 //! # What it measures
 //!
@@ -26,6 +28,7 @@
 //! modes differ", "The improved mode, change by change").
 
 pub mod batch;
+pub mod identify;
 pub mod run;
 
 pub use run::{FailureReason, PhaseReport, RunConfig, RunResult, TraceRow, run};

@@ -252,6 +252,9 @@ mod at {
     pub const COUNT: usize = 16;
 }
 
+/// How many parameters a model has (the length of [`PARAMETERS`]).
+pub const PARAMETER_COUNT: usize = at::COUNT;
+
 /// A value for every parameter of [`PARAMETERS`], each within its range, the pins'
 /// make order kept (PE, then N and the lines, then PP, then CP).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -353,7 +356,7 @@ impl SocketModel {
     ///
     /// # Errors
     /// [`ModelError::OutOfRange`] (line 0) or [`ModelError::MakeOrder`].
-    pub fn new(values: [f64; at::COUNT]) -> Result<Self, ModelError> {
+    pub fn new(values: [f64; PARAMETER_COUNT]) -> Result<Self, ModelError> {
         let model = Self { values };
         for (i, _) in PARAMETERS.iter().enumerate() {
             model.check(i, 0)?;
@@ -364,7 +367,7 @@ impl SocketModel {
 
     /// The values, in [`PARAMETERS`]' order.
     #[must_use]
-    pub const fn values(&self) -> &[f64; at::COUNT] {
+    pub const fn values(&self) -> &[f64; PARAMETER_COUNT] {
         &self.values
     }
 

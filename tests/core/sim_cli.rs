@@ -354,3 +354,51 @@ fn sim_model_prints_a_file_that_runs_and_a_bad_one_is_refused_with_its_line() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("missing.toml"));
 }
+
+#[test]
+fn sim_identify_reports_what_it_tried_and_writes_a_model_that_loads() {
+    let dir = tempfile::tempdir().expect("dir");
+    let path = dir.path().join("chosen.toml");
+    let out = teslacharge()
+        .args([
+            "sim",
+            "identify",
+            "--samples",
+            "2",
+            "--seed",
+            "5",
+            "--json",
+            "--out",
+        ])
+        .arg(&path)
+        .output()
+        .expect("run");
+    // Exit 0 only when a model met every target; either way the report is printed.
+    let code = out.status.code().expect("an exit code");
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    let report = &v["report"];
+    assert_eq!(report["tried"], 2);
+    assert_eq!(v["models"].as_array().expect("models").len(), 2);
+    let feasible = report["feasible"].as_u64().expect("feasible");
+    assert_eq!(code, if feasible > 0 { 0 } else { 1 });
+    // Three seeds of the robot run per model, each judged on the paper's four parts.
+    assert_eq!(report["runs"], 6);
+    assert_eq!(
+        report["target"]["parts"].as_array().expect("parts").len(),
+        4
+    );
+    assert!(
+        report["target"]["parts"][1]["sentence"]
+            .as_str()
+            .expect("the paper's sentence")
+            .contains("smaller that 2 deg")
+    );
+    // The chosen (or closest) model is a model file the simulator accepts.
+    let text = std::fs::read_to_string(&path).expect("written");
+    assert!(text.starts_with("# Chosen by `teslacharge sim identify --samples 2 --seed 5`"));
+    aligned_run()
+        .arg("--model")
+        .arg(&path)
+        .assert()
+        .code(predicates::ord::lt(2));
+}

@@ -1,0 +1,545 @@
+//! Identifying the simulator's physical model against the paper's robot run: which
+//! models within the plausible ranges of [`crate::sim::model`] reproduce what the paper's
+//! UR10 did with the paper's controller.
+//!
+//! The target ([`ROBOT_RUN`]) is data, each part with the sentence of the paper it comes
+//! from. A [`design`] is a Latin hypercube over every parameter's range (each range cut
+//! into `n` strata, one sample per stratum, in a seeded random order), so `n` models
+//! cover every parameter's whole range whatever the others do; [`judge`] runs the
+//! target's scenario on one model; [`report`] says which models met every part, the
+//! feasible region per parameter, the model to choose (the feasible one nearest the
+//! middle of the ranges), and — where none is feasible — which part failed how often
+//! and how each parameter's range relates to the failures, so a conflict between a
+//! target and a range shows with the runs that prove it. Pure: the CLI runs the judging
+//! on all cores.
+
+use rand::seq::SliceRandom;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+use crate::bay::Scenario;
+use crate::control::Mode;
+use crate::sim::model::{ModelError, PARAMETERS, SocketModel};
+use crate::sim::robot::UrModel;
+use crate::sim::world::WorldError;
+
+use super::run::{FT_FRAME_TIME_S, FailureReason, RunConfig, RunResult, run};
+
+/// One part of a target, and the paper's words for it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct TargetPart {
+    /// A short name (the report's column).
+    pub name: &'static str,
+    /// What is checked.
+    pub check: &'static str,
+    /// The paper's sentence it comes from.
+    pub sentence: &'static str,
+}
+
+/// The paper's robot run (section "Robotic evaluation"), as the simulator checks it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct RobotRunTarget {
+    /// The initial orientation error on both axes (deg).
+    pub start_deg: f64,
+    /// The largest final angle error on either axis (deg).
+    pub max_final_deg: f64,
+    /// The reference force (N).
+    pub f_ref_n: f64,
+    /// How far a plateau may lie from ∓F_ref, as a fraction of it.
+    pub plateau_tolerance: f64,
+    /// The sensor seeds the run is repeated with: every one must pass (a single lucky
+    /// noise sequence is not a reproduction).
+    pub seeds: [u64; 3],
+    /// The parts, in the report's order.
+    pub parts: [TargetPart; 4],
+}
+
+/// The target: the paper's controller on a CB3 (125 Hz) with the FT-150's real serial
+/// link (one 8.3 ms frame of latency), started 4° off on both axes.
+pub const ROBOT_RUN: RobotRunTarget = RobotRunTarget {
+    start_deg: 4.0,
+    max_final_deg: 2.0,
+    f_ref_n: 75.6,
+    plateau_tolerance: 0.10,
+    seeds: [1, 2, 3],
+    parts: [
+        TargetPart {
+            name: "seated",
+            check: "plug-in ends with the plug truly seated (full depth, every pin in)",
+            sentence: "The results show that the designed controllers worked successfully \
+                       and the movement of the robot and the values read by the FT sensor \
+                       were recorded while plugging in and out.",
+        },
+        TargetPart {
+            name: "aligned",
+            check: "|θx| and |θy| below 2° at the end of plug-in, from 4° on both",
+            sentence: "Fig. 9 shows the changes in angles around x and y axes where the \
+                       robot started from an initial orientation error of 4 deg for the two \
+                       angles θx and θy. The result of the plug-in phase shows an error \
+                       smaller that 2 deg for both angles.",
+        },
+        TargetPart {
+            name: "plateaus",
+            check: "F_z plateau within ±10 % of −75.6 N plugging in and +75.6 N plugging out",
+            sentence: "As seen from this figure the robot regulates the force around \
+                       F_z_ref for each phase, around −75.6 N and 75.6 N for the plug-in \
+                       and plug-out, respectively.",
+        },
+        TargetPart {
+            name: "plugged_out",
+            check: "plug-out completes: the plug truly out of the socket",
+            sentence: "We applied the designed controllers on the robot to plug in and plug \
+                       out the electric charger.",
+        },
+    ],
+};
+
+/// How one run met each part of the target.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct RunJudgement {
+    /// The sensor seed.
+    pub seed: u64,
+    /// Each part, in [`RobotRunTarget::parts`] order.
+    pub met: [bool; 4],
+    /// How far the run was from meeting the target, 0 when it met it: the missing depth
+    /// over the socket's, plus the angle beyond the bound over the bound, plus each
+    /// plateau's error beyond the tolerance over the reference (dimensionless).
+    pub shortfall: f64,
+    /// The run's end: plug-in's true depth (mm), final angles (deg), plateaus (N).
+    pub depth_mm: Option<f64>,
+    /// Final θx, θy (deg).
+    pub final_deg: Option<[f64; 2]>,
+    /// F_z plateau plugging in (N).
+    pub plateau_in_n: Option<f64>,
+    /// F_z plateau plugging out (N).
+    pub plateau_out_n: Option<f64>,
+    /// Why the run failed, if it did.
+    pub failure: Option<FailureReason>,
+}
+
+/// How one model met the target, over the target's seeds.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ModelJudgement {
+    /// The model's values, in [`PARAMETERS`] order.
+    pub values: Vec<f64>,
+    /// Every run.
+    pub runs: Vec<RunJudgement>,
+    /// Table I: the peak force to pull the seated plug straight out (N).
+    pub pull_peak_n: f64,
+    /// Table I: the peak force to push the aligned plug straight in (N).
+    pub push_peak_n: f64,
+    /// The pull within [`HUMAN_STUDY`]'s band, the push below its bound.
+    pub human_met: [bool; 2],
+    /// Every part of both targets met, in every run.
+    pub feasible: bool,
+    /// The worst run's shortfall.
+    pub shortfall: f64,
+}
+
+/// The socket depth the simulator's geometry has (m): the paper's 34.8 mm.
+const SOCKET_DEPTH_MM: f64 = 34.8;
+
+/// Judges one run's result against [`ROBOT_RUN`].
+#[must_use]
+pub fn judge_run(seed: u64, r: &RunResult) -> RunJudgement {
+    let t = &ROBOT_RUN;
+    let seated = r.plug_in.success;
+    let final_deg = r.plug_in.final_angle_error_deg.map(|a| [a.x, a.y]);
+    let worst_angle = final_deg.map_or(f64::INFINITY, |[x, y]| x.abs().max(y.abs()));
+    let aligned = worst_angle < t.max_final_deg;
+    let plateau_error = |measured: Option<f64>, sign: f64| {
+        measured.map_or(f64::INFINITY, |f| (f - sign * t.f_ref_n).abs() / t.f_ref_n)
+    };
+    let plateau_out_n = r.plug_out.as_ref().and_then(|p| p.fz_plateau_n);
+    let e_in = plateau_error(r.plug_in.fz_plateau_n, -1.0);
+    let e_out = plateau_error(plateau_out_n, 1.0);
+    let plateaus = e_in <= t.plateau_tolerance && e_out <= t.plateau_tolerance;
+    let plugged_out = r.plug_out.as_ref().is_some_and(|p| p.success);
+    let depth_mm = r.plug_in.depth_mm;
+    // Each term is 0 when its part is met, and grows with how far it missed; a missing
+    // measurement counts as one whole unit.
+    let capped = |x: f64| if x.is_finite() { x } else { 1.0 };
+    let shortfall = depth_mm.map_or(1.0, |d| ((SOCKET_DEPTH_MM - d) / SOCKET_DEPTH_MM).max(0.0))
+        * f64::from(u8::from(!seated))
+        + capped(((worst_angle - t.max_final_deg) / t.max_final_deg).max(0.0))
+        + capped((e_in - t.plateau_tolerance).max(0.0))
+        + capped((e_out - t.plateau_tolerance).max(0.0))
+        + f64::from(u8::from(!plugged_out));
+    RunJudgement {
+        seed,
+        met: [seated, aligned, plateaus, plugged_out],
+        shortfall,
+        depth_mm,
+        final_deg,
+        plateau_in_n: r.plug_in.fz_plateau_n,
+        plateau_out_n,
+        failure: r.failure,
+    }
+}
+
+/// The run configuration of the target on `model`.
+#[must_use]
+pub fn target_config(model: &SocketModel) -> RunConfig {
+    let mut cfg = RunConfig::new(Mode::Paper);
+    cfg.world.robot = UrModel::Cb3Ur10;
+    cfg.ft_latency_s = FT_FRAME_TIME_S;
+    model.apply(&mut cfg.world);
+    cfg
+}
+
+/// The target's scenario with sensor seed `seed`.
+#[must_use]
+pub const fn target_scenario(seed: u64) -> Scenario {
+    Scenario {
+        angle_x_deg: ROBOT_RUN.start_deg,
+        angle_y_deg: ROBOT_RUN.start_deg,
+        yaw_deg: 0.0,
+        offset_mm: [0.0, 0.0],
+        seed,
+    }
+}
+
+/// Runs [`ROBOT_RUN`] on `model`, every seed, and [`HUMAN_STUDY`]'s two strokes.
+///
+/// # Errors
+/// The world cannot be built for this model.
+pub fn judge(model: &SocketModel) -> Result<ModelJudgement, WorldError> {
+    let cfg = target_config(model);
+    let runs = ROBOT_RUN
+        .seeds
+        .iter()
+        .map(|&seed| run(&target_scenario(seed), &cfg, None).map(|r| judge_run(seed, &r)))
+        .collect::<Result<Vec<_>, _>>()?;
+    let h = &HUMAN_STUDY;
+    let pull_peak_n = straight_stroke(model, true, h.speed_m_s)?;
+    let push_peak_n = straight_stroke(model, false, h.speed_m_s)?;
+    let [lo, hi] = h.pull_band_n;
+    let human_met = [
+        (lo..=hi).contains(&pull_peak_n),
+        push_peak_n <= h.push_max_n,
+    ];
+    let human_shortfall = ((lo - pull_peak_n).max(0.0)
+        + (pull_peak_n - hi).max(0.0)
+        + (push_peak_n - h.push_max_n).max(0.0))
+        / ROBOT_RUN.f_ref_n;
+    let feasible = runs.iter().all(|r| r.met.iter().all(|&m| m)) && human_met.iter().all(|&m| m);
+    let shortfall = runs.iter().map(|r| r.shortfall).fold(0.0, f64::max) + human_shortfall;
+    Ok(ModelJudgement {
+        values: model.values().to_vec(),
+        runs,
+        pull_peak_n,
+        push_peak_n,
+        human_met,
+        feasible,
+        shortfall,
+    })
+}
+
+/// The human study (Table I) as a target on the socket alone: pushed straight in and
+/// pulled straight out at a human's pace by a stiff arm, the socket must not resist
+/// more than people pushed and pulled with, and pulling it out must take about what
+/// they pulled with.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct HumanStudyTarget {
+    /// The straight motion's speed (m/s).
+    pub speed_m_s: f64,
+    /// Pulling out: the peak force must lie in this band (N).
+    pub pull_band_n: [f64; 2],
+    /// Pushing in: the peak force must not exceed this (N).
+    pub push_max_n: f64,
+    /// The paper's sentence.
+    pub sentence: &'static str,
+}
+
+/// Table I: plug-out 75.6 N mean, σ 8.6, max 90.1; plug-in 81.6 N mean, max 103.7. The
+/// pull's peak is asked to lie within one σ of the people's mean pull (67.0–84.2 N);
+/// the push's peak no higher than the strongest push. The pace, 30 mm/s, is an
+/// assumption: the 34.8 mm in about a second. The resistance is mostly Coulomb friction
+/// and the latch, which do not depend on the speed.
+pub const HUMAN_STUDY: HumanStudyTarget = HumanStudyTarget {
+    speed_m_s: 0.03,
+    pull_band_n: [75.6 - 8.6, 75.6 + 8.6],
+    push_max_n: 103.7,
+    sentence: "We can see that the absolute value of the force to plug in the charger is \
+               higher than the force required to plug it out.",
+};
+
+/// The peak axial force (N, a magnitude) a stiff arm needs to push an aligned plug from
+/// the mouth to full depth (`pull == false`) or to pull a seated one out (`pull ==
+/// true`), at `speed_m_s`, measured through the arm's compliance (the physical truth,
+/// not the noisy sensor).
+///
+/// # Errors
+/// The world cannot be built for this model.
+pub fn straight_stroke(model: &SocketModel, pull: bool, speed_m_s: f64) -> Result<f64, WorldError> {
+    use crate::bay::{estimated_socket, start_pose};
+    use crate::frames::{Base, Twist};
+    use crate::sim::world::World;
+    use nalgebra::Vector3;
+
+    let mut world_cfg = super::run::RunConfig::new(Mode::Paper).world;
+    world_cfg.robot = UrModel::Cb3Ur10;
+    model.apply(&mut world_cfg);
+    let depth_m = world_cfg.geometry.depth_m;
+    let socket = estimated_socket();
+    // Seated, or 1 mm in front of the mouth; straight along the socket's axis.
+    let start = start_pose(&socket, if pull { -depth_m } else { 0.001 });
+    let mut world = World::new(world_cfg, socket, &start, 1)?;
+    let axis_b = socket.isometry().rotation * Vector3::z();
+    let sign = if pull { -1.0 } else { 1.0 };
+    let twist = Twist::<Base>::new(axis_b * (sign * speed_m_s), Vector3::zeros());
+    let dt_s = 1.0 / UrModel::Cb3Ur10.control_rate_hz();
+    let stroke_m = depth_m + 0.002;
+    let mut peak_n: f64 = 0.0;
+    let mut samples = Vec::new();
+    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // a few hundred
+    let cycles = (stroke_m / speed_m_s / dt_s).ceil() as usize;
+    for _ in 0..cycles {
+        world.robot_mut().speedl(twist, 4.0, 3.0 * dt_s)?;
+        world.advance(dt_s, &mut samples);
+        samples.clear();
+        let truth = world.truth();
+        // The arm's force on the charger along the axis; the socket's resistance is its
+        // opposite (pulling out, the arm pulls: negative along +z).
+        peak_n = peak_n.max((truth.arm_force_b_n.dot(&axis_b) * sign).abs());
+        let depth = truth.socket_from_plug.isometry().translation.vector.z;
+        if (pull && depth < -0.001) || (!pull && depth >= depth_m - 0.0005) {
+            break;
+        }
+    }
+    Ok(peak_n)
+}
+
+/// `n` models on a Latin hypercube over every parameter's range, from `seed`; the pins'
+/// engagement depths are put in the standard's make order (sorting keeps each within its
+/// range, since the ranges' ends are in that order too).
+///
+/// # Errors
+/// Never for the ranges of [`PARAMETERS`]; a [`ModelError`] would mean a range or the
+/// make order changed so that a design point is invalid.
+pub fn design(n: usize, seed: u64) -> Result<Vec<SocketModel>, ModelError> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let count = n.max(1);
+    // One random permutation of the strata per parameter.
+    let strata: Vec<Vec<usize>> = PARAMETERS
+        .iter()
+        .map(|_| {
+            let mut order: Vec<usize> = (0..count).collect();
+            order.shuffle(&mut rng);
+            order
+        })
+        .collect();
+    let engage: Vec<usize> = [
+        "engage_pe_mm",
+        "engage_power_mm",
+        "engage_pp_mm",
+        "engage_cp_mm",
+    ]
+    .iter()
+    .filter_map(|k| PARAMETERS.iter().position(|p| p.key == *k))
+    .collect();
+    #[allow(clippy::cast_precision_loss)] // counts far below 2^52
+    let width = 1.0 / count as f64;
+    (0..count)
+        .map(|i| {
+            let mut values = *SocketModel::default().values();
+            for (j, p) in PARAMETERS.iter().enumerate() {
+                #[allow(clippy::cast_precision_loss)]
+                let u = (strata[j][i] as f64 + rng.random::<f64>()) * width;
+                values[j] = p.min + u * (p.max - p.min);
+            }
+            let mut depths: Vec<f64> = engage.iter().map(|&j| values[j]).collect();
+            depths.sort_by(f64::total_cmp);
+            for (&j, d) in engage.iter().zip(depths) {
+                values[j] = d;
+            }
+            SocketModel::new(values)
+        })
+        .collect()
+}
+
+/// Where a parameter's feasible values lie, and how the failures fall over its range.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ParameterSpread {
+    /// The parameter's key.
+    pub key: &'static str,
+    /// Its plausible range.
+    pub range: [f64; 2],
+    /// The smallest and largest feasible value (none feasible: `None`).
+    pub feasible: Option<[f64; 2]>,
+    /// The mean shortfall of the models in the lower and the upper half of the range: a
+    /// large difference says this parameter matters, and which way.
+    pub shortfall_lower_upper: [f64; 2],
+    /// The same for the worst final angle of plug-in (deg; the robot run asks < 2°), over
+    /// the models whose runs report one (a run that faulted before the end has none).
+    pub final_deg_lower_upper: [f64; 2],
+}
+
+/// What an identification found.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct IdentifyReport {
+    /// The robot run's parts, with the paper's sentences.
+    pub target: RobotRunTarget,
+    /// The human study's target.
+    pub human: HumanStudyTarget,
+    /// Models whose pull-out / push-in met the human study.
+    pub human_met: [usize; 2],
+    /// The smallest and largest pull-out and push-in peak over every model (N).
+    pub pull_push_span_n: [[f64; 2]; 2],
+    /// Models tried.
+    pub tried: usize,
+    /// Models that met every part on every seed.
+    pub feasible: usize,
+    /// Per part, the runs (over every model and seed) that met it.
+    pub met_per_part: Vec<(&'static str, usize)>,
+    /// Runs in all.
+    pub runs: usize,
+    /// Per parameter.
+    pub parameters: Vec<ParameterSpread>,
+    /// The model to choose: the feasible one nearest the middle of the ranges, or, none
+    /// being feasible, the one with the smallest shortfall.
+    pub chosen: ModelJudgement,
+}
+
+/// The largest final angle error of a model's runs that report one (deg; NaN if none
+/// does).
+fn worst_final_deg(m: &ModelJudgement) -> f64 {
+    m.runs
+        .iter()
+        .filter_map(|r| r.final_deg.map(|[x, y]| x.abs().max(y.abs())))
+        .fold(f64::NAN, f64::max)
+}
+
+/// Summarises the judged models (`judged` must not be empty).
+#[must_use]
+pub fn report(judged: &[ModelJudgement]) -> Option<IdentifyReport> {
+    let runs: usize = judged.iter().map(|m| m.runs.len()).sum();
+    let met_per_part = ROBOT_RUN
+        .parts
+        .iter()
+        .enumerate()
+        .map(|(k, part)| {
+            let n = judged
+                .iter()
+                .flat_map(|m| &m.runs)
+                .filter(|r| r.met[k])
+                .count();
+            (part.name, n)
+        })
+        .collect();
+    let feasible: Vec<&ModelJudgement> = judged.iter().filter(|m| m.feasible).collect();
+    let middle_distance = |m: &ModelJudgement| -> f64 {
+        PARAMETERS
+            .iter()
+            .zip(&m.values)
+            .map(|(p, v)| {
+                let x = (v - 0.5 * (p.min + p.max)) / (p.max - p.min);
+                x * x
+            })
+            .sum()
+    };
+    let chosen = if feasible.is_empty() {
+        judged
+            .iter()
+            .min_by(|a, b| a.shortfall.total_cmp(&b.shortfall))?
+    } else {
+        feasible
+            .iter()
+            .copied()
+            .min_by(|a, b| middle_distance(a).total_cmp(&middle_distance(b)))?
+    };
+    let parameters = PARAMETERS
+        .iter()
+        .enumerate()
+        .map(|(j, p)| {
+            let mid = 0.5 * (p.min + p.max);
+            let mean = |lower: bool, of: &dyn Fn(&ModelJudgement) -> f64| {
+                // Models without the value (NaN) do not count.
+                let (sum, n) = judged
+                    .iter()
+                    .filter(|m| (m.values[j] < mid) == lower)
+                    .map(of)
+                    .filter(|x| !x.is_nan())
+                    .fold((0.0, 0_u32), |(s, n), x| (s + x, n + 1));
+                if n == 0 { f64::NAN } else { sum / f64::from(n) }
+            };
+            let shortfall = |m: &ModelJudgement| m.shortfall;
+            let values = feasible.iter().map(|m| m.values[j]);
+            let lo = values.clone().fold(f64::INFINITY, f64::min);
+            let hi = values.fold(f64::NEG_INFINITY, f64::max);
+            ParameterSpread {
+                key: p.key,
+                range: [p.min, p.max],
+                feasible: (!feasible.is_empty()).then_some([lo, hi]),
+                shortfall_lower_upper: [mean(true, &shortfall), mean(false, &shortfall)],
+                final_deg_lower_upper: [
+                    mean(true, &worst_final_deg),
+                    mean(false, &worst_final_deg),
+                ],
+            }
+        })
+        .collect();
+    let span = |f: fn(&ModelJudgement) -> f64| {
+        judged
+            .iter()
+            .map(f)
+            .fold([f64::INFINITY, f64::NEG_INFINITY], |[a, b], x| {
+                [a.min(x), b.max(x)]
+            })
+    };
+    let human_met = [0, 1].map(|k| judged.iter().filter(|m| m.human_met[k]).count());
+    Some(IdentifyReport {
+        target: ROBOT_RUN,
+        human: HUMAN_STUDY,
+        human_met,
+        pull_push_span_n: [span(|m| m.pull_peak_n), span(|m| m.push_peak_n)],
+        tried: judged.len(),
+        feasible: feasible.len(),
+        met_per_part,
+        runs,
+        parameters,
+        chosen: chosen.clone(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_design_covers_every_range_stratum_by_stratum_and_keeps_the_make_order() {
+        let n = 16;
+        let models = design(n, 7).unwrap();
+        assert_eq!(models.len(), n);
+        for (j, p) in PARAMETERS.iter().enumerate() {
+            if p.key.starts_with("engage_") {
+                continue; // sorted into the make order, so not one per stratum
+            }
+            let mut strata: Vec<usize> = models
+                .iter()
+                .map(|m| {
+                    let u = (m.values()[j] - p.min) / (p.max - p.min);
+                    #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+                    let k = (u * n as f64).floor() as usize;
+                    k.min(n - 1)
+                })
+                .collect();
+            strata.sort_unstable();
+            assert_eq!(strata, (0..n).collect::<Vec<_>>(), "{}", p.key);
+        }
+        assert_eq!(design(n, 7).unwrap(), models, "seeded");
+    }
+
+    #[test]
+    fn the_nominal_model_misses_the_robot_run_and_the_report_says_where() {
+        let judged = judge(&SocketModel::default()).unwrap();
+        assert!(!judged.feasible);
+        assert!(judged.shortfall > 0.0);
+        // On the nominal model the paper's controller wedges: not seated.
+        assert!(judged.runs.iter().all(|r| !r.met[0]), "{judged:?}");
+        let report = report(std::slice::from_ref(&judged)).unwrap();
+        assert_eq!((report.tried, report.feasible, report.runs), (1, 0, 3));
+        assert_eq!(report.chosen, judged);
+    }
+}
