@@ -293,17 +293,7 @@ fn sim_identify(args: &IdentifyArgs) -> ExitCode {
     let Some(report) = identify::report(&judged) else {
         return usage_error("no model was judged");
     };
-    let chosen = match SocketModel::new(
-        report
-            .chosen
-            .values
-            .clone()
-            .try_into()
-            .unwrap_or(*SocketModel::default().values()),
-    ) {
-        Ok(m) => m,
-        Err(e) => return usage_error(&format!("the chosen model is invalid: {e}")),
-    };
+    let chosen = report.chosen.model;
     if let Some(path) = &args.out {
         let header = format!(
             "# Chosen by `teslacharge sim identify --samples {} --seed {}`: {} of {} models \

@@ -121,8 +121,8 @@ pub struct RunJudgement {
 /// How one model met the target, over the target's seeds.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ModelJudgement {
-    /// The model's values, in [`PARAMETERS`] order.
-    pub values: Vec<f64>,
+    /// The model (serialized as `{key: value}`).
+    pub model: SocketModel,
     /// Every run.
     pub runs: Vec<RunJudgement>,
     /// Table I: the peak force to pull the seated plug straight out (N).
@@ -226,7 +226,7 @@ pub fn judge(model: &SocketModel) -> Result<ModelJudgement, WorldError> {
     let feasible = runs.iter().all(|r| r.met.iter().all(|&m| m)) && human_met.iter().all(|&m| m);
     let shortfall = runs.iter().map(|r| r.shortfall).fold(0.0, f64::max) + human_shortfall;
     Ok(ModelJudgement {
-        values: model.values().to_vec(),
+        model: *model,
         runs,
         pull_peak_n,
         push_peak_n,
@@ -278,8 +278,10 @@ pub fn straight_stroke(model: &SocketModel, pull: bool, speed_m_s: f64) -> Resul
     use crate::sim::world::World;
     use nalgebra::Vector3;
 
-    let mut world_cfg = super::run::RunConfig::new(Mode::Paper).world;
-    world_cfg.robot = UrModel::Cb3Ur10;
+    let mut world_cfg = crate::sim::world::WorldConfig {
+        robot: UrModel::Cb3Ur10,
+        ..Default::default()
+    };
     model.apply(&mut world_cfg);
     let depth_m = world_cfg.geometry.depth_m;
     let socket = estimated_socket();
@@ -432,7 +434,7 @@ pub fn report(judged: &[ModelJudgement]) -> Option<IdentifyReport> {
     let middle_distance = |m: &ModelJudgement| -> f64 {
         PARAMETERS
             .iter()
-            .zip(&m.values)
+            .zip(m.model.values())
             .map(|(p, v)| {
                 let x = (v - 0.5 * (p.min + p.max)) / (p.max - p.min);
                 x * x
@@ -458,14 +460,14 @@ pub fn report(judged: &[ModelJudgement]) -> Option<IdentifyReport> {
                 // Models without the value (NaN) do not count.
                 let (sum, n) = judged
                     .iter()
-                    .filter(|m| (m.values[j] < mid) == lower)
+                    .filter(|m| (m.model.values()[j] < mid) == lower)
                     .map(of)
                     .filter(|x| !x.is_nan())
                     .fold((0.0, 0_u32), |(s, n), x| (s + x, n + 1));
                 if n == 0 { f64::NAN } else { sum / f64::from(n) }
             };
             let shortfall = |m: &ModelJudgement| m.shortfall;
-            let values = feasible.iter().map(|m| m.values[j]);
+            let values = feasible.iter().map(|m| m.model.values()[j]);
             let lo = values.clone().fold(f64::INFINITY, f64::min);
             let hi = values.fold(f64::NEG_INFINITY, f64::max);
             ParameterSpread {

@@ -72,6 +72,18 @@ pub struct Parameter {
     pub source: Source,
 }
 
+impl Parameter {
+    /// The unit as it follows a number: " mm", or nothing for a pure number.
+    #[must_use]
+    pub fn unit_suffix(&self) -> String {
+        if self.unit.is_empty() {
+            String::new()
+        } else {
+            format!(" {}", self.unit)
+        }
+    }
+}
+
 /// Every uncertain parameter, in the order of a model file. [`SocketModel`] holds one
 /// value per entry, at the same index.
 pub const PARAMETERS: &[Parameter] = &[
@@ -317,6 +329,18 @@ pub enum ModelError {
     },
 }
 
+/// As `{key: value, …}` in [`PARAMETERS`]' order (a report's JSON).
+impl serde::Serialize for SocketModel {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeMap;
+        let mut map = serializer.serialize_map(Some(PARAMETER_COUNT))?;
+        for (p, v) in PARAMETERS.iter().zip(&self.values) {
+            map.serialize_entry(p.key, v)?;
+        }
+        map.end()
+    }
+}
+
 impl Default for SocketModel {
     /// The nominal model: the values of [`WorldConfig::default`].
     fn default() -> Self {
@@ -452,11 +476,7 @@ impl SocketModel {
              # Each value must lie in its plausible range; a key left out keeps its nominal value.\n",
         );
         for (p, value) in PARAMETERS.iter().zip(self.values) {
-            let unit = if p.unit.is_empty() {
-                String::new()
-            } else {
-                format!(" {}", p.unit)
-            };
+            let unit = p.unit_suffix();
             // Writing to a String cannot fail.
             let _ = write!(
                 out,
@@ -516,11 +536,7 @@ impl SocketModel {
         let mut out =
             String::from("| key | what | nominal | range | source |\n|---|---|---|---|---|\n");
         for (p, value) in PARAMETERS.iter().zip(self.values) {
-            let unit = if p.unit.is_empty() {
-                String::new()
-            } else {
-                format!(" {}", p.unit)
-            };
+            let unit = p.unit_suffix();
             let _ = writeln!(
                 out,
                 "| `{}` | {} | {value}{unit} | {}–{}{unit} | {}: {} |",

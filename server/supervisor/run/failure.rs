@@ -73,9 +73,10 @@ pub(super) enum Failure {
     },
     /// The charger was at the last car's socket and could not be taken out.
     Recovery(PhaseError),
-    /// The session's progress could not be stored.
+    /// The store failed: a session's progress not written, or its parameters not read.
     Store {
-        /// What was being read or written.
+        /// What failed, as the start of a sentence ("The session's state could not be
+        /// stored").
         what: &'static str,
         /// The store's error.
         error: StoreError,
@@ -162,13 +163,17 @@ impl fmt::Display for Failure {
                 f,
                 "The charger was still at the last car's socket and could not be taken out: {e}."
             ),
-            Self::Store { what, error } => write!(f, "{what} could not be stored: {error}."),
+            Self::Store { what, error } => write!(f, "{what}: {error}."),
             Self::StationUnavailable(Some(e)) => {
                 write!(f, "The station's drivers are not connected: {e}.")
             }
             Self::StationUnavailable(None) => {
                 f.write_str("The station's drivers are not connected.")
             }
+            Self::Robot {
+                error: RobotStepError::DashboardTimeout,
+                ..
+            } => f.write_str("The dashboard server did not answer."),
             Self::Robot { step, error } => write!(f, "{step}: {error}."),
             Self::BadRobotState => f.write_str("The robot's TCP pose is not finite."),
             Self::BadConfiguration(e) => write!(f, "The station's limit is invalid: {e}."),
@@ -205,5 +210,29 @@ mod tests {
             "{text}"
         );
         assert_eq!(Failure::ChargingRobotStopped.reason(), "robot_stopped");
+    }
+
+    #[test]
+    fn each_failure_reads_as_one_sentence() {
+        let timeout = Failure::Robot {
+            step: "The dashboard server",
+            error: RobotStepError::DashboardTimeout,
+        };
+        assert_eq!(timeout.to_string(), "The dashboard server did not answer.");
+        assert_eq!(timeout.reason(), "robot_unavailable");
+        let store = Failure::Store {
+            what: "The parameter set could not be read",
+            error: StoreError::Corrupt {
+                what: "parameter_sets.config",
+                detail: "not JSON".to_owned(),
+            },
+        };
+        let text = store.to_string();
+        assert!(
+            text.starts_with("The parameter set could not be read: "),
+            "{text}"
+        );
+        assert!(text.ends_with('.') && !text.ends_with(".."), "{text}");
+        assert_eq!(store.reason(), "store_failed");
     }
 }

@@ -626,7 +626,7 @@ impl StationTask {
             .await
             .map_err(|error| {
                 End::failed(Failure::Store {
-                    what: "The session's state",
+                    what: "The session's state could not be stored",
                     error,
                 })
             })?;
@@ -730,7 +730,7 @@ impl StationTask {
             Ok(None) => ControllerConfig::paper(Mode::Improved),
             Err(error) => {
                 return Err(End::failed(Failure::Store {
-                    what: "The active parameter set",
+                    what: "The parameter set could not be read",
                     error,
                 }));
             }
