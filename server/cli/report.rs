@@ -11,6 +11,7 @@ use teslacharge::control::Mode;
 use teslacharge::evaluation::batch::Envelope;
 use teslacharge::evaluation::run::TracePhase;
 use teslacharge::evaluation::{RunConfig, RunResult, run};
+use teslacharge::sim::model::SocketModel;
 
 /// One mode's trials, for the report.
 #[derive(Debug)]
@@ -23,6 +24,8 @@ pub struct ModeRuns<'a> {
     pub scenarios: &'a [Scenario],
     /// Their results, in the same order.
     pub results: &'a [RunResult],
+    /// Each trial's physical model, when the batch spread them (same order).
+    pub models: Option<&'a [SocketModel]>,
 }
 
 /// How many trials get their F_z trace drawn.
@@ -97,9 +100,14 @@ fn draw_traces<DB: DrawingBackend>(
     runs: &ModeRuns<'_>,
 ) -> Result<(), String> {
     let mut traces = Vec::new();
-    for s in runs.scenarios.iter().take(TRACES) {
+    for (i, s) in runs.scenarios.iter().enumerate().take(TRACES) {
         let mut trace = Vec::new();
-        run(s, runs.config, Some(&mut trace)).map_err(|e| e.to_string())?;
+        // The trial as it ran: on its own model when the batch spread them.
+        let mut config = runs.config.clone();
+        if let Some(model) = runs.models.and_then(|m| m.get(i)) {
+            model.apply(&mut config.world);
+        }
+        run(s, &config, Some(&mut trace)).map_err(|e| e.to_string())?;
         traces.push(trace);
     }
     let t_max = traces

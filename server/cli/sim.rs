@@ -7,7 +7,9 @@ use std::process::ExitCode;
 
 use teslacharge::bay::Scenario;
 use teslacharge::control::Mode;
-use teslacharge::evaluation::batch::{BatchSummary, Envelope, Spread, draw_scenarios, summarize};
+use teslacharge::evaluation::batch::{
+    BatchSummary, Envelope, Spread, draw_models, draw_scenarios, summarize,
+};
 use teslacharge::evaluation::{PhaseReport, RunConfig, RunResult, TraceRow, run};
 use teslacharge::sim::model::SocketModel;
 use teslacharge::sim::robot::UrModel;
@@ -121,6 +123,11 @@ pub struct BatchArgs {
     pub json: bool,
     #[command(flatten)]
     pub model: ModelArg,
+    /// Run each trial on its own physical model, drawn uniformly in every parameter's
+    /// plausible range (seeded; trial i's model is the same whatever the count). The JSON
+    /// lists each failed trial's model.
+    #[arg(long, conflicts_with = "model")]
+    pub model_spread: bool,
     /// Draw an SVG report: success over the (angle, offset) plane, and F_z traces.
     #[arg(long)]
     pub report: Option<PathBuf>,
@@ -541,6 +548,10 @@ fn sim_batch(args: &BatchArgs) -> ExitCode {
         Err(e) => return usage_error(&e),
     };
     let scenarios = draw_scenarios(args.trials, &envelope, args.seed);
+    // With --model-spread, trial i runs on its own model (the same whatever the count).
+    let models = args
+        .model_spread
+        .then(|| draw_models(args.trials, args.seed));
     let mut summaries = Vec::new();
     let mut all_results = Vec::new();
     for mode in &modes {
@@ -555,15 +566,28 @@ fn sim_batch(args: &BatchArgs) -> ExitCode {
         bar.set_prefix(format!("{:?}", mode.mode()).to_lowercase());
         let results: Result<Vec<RunResult>, _> = scenarios
             .par_iter()
+            .enumerate()
             .progress_with(bar.clone())
-            .map(|s| run(s, &cfg, None))
+            .map(|(i, s)| match models.as_ref().and_then(|m| m.get(i)) {
+                Some(trial_model) => {
+                    let mut trial_cfg = cfg.clone();
+                    trial_model.apply(&mut trial_cfg.world);
+                    run(s, &trial_cfg, None)
+                }
+                None => run(s, &cfg, None),
+            })
             .collect();
         bar.finish_and_clear();
         let results = match results {
             Ok(r) => r,
             Err(e) => return usage_error(&format!("cannot set up the simulation: {e}")),
         };
-        summaries.push(summarize(mode.mode(), envelope, &results));
+        summaries.push(summarize(
+            mode.mode(),
+            envelope,
+            &results,
+            models.as_deref(),
+        ));
         all_results.push((*mode, cfg, results));
     }
     if let Some(path) = &args.report {
@@ -574,6 +598,7 @@ fn sim_batch(args: &BatchArgs) -> ExitCode {
                 config: cfg,
                 scenarios: &scenarios,
                 results,
+                models: models.as_deref(),
             })
             .collect();
         if let Err(e) = super::report::write_svg(path, &envelope, &runs) {
@@ -609,9 +634,14 @@ fn batch_table(summaries: &[BatchSummary]) -> String {
         || format!("θx, θy within ±{}°", e.max_angle_deg),
         |t| format!("tilted {t}° in any direction"),
     );
+    let models = if first.model_spread {
+        "; each on a model drawn in the plausible ranges"
+    } else {
+        ""
+    };
     let _ = writeln!(
         s,
-        "{} trials, {tilt}, yaw ±{}°, offset ±{} mm (each uniform)\n",
+        "{} trials, {tilt}, yaw ±{}°, offset ±{} mm (each uniform){models}\n",
         first.trials, e.max_yaw_deg, e.max_offset_mm
     );
     let _ = writeln!(

@@ -13,6 +13,7 @@ use super::run::RunResult;
 use crate::bay::Scenario;
 use crate::control::Mode;
 use crate::frames::angles_for_tilt_deg;
+use crate::sim::model::SocketModel;
 use crate::stats::percentile;
 
 /// The camera's error envelope: every error is drawn uniformly in `±max`.
@@ -69,6 +70,24 @@ pub fn draw_scenarios(n: usize, envelope: &Envelope, seed: u64) -> Vec<Scenario>
         .collect()
 }
 
+/// `n` physical models drawn uniformly in the plausible ranges from `seed` (`sim batch
+/// --model-spread`): trial `i`'s model is the same whatever `n` is, and independent of
+/// its scenario's draw.
+#[must_use]
+pub fn draw_models(n: usize, seed: u64) -> Vec<SocketModel> {
+    (0..n)
+        .map(|i| {
+            // One generator per trial, so that trial i does not depend on n.
+            let mut rng = ChaCha8Rng::seed_from_u64(
+                seed.wrapping_mul(0xD1B5_4A32_D192_ED03)
+                    .wrapping_add(i as u64)
+                    .rotate_left(17),
+            );
+            SocketModel::drawn(&mut rng)
+        })
+        .collect()
+}
+
 /// Median, 95th percentile and maximum.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Spread {
@@ -120,6 +139,8 @@ pub struct BatchSummary {
     pub final_angle_error_deg: Option<Spread>,
     /// Simulated time over all trials (s).
     pub sim_time_s: f64,
+    /// Each trial ran on its own physical model, drawn in the plausible ranges.
+    pub model_spread: bool,
     /// The first failed trials (at most [`FAILED_LISTED`]), to rerun one with `sim run`.
     pub failed_trials: Vec<FailedTrial>,
 }
@@ -136,11 +157,21 @@ pub struct FailedTrial {
     pub scenario: Scenario,
     /// Why it failed.
     pub reason: &'static str,
+    /// Its physical model, when the batch spread the models (`{key: value}`; a model file
+    /// is its `key = value` lines).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub model: Option<SocketModel>,
 }
 
-/// Summarises the results of one mode's trials.
+/// Summarises the results of one mode's trials; `models`, when the batch spread them, is
+/// each trial's physical model, in the trials' order.
 #[must_use]
-pub fn summarize(mode: Mode, envelope: Envelope, results: &[RunResult]) -> BatchSummary {
+pub fn summarize(
+    mode: Mode,
+    envelope: Envelope,
+    results: &[RunResult],
+    models: Option<&[SocketModel]>,
+) -> BatchSummary {
     let ok: Vec<&RunResult> = results.iter().filter(|r| r.success).collect();
     let mut failures = BTreeMap::new();
     for r in results {
@@ -182,6 +213,7 @@ pub fn summarize(mode: Mode, envelope: Envelope, results: &[RunResult]) -> Batch
                 .map(|a| a.x.abs().max(a.y.abs()))
         })),
         sim_time_s: results.iter().map(|r| r.sim_time_s).sum(),
+        model_spread: models.is_some(),
         failed_trials: results
             .iter()
             .enumerate()
@@ -190,6 +222,7 @@ pub fn summarize(mode: Mode, envelope: Envelope, results: &[RunResult]) -> Batch
                     trial,
                     scenario: r.scenario,
                     reason: f.as_str(),
+                    model: models.and_then(|m| m.get(trial)).copied(),
                 })
             })
             .take(FAILED_LISTED)
@@ -200,6 +233,19 @@ pub fn summarize(mode: Mode, envelope: Envelope, results: &[RunResult]) -> Batch
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_trial_s_model_is_the_same_whatever_the_count_and_the_models_differ() {
+        let few = draw_models(4, 9);
+        let many = draw_models(50, 9);
+        assert_eq!(few[..], many[..4]);
+        assert_ne!(few[0], few[1]);
+        assert_ne!(draw_models(1, 10)[0], few[0], "the seed matters");
+        // Every drawn model is a valid one (in range, the pins in their make order).
+        for m in &many {
+            assert_eq!(SocketModel::new(*m.values()), Ok(*m));
+        }
+    }
 
     #[test]
     fn scenarios_are_reproducible_and_inside_the_envelope() {

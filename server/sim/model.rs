@@ -389,6 +389,30 @@ impl SocketModel {
         Ok(model)
     }
 
+    /// A model drawn uniformly in every range from `rng`, the pins' engagement depths put
+    /// in the standard's make order (sorting keeps each in its range: the ranges' ends
+    /// are in that order too).
+    #[must_use]
+    pub fn drawn(rng: &mut impl rand::Rng) -> Self {
+        use rand::RngExt as _;
+        let mut values = [0.0; PARAMETER_COUNT];
+        for (v, p) in values.iter_mut().zip(PARAMETERS) {
+            *v = rng.random_range(p.min..=p.max);
+        }
+        let engage = [
+            at::ENGAGE_PE,
+            at::ENGAGE_POWER,
+            at::ENGAGE_PP,
+            at::ENGAGE_CP,
+        ];
+        let mut depths = engage.map(|i| values[i]);
+        depths.sort_by(f64::total_cmp);
+        for (i, d) in engage.into_iter().zip(depths) {
+            values[i] = d;
+        }
+        Self { values }
+    }
+
     /// The values, in [`PARAMETERS`]' order.
     #[must_use]
     pub const fn values(&self) -> &[f64; PARAMETER_COUNT] {
@@ -611,6 +635,16 @@ mod tests {
             "docs/simulator-model.md is not in step with sim::model: paste the output of \
              `teslacharge sim model --markdown`:\n{table}"
         );
+    }
+
+    #[test]
+    fn a_drawn_model_is_a_valid_one() {
+        use rand::SeedableRng as _;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        for _ in 0..200 {
+            let m = SocketModel::drawn(&mut rng);
+            assert_eq!(SocketModel::new(*m.values()), Ok(m));
+        }
     }
 
     #[test]

@@ -402,3 +402,50 @@ fn sim_identify_reports_what_it_tried_and_writes_a_model_that_loads() {
         .assert()
         .code(predicates::ord::lt(2));
 }
+
+#[test]
+fn batch_with_a_model_spread_says_so_and_lists_a_failed_trial_s_model() {
+    // Tilted 15° with the paper's controller: the trials fail, and each failed one
+    // carries the model it ran on.
+    let out = teslacharge()
+        .args([
+            "sim",
+            "batch",
+            "--trials",
+            "3",
+            "--tilt-deg",
+            "15",
+            "--mode",
+            "paper",
+            "--model-spread",
+            "--json",
+        ])
+        .output()
+        .expect("run");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    assert_eq!(v["model_spread"], true);
+    let failed = v["failed_trials"].as_array().expect("failed trials");
+    assert!(!failed.is_empty(), "{v}");
+    for f in failed {
+        let shell = f["model"]["mu_shell"].as_f64().expect("the trial's model");
+        assert!((0.05..=0.5).contains(&shell), "{f}");
+    }
+    // A spread and one model file are exclusive.
+    teslacharge()
+        .args([
+            "sim",
+            "batch",
+            "--trials",
+            "1",
+            "--model-spread",
+            "--model",
+            "m.toml",
+        ])
+        .assert()
+        .code(2);
+}
