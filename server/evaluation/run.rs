@@ -143,7 +143,8 @@ pub struct PhaseReport {
     pub success: bool,
     /// From the first control cycle of the phase to its end (s), retries included.
     pub duration_s: f64,
-    /// Plug-in only: θx, θy of the robot's TCP relative to the true socket at the end.
+    /// Plug-in only: θx, θy of the robot's TCP relative to the true socket at the end (of
+    /// a faulted phase too: where the fault left it).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub final_angle_error_deg: Option<AnglesDeg>,
     /// Median of the measured `F_z` over the steady part of the phase: of the samples with
@@ -153,7 +154,8 @@ pub struct PhaseReport {
     pub fz_plateau_n: Option<f64>,
     /// Largest measured |F| (force norm, zeroed, charger frame) (N).
     pub peak_force_n: f64,
-    /// Plug-in only: the plug face's true depth in the socket at the end (mm).
+    /// Plug-in only: the plug face's true depth in the socket at the end, faulted or not
+    /// (mm).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub depth_mm: Option<f64>,
     /// Plug-in only: from the first physical contact with the socket (of the first
@@ -477,14 +479,29 @@ impl Station<'_> {
         let mut seated_s: Option<f64> = None;
         let fail = |station: &mut Self, reason, detail: String, fz: &[f64], peak| {
             station.stop();
+            // Where a faulted plug-in left the plug is evidence too (how far it got, how
+            // far it had turned): the same truth a completed phase reports.
+            let (final_angle_error_deg, depth_mm) = match phase {
+                Phase::PlugIn => {
+                    let truth = station.world.truth();
+                    let (tx, ty, _) = angles_rad(&truth.socket_from_tcp);
+                    let depth_m = truth.socket_from_plug.isometry().translation.vector.z;
+                    let angles = AnglesDeg {
+                        x: tx.to_degrees(),
+                        y: ty.to_degrees(),
+                    };
+                    (Some(angles), Some(depth_m * 1e3))
+                }
+                Phase::PlugOut => (None, None),
+            };
             PhaseOutcome {
                 report: PhaseReport {
                     success: false,
                     duration_s: station.world.time_s() - t0,
-                    final_angle_error_deg: None,
+                    final_angle_error_deg,
                     fz_plateau_n: plateau_median(fz),
                     peak_force_n: peak,
-                    depth_mm: None,
+                    depth_mm,
                     contact_to_end_s: None,
                     contact_to_seated_s: None,
                     attempts: 1,

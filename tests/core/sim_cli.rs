@@ -80,6 +80,21 @@ fn a_failed_charge_exits_1_and_bad_arguments_exit_2() {
         .assert()
         .code(1)
         .stdout(predicates::str::contains("phase_timeout"));
+    // A faulted plug-in still says where it left the plug: the literal law stops short.
+    let out = aligned_run()
+        .args(["--mode", "literal", "--json"])
+        .output()
+        .expect("run");
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    assert_eq!(v["failure"], "phase_timeout");
+    let depth = v["plug_in"]["depth_mm"]
+        .as_f64()
+        .expect("the depth it reached");
+    assert!(depth > 0.0 && depth < 34.0, "{v}");
+    assert!(
+        v["plug_in"]["final_angle_error_deg"]["x"].is_number(),
+        "{v}"
+    );
     teslacharge()
         .args(["sim", "run", "--angle-x-deg", "45"])
         .assert()
