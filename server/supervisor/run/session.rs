@@ -52,23 +52,15 @@ impl StationTask {
         // Approaching: in front of the estimated mouth.
         self.enter(ctx, SessionState::Approaching).await?;
         let pre_insertion = start_pose(&estimate, PRE_INSERTION_STANDOFF_M);
-        let move_timeout_s = this.config.limits.move_timeout_s;
         let approached = this
-            .race(ctx, controls, true, async |seq: &mut i32| {
-                this.script_running(rig, false).await?;
-                phases
-                    .at(SessionState::Approaching)
-                    .move_to(
-                        &pre_insertion,
-                        &MoveLimits::default(),
-                        move_timeout_s,
-                        MOVE_FORCE_LIMIT_N,
-                        seq,
-                        publish,
-                    )
-                    .await
-                    .map_err(|e| fault(e, false))
-            })
+            .free_air_move(
+                ctx,
+                controls,
+                rig,
+                phases.at(SessionState::Approaching),
+                &pre_insertion,
+                true,
+            )
             .await?;
         if approached.is_none() || ctx.stop_requested {
             ctx.sequence = ctx.sequence.wrapping_add(1);
@@ -157,21 +149,14 @@ impl StationTask {
         // Retracting: back to where the arm waits between cars.
         self.enter(ctx, SessionState::Retracting).await?;
         let retract = start_pose(&estimate, RETRACT_STANDOFF_M);
-        this.race(ctx, controls, false, async |seq: &mut i32| {
-            this.script_running(rig, false).await?;
-            phases
-                .at(SessionState::Retracting)
-                .move_to(
-                    &retract,
-                    &MoveLimits::default(),
-                    move_timeout_s,
-                    MOVE_FORCE_LIMIT_N,
-                    seq,
-                    publish,
-                )
-                .await
-                .map_err(|e| fault(e, false))
-        })
+        this.free_air_move(
+            ctx,
+            controls,
+            rig,
+            phases.at(SessionState::Retracting),
+            &retract,
+            false,
+        )
         .await?;
 
         Ok(result_json(
@@ -181,6 +166,37 @@ impl StationTask {
             &plug_out,
             charged_s,
         ))
+    }
+
+    /// A free-space move (approaching, retracting) to `target`, its cycles published,
+    /// raced against the controls (`ends_on_stop`: a stop ends it, `Ok(None)`). A fault
+    /// fails the session without a lock: the plug is not in the car.
+    async fn free_air_move(
+        &self,
+        ctx: &mut Ctx,
+        controls: &mut mpsc::Receiver<Control>,
+        rig: &Rig,
+        phases: PhaseLoop<'_>,
+        target: &Pose<Base, Charger>,
+        ends_on_stop: bool,
+    ) -> Result<Option<()>, End> {
+        let id = ctx.id;
+        let move_timeout_s = self.config.limits.move_timeout_s;
+        self.race(ctx, controls, ends_on_stop, async |seq: &mut i32| {
+            self.script_running(rig, false).await?;
+            phases
+                .move_to(
+                    target,
+                    &MoveLimits::default(),
+                    move_timeout_s,
+                    MOVE_FORCE_LIMIT_N,
+                    seq,
+                    |sample| self.publish(id, sample),
+                )
+                .await
+                .map_err(|e| fault(e, false))
+        })
+        .await
     }
 
     /// Preparing: the robot powered with brakes released and the control script
