@@ -214,6 +214,11 @@ impl FtTransport {
     }
 }
 
+/// The time one FT-150 stream frame takes on its serial line: 16 bytes of 10 bits (8N1)
+/// at 19200 baud, 8.3 ms. A sample reaches the host that long after its instant, whether
+/// the host reads the line itself or through the URCap, which reads the same line.
+pub const FT_FRAME_TIME_S: f64 = 16.0 * 10.0 / 19200.0;
+
 /// The charger as the station mounts it on the FT-150: its face 160 mm in front of the
 /// sensor's origin along the sensor's `z`, not turned. The station's control loop moves
 /// the measured wrench to the face with it, and the simulator builds the same tool.

@@ -297,8 +297,8 @@ impl SimulatedBay for SimStation {
         Box::pin(async move { Ok(SimStation::park(self, estimate, scenario).await?) })
     }
 
-    fn socket_from_plug(&self) -> Pose<Socket, Charger> {
-        self.truth().borrow().socket_from_plug
+    fn socket_from_tcp(&self) -> Pose<Socket, Charger> {
+        self.truth().borrow().socket_from_tcp
     }
 
     fn shutdown(self: Box<Self>) -> BoxFuture<'static, ()> {

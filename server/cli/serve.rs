@@ -7,7 +7,7 @@ use std::process::ExitCode;
 use teslacharge::devices::{ControllerKind, FtTransport};
 use teslacharge::simstation::station::{Fault, Ports, SimStation, SimStationConfig};
 
-use super::sim::{ControllerArg, ModelArg, ScenarioArgs};
+use super::sim::{ControllerArg, FtLatencyArg, ModelArg, ScenarioArgs};
 
 /// `sim serve` arguments.
 #[derive(Debug, clap::Args)]
@@ -48,6 +48,9 @@ pub struct ServeArgs {
     pub scenario: ScenarioArgs,
     #[command(flatten)]
     pub model: ModelArg,
+    // On either transport: the URCap reads the same serial line.
+    #[command(flatten)]
+    pub ft_latency: FtLatencyArg,
     /// Fault: the FT-150 sends nothing.
     #[arg(long)]
     pub ft_silent: bool,
@@ -144,6 +147,7 @@ fn config(args: &ServeArgs) -> Result<SimStationConfig, String> {
     };
     cfg.scenario = args.scenario.scenario()?;
     args.model.load()?.apply(&mut cfg.world);
+    cfg.ft_line_latency = std::time::Duration::from_secs_f64(args.ft_latency.seconds()?);
     cfg.ft_left_streaming = args.ft_left_streaming;
     if args.ft_silent {
         cfg.faults.push(Fault::FtSilent(true));

@@ -150,10 +150,8 @@ pub struct BatchArgs {
     /// Charging time between plug-in and plug-out (s).
     #[arg(long, default_value_t = 0.5)]
     pub dwell_s: f64,
-    /// How long an FT sample takes to reach the controller (ms): by default a real FT-150
-    /// frame's time on its 19200-baud serial line; 0 is an ideal link.
-    #[arg(long, default_value_t = FT_FRAME_TIME_S * 1e3)]
-    pub ft_latency_ms: f64,
+    #[command(flatten)]
+    pub ft_latency: FtLatencyArg,
     /// Print the summary as JSON (an object per mode, keyed by mode when several).
     #[arg(long)]
     pub json: bool,
@@ -226,10 +224,8 @@ pub struct RunArgs {
     /// Charging time between plug-in and plug-out (s).
     #[arg(long, default_value_t = 0.5)]
     pub dwell_s: f64,
-    /// How long an FT sample takes to reach the controller (ms): by default a real FT-150
-    /// frame's time on its 19200-baud serial line; 0 is an ideal link.
-    #[arg(long, default_value_t = FT_FRAME_TIME_S * 1e3)]
-    pub ft_latency_ms: f64,
+    #[command(flatten)]
+    pub ft_latency: FtLatencyArg,
     /// Write the trace (one row per control cycle) to this CSV file.
     #[arg(long)]
     pub csv: Option<PathBuf>,
@@ -302,6 +298,32 @@ impl ModeArg {
             Self::Paper => Mode::Paper,
             Self::Literal => Mode::Literal,
             Self::Improved => Mode::Improved,
+        }
+    }
+}
+
+/// `--ft-latency-ms`, of `sim run`, `sim batch` and `sim serve`.
+#[derive(Debug, clap::Args)]
+pub struct FtLatencyArg {
+    /// How long an FT sample takes to reach the host (ms): by default a real FT-150
+    /// frame's time on its 19200-baud serial line; 0 is an ideal link.
+    #[arg(long = "ft-latency-ms", default_value_t = FT_FRAME_TIME_S * 1e3)]
+    pub ms: f64,
+}
+
+impl FtLatencyArg {
+    /// The latency (s).
+    ///
+    /// # Errors
+    /// Outside [0, 25] ms: the 30 ms staleness bound would trip on every sample.
+    pub fn seconds(&self) -> Result<f64, String> {
+        if self.ms.is_finite() && (0.0..=25.0).contains(&self.ms) {
+            Ok(self.ms * 1e-3)
+        } else {
+            Err(format!(
+                "--ft-latency-ms must be in [0, 25] (below the 30 ms staleness bound), got {}",
+                self.ms
+            ))
         }
     }
 }
@@ -539,12 +561,10 @@ fn sim_run(args: &RunArgs) -> ExitCode {
             args.dwell_s
         ));
     }
-    if !(args.ft_latency_ms.is_finite() && (0.0..=25.0).contains(&args.ft_latency_ms)) {
-        return usage_error(&format!(
-            "--ft-latency-ms must be in [0, 25] (below the 30 ms staleness bound), got {}",
-            args.ft_latency_ms
-        ));
-    }
+    let ft_latency_s = match args.ft_latency.seconds() {
+        Ok(s) => s,
+        Err(e) => return usage_error(&e),
+    };
     let model = match args.model.load() {
         Ok(m) => m,
         Err(e) => return usage_error(&e),
@@ -555,7 +575,7 @@ fn sim_run(args: &RunArgs) -> ExitCode {
     };
     let mut cfg = run_config(args.mode, args.controller, &model, pivot);
     cfg.dwell_s = args.dwell_s;
-    cfg.ft_latency_s = args.ft_latency_ms * 1e-3;
+    cfg.ft_latency_s = ft_latency_s;
     let mut trace = Vec::new();
     let result = match run(&scenario, &cfg, args.csv.is_some().then_some(&mut trace)) {
         Ok(r) => r,
@@ -606,12 +626,10 @@ fn sim_batch(args: &BatchArgs) -> ExitCode {
             args.dwell_s
         ));
     }
-    if !(args.ft_latency_ms.is_finite() && (0.0..=25.0).contains(&args.ft_latency_ms)) {
-        return usage_error(&format!(
-            "--ft-latency-ms must be in [0, 25] (below the 30 ms staleness bound), got {}",
-            args.ft_latency_ms
-        ));
-    }
+    let ft_latency_s = match args.ft_latency.seconds() {
+        Ok(s) => s,
+        Err(e) => return usage_error(&e),
+    };
     // Each mode once, in the order given.
     let mut modes: Vec<ModeArg> = Vec::new();
     for m in &args.mode {
@@ -648,7 +666,7 @@ fn sim_batch(args: &BatchArgs) -> ExitCode {
     for mode in &modes {
         let mut cfg = run_config(*mode, args.controller, &model, pivot);
         cfg.dwell_s = args.dwell_s;
-        cfg.ft_latency_s = args.ft_latency_ms * 1e-3;
+        cfg.ft_latency_s = ft_latency_s;
         let bar = ProgressBar::new(scenarios.len() as u64).with_style(
             ProgressStyle::with_template("{prefix:>9} [{bar:40}] {pos}/{len} trials, {eta} left")
                 .unwrap_or_else(|_| ProgressStyle::default_bar())

@@ -17,9 +17,7 @@ use crate::sim::ft::{FtSample, Zeroing};
 use crate::sim::world::{Truth, World, WorldConfig, WorldError};
 use crate::stats::plateau_median;
 
-/// The time one FT-150 stream frame takes on its serial line: 16 bytes of 10 bits
-/// (8N1) at 19200 baud.
-pub const FT_FRAME_TIME_S: f64 = 16.0 * 10.0 / 19200.0;
+pub use crate::devices::FT_FRAME_TIME_S;
 
 /// How a run is carried out.
 #[derive(Debug, Clone)]

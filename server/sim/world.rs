@@ -660,24 +660,40 @@ impl World {
     /// first order in the small deflection.
     fn settle_statically(&mut self) {
         let tcp = *self.robot.tcp_pose().isometry();
-        self.body.rotation = tcp.rotation;
-        self.body.com_b = tcp
+        let hanging = tcp * self.static_sag(&tcp);
+        self.body.rotation = hanging.rotation;
+        self.body.com_b = hanging
             .transform_point(&Point3::from(self.cfg.body.com_c_m))
             .coords;
         self.body.velocity_b = Vector3::zeros();
         self.body.omega_b = Vector3::zeros();
+    }
+
+    /// Where the charger hangs, touching nothing, when the robot's kinematic TCP is at
+    /// `tcp_b`: its pose in that TCP's frame, the static sag under gravity to first order
+    /// in the small deflection. The station's calibration takes it out (see
+    /// [`World::new`] and [`World::park_socket_calibrated`]).
+    #[must_use]
+    pub fn static_sag(&self, tcp_b: &Isometry3<f64>) -> Isometry3<f64> {
         let m_g = self.cfg.body.mass_kg * self.cfg.gravity_b_m_s2;
         // The spring at the sensor point carries the weight: the body drops by m·g/k…
-        self.body.com_b += m_g / self.cfg.arm.linear_n_m;
-        // …and the weight's moment about the sensor point tilts it by τ/k_r about there.
-        let sensor_b = (self.body_pose_b() * self.cfg.sensor_from_charger.inverse().isometry())
+        let drop_b = m_g / self.cfg.arm.linear_n_m;
+        let com_b = tcp_b
+            .transform_point(&Point3::from(self.cfg.body.com_c_m))
+            .coords
+            + drop_b;
+        let sensor_b = (tcp_b * self.cfg.sensor_from_charger.inverse().isometry())
             .translation
-            .vector;
-        let arm_b = self.body.com_b - sensor_b;
+            .vector
+            + drop_b;
+        // …and the weight's moment about the sensor point tilts it by τ/k_r about there.
+        let arm_b = com_b - sensor_b;
         let tilt =
             UnitQuaternion::from_scaled_axis(arm_b.cross(&m_g) / self.cfg.arm.angular_nm_rad);
-        self.body.rotation = tilt * self.body.rotation;
-        self.body.com_b = sensor_b + tilt * arm_b;
+        let rotation = tilt * tcp_b.rotation;
+        let com_b = sensor_b + tilt * arm_b;
+        let origin = com_b - rotation * self.cfg.body.com_c_m;
+        tcp_b.inverse() * Isometry3::from_parts(Translation3::from(origin), rotation)
     }
 
     /// The robot (for commands and its state).
@@ -1445,6 +1461,25 @@ impl World {
     #[must_use]
     pub const fn arm_wrench_b(&self) -> (Vector3<f64>, Vector3<f64>) {
         (self.last_arm_force_b, self.last_arm_torque_b)
+    }
+
+    /// A new car in the bay whose socket is at `base_from_socket` in the frame of a
+    /// station calibrated with the charger mounted and hanging at `calibrated_at` (the
+    /// pre-insertion pose): where the robot puts the plug is where the plug really hangs,
+    /// so the socket in the kinematic frame is shifted by the static sag there — what
+    /// [`World::new`] does by starting the arm higher. Without it a commanded pose leaves
+    /// the plug about 1 mm low, which a real station's calibration would not.
+    ///
+    /// # Errors
+    /// As [`World::park_socket`].
+    pub fn park_socket_calibrated(
+        &mut self,
+        base_from_socket: Pose<Base, Socket>,
+        calibrated_at: &Pose<Base, Charger>,
+    ) -> Result<(), WorldError> {
+        let at = calibrated_at.isometry();
+        let sag_b = at * self.static_sag(at) * at.inverse();
+        self.park_socket(Pose::from_isometry(sag_b * base_from_socket.isometry()))
     }
 
     /// A new car in the bay: the socket is now at `base_from_socket`. Refused while the

@@ -23,10 +23,12 @@
 //! of the socket and its face [`SimStationConfig::standoff_m`] in front of the estimated
 //! mouth; the socket's true pose carries the scenario's errors.
 
+use std::collections::VecDeque;
 use std::io;
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
 use std::path::PathBuf;
 use std::sync::Arc;
+use std::time::Duration;
 
 use serde::Serialize;
 use thiserror::Error;
@@ -43,8 +45,8 @@ use super::ft150::{Ft150, Ft150Config};
 use super::primary_server::primary_serve;
 use super::rtde_server::{self, ControllerSnapshot, RegisterStore, ServerConfig};
 use crate::bay::{Scenario, estimated_socket, start_pose, true_socket};
-use crate::devices::{ControllerKind, FtTransport};
-use crate::frames::{Base, Pose, Socket};
+use crate::devices::{ControllerKind, FT_FRAME_TIME_S, FtTransport};
+use crate::frames::{Base, Charger, Pose, Socket};
 use crate::sim::ft::FtSample;
 use crate::sim::robot::UrModel;
 use crate::sim::world::{Truth, World, WorldConfig, WorldError};
@@ -131,6 +133,10 @@ pub struct SimStationConfig {
     pub world: WorldConfig,
     /// The plug face's distance in front of the estimated mouth at the start (m).
     pub standoff_m: f64,
+    /// How long a sample takes from the sensor to the host: by default one frame's time
+    /// on the FT-150's serial line ([`FT_FRAME_TIME_S`]), on either transport (the URCap
+    /// reads the same line); zero is an ideal link.
+    pub ft_line_latency: Duration,
     /// The sensor powers up streaming (left so by an earlier process).
     pub ft_left_streaming: bool,
     /// Faults in force from the start.
@@ -150,6 +156,7 @@ impl SimStationConfig {
             scenario: Scenario::default(),
             world: WorldConfig::default(),
             standoff_m: 0.008,
+            ft_line_latency: Duration::from_secs_f64(FT_FRAME_TIME_S),
             ft_left_streaming: false,
             faults: Vec::new(),
         }
@@ -207,6 +214,8 @@ pub struct SimStation {
     addresses: Addresses,
     faults: mpsc::UnboundedSender<Fault>,
     bay: mpsc::UnboundedSender<ParkRequest>,
+    /// Where the station starts a plug-in, in front of an estimate (m).
+    standoff_m: f64,
     truth: watch::Receiver<Truth>,
     cancel: CancellationToken,
     tasks: Vec<JoinHandle<()>>,
@@ -263,6 +272,7 @@ impl SimStation {
             raw: [0; 6],
         });
         let (ft_tx, ft_rx) = watch::channel(first_sample);
+        let ft_rx = sensor_line(ft_rx, cfg.ft_line_latency, cancel.child_token());
         let (truth_tx, truth_rx) = watch::channel(world.truth());
         let (requests_tx, requests_rx) = mpsc::channel(64);
         let (faults_tx, faults_rx) = mpsc::unbounded_channel();
@@ -361,6 +371,7 @@ impl SimStation {
             addresses,
             faults: faults_tx,
             bay: bay_tx,
+            standoff_m: cfg.standoff_m,
             truth: truth_rx,
             cancel,
             tasks,
@@ -379,8 +390,11 @@ impl SimStation {
     }
 
     /// A new car parks: its socket is where the camera estimates it (`estimate`, base
-    /// frame) with the scenario's true errors (`true_socket`). The arm stays where it
-    /// is; the supervisor approaches the new socket. The scenario's seed is not used (the
+    /// frame) with the scenario's true errors (`true_socket`), as seen by a station
+    /// calibrated with the charger mounted: the plug, put at the pre-insertion pose in
+    /// front of `estimate`, hangs where `sim run` starts it (see
+    /// [`World::park_socket_calibrated`]). The arm stays where it is; the supervisor
+    /// approaches the new socket. The scenario's seed is not used (the
     /// sensor's noise goes on from the station's start).
     ///
     /// # Errors
@@ -392,8 +406,13 @@ impl SimStation {
     ) -> Result<(), ParkError> {
         let (reply, answer) = oneshot::channel();
         let socket = true_socket(estimate, scenario);
+        let calibrated_at = start_pose(estimate, self.standoff_m);
         self.bay
-            .send(ParkRequest { socket, reply })
+            .send(ParkRequest {
+                socket,
+                calibrated_at,
+                reply,
+            })
             .map_err(|_| ParkError::Stopped)?;
         answer
             .await
@@ -424,6 +443,49 @@ impl Drop for SimStation {
     fn drop(&mut self) {
         self.cancel.cancel();
     }
+}
+
+/// The FT-150's serial line: each sample published by the physics reaches the servers
+/// `latency` later, in order (at 100 Hz and 8.3 ms at most one is on the line; a late
+/// physics tick can put two there). Zero latency is the physics' own channel.
+fn sensor_line(
+    mut sent: watch::Receiver<FtSample>,
+    latency: Duration,
+    cancel: CancellationToken,
+) -> watch::Receiver<FtSample> {
+    if latency.is_zero() {
+        return sent;
+    }
+    let (arrived_tx, arrived_rx) = watch::channel(*sent.borrow_and_update());
+    tokio::spawn(async move {
+        let mut on_line: VecDeque<(tokio::time::Instant, FtSample)> = VecDeque::new();
+        let mut open = true;
+        loop {
+            let next_due = on_line.front().map(|(due, _)| *due);
+            tokio::select! {
+                () = cancel.cancelled() => return,
+                changed = sent.changed(), if open => {
+                    if changed.is_err() {
+                        open = false;
+                        continue;
+                    }
+                    let sample = *sent.borrow_and_update();
+                    on_line.push_back((tokio::time::Instant::now() + latency, sample));
+                }
+                () = tokio::time::sleep_until(next_due.unwrap_or_else(tokio::time::Instant::now)), if next_due.is_some() => {
+                    if let Some((_, sample)) = on_line.pop_front() {
+                        arrived_tx.send_replace(sample);
+                    }
+                }
+            }
+            if !open && on_line.is_empty() {
+                // The physics has stopped and the line is empty: the servers see the
+                // channel close, as they would the physics' own.
+                return;
+            }
+        }
+    });
+    arrived_rx
 }
 
 /// The fault-injection port: one command per line ([`Fault::parse`]), answered `ok` or
@@ -490,6 +552,8 @@ pub enum ParkError {
 #[derive(Debug)]
 struct ParkRequest {
     socket: Pose<Base, Socket>,
+    /// The pre-insertion pose the station's calibration holds for this socket.
+    calibrated_at: Pose<Base, Charger>,
     reply: oneshot::Sender<Result<(), WorldError>>,
 }
 
@@ -609,8 +673,13 @@ impl Physics {
         while let Ok(fault) = self.faults.try_recv() {
             self.apply(fault);
         }
-        while let Ok(ParkRequest { socket, reply }) = self.bay.try_recv() {
-            let _ = reply.send(self.world.park_socket(socket));
+        while let Ok(ParkRequest {
+            socket,
+            calibrated_at,
+            reply,
+        }) = self.bay.try_recv()
+        {
+            let _ = reply.send(self.world.park_socket_calibrated(socket, &calibrated_at));
         }
         let outputs = self
             .software

@@ -71,8 +71,9 @@ pub struct TelemetrySample {
     /// Yaw about z against the estimated socket (rad).
     #[schema(value_type = Option<f64>)]
     pub yaw_rad: f64,
-    /// Tilt about x of the plug against the *true* socket (rad), where the station knows
-    /// it: a simulated station's physics; `null` on a real station.
+    /// Tilt about x of the charger (the robot's TCP) against the *true* socket where the
+    /// car holds it unloaded (rad), where the station knows it: a simulated station's
+    /// physics; `null` on a real station.
     #[schema(value_type = Option<f64>)]
     pub true_theta_x_rad: f64,
     /// Tilt about y of the plug against the true socket (rad), or `null`.

@@ -214,7 +214,7 @@ pub struct PhaseLoop<'a> {
     pub truth: Option<KnownTruth<'a>>,
 }
 
-/// A simulated bay's physics, read for the plug's true pose in the true socket.
+/// A simulated bay's physics, read for the charger's true pose in the true socket.
 #[derive(Clone, Copy)]
 pub struct KnownTruth<'a>(pub &'a dyn SimulatedBay);
 
@@ -225,9 +225,9 @@ impl std::fmt::Debug for KnownTruth<'_> {
 }
 
 impl KnownTruth<'_> {
-    /// θx, θy and yaw of the plug against the true socket (rad).
+    /// θx, θy and yaw of the robot's TCP against the true socket (rad).
     fn angles_rad(self) -> [f64; 3] {
-        let (x, y, yaw) = angles_rad(&self.0.socket_from_plug());
+        let (x, y, yaw) = angles_rad(&self.0.socket_from_tcp());
         [x, y, yaw]
     }
 }

@@ -56,8 +56,11 @@ pub trait SimulatedBay: Send + Sync {
         scenario: &'a Scenario,
     ) -> BoxFuture<'a, Result<(), SimulatedError>>;
 
-    /// Where the plug really is, in the true socket's frame.
-    fn socket_from_plug(&self) -> Pose<Socket, Charger>;
+    /// The robot's TCP in the true socket's frame, where the car holds it unloaded: the
+    /// charger's error as the robot itself would measure it against a perfect camera (the
+    /// paper's final angle errors, and what `sim run` reports). A seated plug is aligned
+    /// with its sleeve; the TCP is not, by the give of the arm and of the car's mount.
+    fn socket_from_tcp(&self) -> Pose<Socket, Charger>;
 
     /// Stops its servers and its physics.
     fn shutdown(self: Box<Self>) -> BoxFuture<'static, ()>;

@@ -493,3 +493,58 @@ fn a_physics_step_too_long_for_its_integrator_is_refused_by_name() {
     assert!(too_long.to_string().contains("2 ms"), "{too_long}");
     assert!(with(Integrator::LinearlyImplicitEuler, 0.0).is_err());
 }
+
+#[test]
+fn a_car_parked_at_a_calibrated_station_meets_the_plug_where_sim_run_starts_it() {
+    use nalgebra::Translation3;
+    use teslacharge::bay::{estimated_socket, start_pose, true_socket};
+    use teslacharge::frames::Pose;
+    use teslacharge::sim::robot::Ur10;
+    use teslacharge::sim::world::World;
+
+    // `sim run`: the world is built around the scenario's socket with the plug hanging
+    // at the pre-insertion pose (the arm started higher by the sag).
+    let cfg = WorldConfig::default();
+    let estimate = estimated_socket();
+    let scenario = Scenario::default();
+    let truth = true_socket(&estimate, &scenario);
+    let start = start_pose(&estimate, 0.008);
+    let built = World::new(cfg.clone(), truth, &start, 1).unwrap().truth();
+
+    // A station: the car parks later, with the robot's kinematic TCP put at the
+    // pre-insertion pose (as the supervisor's move does) and the charger settled there.
+    let settled_station = || {
+        let elsewhere = Pose::from_isometry(truth.isometry() * Translation3::new(0.0, 0.0, 0.2));
+        let mut world = World::new(cfg.clone(), elsewhere, &start, 1).unwrap();
+        let tcp = cfg.flange_from_sensor.then(&cfg.sensor_from_charger);
+        let q = world.robot().q_rad();
+        *world.robot_mut() = Ur10::at_pose(cfg.robot, tcp, &start, q).unwrap();
+        world.advance(1.0, &mut Vec::new());
+        world
+    };
+    let from_built = |world: &World| {
+        let d =
+            built.socket_from_plug.isometry().inverse() * world.truth().socket_from_plug.isometry();
+        (
+            d.translation.vector.norm() * 1e3,
+            d.rotation.angle().to_degrees(),
+        )
+    };
+
+    // Parked as the camera saw it, the plug hangs about a millimetre low…
+    let mut uncalibrated = settled_station();
+    uncalibrated.park_socket(truth).unwrap();
+    let (mm, _) = from_built(&uncalibrated);
+    assert!(mm > 0.5, "uncalibrated, the plug is only {mm:.3} mm off");
+
+    // …parked by a station calibrated with the charger mounted, it meets the socket where
+    // `sim run` starts it: the static sag the park shifts by is the one the dynamics
+    // settle to.
+    let mut calibrated = settled_station();
+    calibrated.park_socket_calibrated(truth, &start).unwrap();
+    let (mm, deg) = from_built(&calibrated);
+    assert!(
+        mm < 0.02 && deg < 0.005,
+        "the plug {mm:.3} mm and {deg:.4}° from where sim run starts it"
+    );
+}

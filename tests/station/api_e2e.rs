@@ -165,7 +165,7 @@ async fn a_charge_through_rest_completes_with_telemetry_and_live_samples() {
     let fz_plateau = session["result"]["plug_in"]["fz_plateau_n"]
         .as_f64()
         .expect("plateau");
-    crate::common::assert_plug_in_plateau(fz_plateau);
+    crate::common::assert_plug_in_plateau_as_simulated(fz_plateau);
 
     // About 50 samples per second of plug-in reached the client, not the full rate.
     let plug_in_s = last_t - first_t.expect("plug-in samples");

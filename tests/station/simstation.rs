@@ -4,23 +4,28 @@
 //! TCP streams), and the supervisor's phase loop with the control core — compared with
 //! the pure simulator (`sim run`) on the same scenario and seed.
 //!
-//! The two cannot agree to the bit: over the wire the FT reading of a cycle often reaches
-//! the loop after that cycle's robot state (it then works with the previous one, up to
-//! 10 ms older), and the wall clock paces the physics. The tolerances below say how close
+//! Both carry the FT-150's serial frame time (8.3 ms) between the sensor and the loop:
+//! the station on its line, the pure run as `ft_latency_s`. The two cannot agree to the
+//! bit: over the wire the FT reading of a cycle often reaches the loop after that cycle's
+//! robot state (it then works with the previous one, up to 10 ms older), and the wall
+//! clock paces the physics. The tolerances below say how close
 //! they must be: both succeed, F_z plateaus within 10 % of the 75.6 N reference of each
 //! other (the tolerance for holding the reference; the plateau's median moves
 //! with how long the plug is held seated), peak force within 10 N, and the
 //! plug-in duration between 0.8× and 2.5× the pure simulator's. The duration is the
-//! measure the link's latency moves. The improved mode is compared: the paper's z law
-//! rings against the seated plug with a few ms of link latency (`sim run
-//! --ft-latency-ms 8` seats the aligned plug 1.5× slower, and 10 ms 2×), so its duration
-//! over the wire says more about the machine's load than about the drivers.
+//! measure the link's latency moves. The improved mode is compared, from the paper's
+//! 4°: the paper's z law rings against the seated plug with a few ms of link latency
+//! (`sim run --ft-latency-ms 8` seats the aligned plug 1.5× slower, and 10 ms 2×; its
+//! aligned plug-out plateau is 65, 60, 73 and 78 N at 0, 6, 8.3 and 14 ms), and an
+//! aligned improved plug-in spends most of its samples sliding, so its median moves with
+//! how long the seated plug is held (−55 N in `sim run`, −55 to −64 N over the wire).
+//! Their measures over the wire say more about the machine's load than about the drivers.
 
 use std::time::Duration;
 
 use teslacharge::bay::{Scenario, estimated_socket};
 use teslacharge::control::plug::{ControllerConfig, Mode, Phase};
-use teslacharge::devices::{ControllerKind, FtTransport, RobotMode};
+use teslacharge::devices::{ControllerKind, FT_FRAME_TIME_S, FtTransport, RobotMode};
 use teslacharge::drivers::ft::FtHandle;
 use teslacharge::drivers::ft::serial::{SerialConfig, connect_serial};
 use teslacharge::drivers::ft::tcp::{UrcapConfig, connect_urcap};
@@ -183,6 +188,7 @@ async fn charge_and_compare(kind: ControllerKind, ft: FtTransport, mode: Mode, s
 
     // The pure simulator on the same scenario.
     let mut rc = RunConfig::new(mode);
+    rc.ft_latency_s = FT_FRAME_TIME_S;
     rc.world.robot = match kind {
         ControllerKind::Cb3 => UrModel::Cb3Ur10,
         ControllerKind::ESeries => UrModel::ESeriesUr10e,
@@ -221,17 +227,12 @@ async fn charge_and_compare(kind: ControllerKind, ft: FtTransport, mode: Mode, s
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_cb3_station_charges_an_aligned_plug_over_rtde_and_the_urcap_stream_like_sim_run() {
-    let scenario = Scenario {
-        angle_x_deg: 0.0,
-        angle_y_deg: 0.0,
-        ..Scenario::default()
-    };
+async fn a_cb3_station_charges_from_4_degrees_over_rtde_and_the_urcap_stream_like_sim_run() {
     charge_and_compare(
         ControllerKind::Cb3,
-        FtTransport::Serial,
-        Mode::Paper,
-        scenario,
+        FtTransport::Tcp,
+        Mode::Improved,
+        Scenario::default(),
     )
     .await;
 }

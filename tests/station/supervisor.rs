@@ -158,11 +158,10 @@ async fn a_session_runs_through_every_state_to_completed_with_telemetry_and_live
         ]
     );
 
-    // The result carries the measures; the plateau lies between what the default model's
-    // socket resists pushed straight and the reference.
+    // The result carries the measures; the plateau is the simulator's for the same car.
     let result = session.result.unwrap();
     let fz = result["plug_in"]["fz_plateau_n"].as_f64().unwrap();
-    crate::common::assert_plug_in_plateau(fz);
+    crate::common::assert_plug_in_plateau_as_simulated(fz);
     let ax = result["plug_in"]["final_angle_error_deg"]["x"]
         .as_f64()
         .unwrap();
@@ -334,7 +333,7 @@ async fn an_estop_while_plugging_in_aborts_at_once_locks_the_station_and_the_nex
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_failed_plug_in_backs_off_and_tries_again_from_the_estimate_then_past_it_keeping_the_slide()
  {
-    // 4.2 mm off, beyond what the chamfer takes up, with the search and the slide towards
+    // 5.1 mm off, beyond what the chamfer takes up, with the search and the slide towards
     // the hole off and a 2.5 s budget: the first attempt rests on the car's body beside the
     // mouth and times out.
     let _one = crate::common::one_station().await;
@@ -354,7 +353,7 @@ async fn a_failed_plug_in_backs_off_and_tries_again_from_the_estimate_then_past_
     let missed = Scenario {
         angle_x_deg: 0.0,
         angle_y_deg: 0.0,
-        offset_mm: [3.0, 3.0],
+        offset_mm: [3.0, 4.2],
         ..Scenario::default()
     };
     let id = svc.submit(missed, 0.2).await;

@@ -13,11 +13,11 @@ use crate::frames::{Charger, Pose, Socket, angles_rad};
 pub(super) fn result_json(
     plug_in: &PhaseSummary,
     plug_in_attempts: u32,
-    socket_from_plug: Option<&Pose<Socket, Charger>>,
+    socket_from_tcp: Option<&Pose<Socket, Charger>>,
     plug_out: &PhaseSummary,
     charged_s: f64,
 ) -> serde_json::Value {
-    let angle_error = socket_from_plug.map(|p| {
+    let angle_error = socket_from_tcp.map(|p| {
         let (x, y, _) = angles_rad(p);
         json!({"x": x.to_degrees(), "y": y.to_degrees()})
     });

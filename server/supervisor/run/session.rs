@@ -114,7 +114,7 @@ impl StationTask {
                 None => return Err(never_stopped()),
             }
         };
-        let plug_in_truth = this.sim.as_ref().map(|sim| sim.socket_from_plug());
+        let plug_in_truth = this.sim.as_ref().map(|sim| sim.socket_from_tcp());
 
         // Charging: the car charges; a stop ends it.
         self.enter(ctx, SessionState::Charging).await?;

@@ -329,20 +329,27 @@ pub async fn next_json(
     }
 }
 
-/// A simulated session's plug-in plateau (the median F_z pushing, N): at least 90 % of
-/// what the default model's socket resists pushed straight in (the plug slides in against
-/// it before it is held) and within 10 % of the −75.6 N reference at most. An improved
-/// plug-in on the identified socket spends most of its samples sliding, so its median is
-/// near the sliding force, not the reference. (`sim run --mode improved` gives −75.0 N on
-/// the same 4°/4° scenario and −53.8 N aligned; the service's session, about −55 N: an
-/// open difference, `docs/simulator-model.md`.)
-pub fn assert_plug_in_plateau(fz_n: f64) {
-    use teslacharge::evaluation::identify::{HUMAN_STUDY, straight_stroke};
-    use teslacharge::sim::model::SocketModel;
-    let push_n = straight_stroke(&SocketModel::default(), false, HUMAN_STUDY.speed_m_s)
-        .expect("the default model builds");
+/// A simulated session's plug-in plateau (the median F_z pushing, N) is what the
+/// simulator gives for the same car: `sim run --mode improved` with the default scenario
+/// (4°/4°, seed 1), the CB3, the default model and the real FT link (8.3 ms), within 5 %
+/// of the 75.6 N reference. The service reaches the same physics through the real drivers
+/// over the devices' protocols; the one systematic difference there was — the plug
+/// hanging below the commanded pose, which `sim run` calibrates out — is now calibrated
+/// out by the simulated station too, and before that the service's plateau was −55 N
+/// against the simulator's −74 N.
+pub fn assert_plug_in_plateau_as_simulated(fz_n: f64) {
+    use teslacharge::bay::Scenario;
+    use teslacharge::control::Mode;
+    use teslacharge::evaluation::{FT_FRAME_TIME_S, RunConfig, run};
+    let mut cfg = RunConfig::new(Mode::Improved);
+    cfg.ft_latency_s = FT_FRAME_TIME_S;
+    let simulated = run(&Scenario::default(), &cfg, None)
+        .expect("the default world builds")
+        .plug_in
+        .fz_plateau_n
+        .expect("the simulated plug-in has a plateau");
     assert!(
-        (-75.6 * 1.1..=-0.9 * push_n).contains(&fz_n),
-        "plug-in plateau {fz_n} N, outside −83.2 N ..= −0.9 × {push_n:.1} N"
+        (fz_n - simulated).abs() <= 0.05 * 75.6,
+        "plug-in plateau {fz_n:.1} N, the simulator's {simulated:.1} N (more than 3.8 N apart)"
     );
 }
