@@ -46,9 +46,9 @@
 //! simstation  -> bay, devices, drivers, sim, frames
 //! store       -> control, frames
 //! supervisor  -> bay, control, devices, drivers, stats, store, frames
-//! config      -> devices, drivers, store, supervisor
+//! config      -> devices, drivers, sim, store, supervisor
 //! api         -> bay, calibration, config, control, devices, frames, store, supervisor
-//! service     -> api, bay, devices, drivers, frames, simstation, store, supervisor
+//! service     -> api, bay, devices, drivers, frames, sim, simstation, store, supervisor
 //! ```
 //!
 //! A simulated station reaches the supervisor as a real one does, behind an interface

@@ -30,12 +30,13 @@ use crate::bay::Scenario;
 use crate::devices::{ControllerKind, FtTransport};
 use crate::drivers::ur::UrEndpoints;
 use crate::frames::{Base, Charger, Pose, Socket};
+use crate::sim::model::SocketModel;
 use crate::simstation::station::{SimStation, SimStationConfig};
 use crate::store::{
     KeyName, Role, StationLock, Store, StoreError, TelemetryCounters, TelemetryWriter,
     WriterConfig, WriterStats,
 };
-use crate::supervisor::simulated::{BoxFuture, SimulatedBay, SimulatedError, Simulator};
+use crate::supervisor::simulated::{BoxFuture, ModelFile, SimulatedBay, SimulatedError, Simulator};
 use crate::supervisor::station::FtLink;
 use crate::supervisor::{LoopMetrics, StationConfig, Supervisor, SupervisorError};
 
@@ -255,16 +256,35 @@ impl Simulator for SimStations {
         &self,
         kind: ControllerKind,
         ft: FtTransport,
+        model: Option<ModelFile>,
     ) -> BoxFuture<'static, Result<Box<dyn SimulatedBay>, SimulatedError>> {
         Box::pin(async move {
-            let mut config = SimStationConfig::ephemeral(kind);
-            config.ft = ft;
+            let config = sim_station_config(kind, ft, model.as_ref())?;
             let station = SimStation::start(config).await?;
             // The station task logs the start; where its devices listen is a detail.
             tracing::debug!(addresses = ?station.addresses(), "simulated station listening");
             Ok(Box::new(station) as Box<dyn SimulatedBay>)
         })
     }
+}
+
+/// A simulated station on loopback with ephemeral ports, on `model` (the identified
+/// model without one).
+fn sim_station_config(
+    kind: ControllerKind,
+    ft: FtTransport,
+    model: Option<&ModelFile>,
+) -> Result<SimStationConfig, SimulatedError> {
+    let mut config = SimStationConfig::ephemeral(kind);
+    config.ft = ft;
+    if let Some(file) = model {
+        // Checked when the configuration was loaded; a file that no longer parses is a
+        // bug there, reported rather than unwrapped.
+        SocketModel::from_toml(&file.text)
+            .map_err(|e| format!("{}: {e}", file.path.display()))?
+            .apply(&mut config.world);
+    }
+    Ok(config)
 }
 
 impl SimulatedBay for SimStation {
@@ -303,5 +323,39 @@ impl SimulatedBay for SimStation {
 
     fn shutdown(self: Box<Self>) -> BoxFuture<'static, ()> {
         Box::pin(SimStation::shutdown(*self))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::path::PathBuf;
+
+    use super::*;
+
+    #[test]
+    fn a_simulated_stations_model_file_sets_its_physics() {
+        let file = |text: &str| ModelFile {
+            path: PathBuf::from("cars/test.toml"),
+            text: text.into(),
+        };
+        let default = sim_station_config(ControllerKind::Cb3, FtTransport::Serial, None).unwrap();
+        let with = sim_station_config(
+            ControllerKind::Cb3,
+            FtTransport::Serial,
+            Some(&file("mu_shell = 0.31\n")),
+        )
+        .unwrap();
+        assert!((with.world.contact.mu_shell - 0.31).abs() < 1e-12);
+        assert!((default.world.contact.mu_shell - 0.31).abs() > 1e-3);
+        // Keys the file leaves out keep the default model's values.
+        assert_eq!(with.world.geometry, default.world.geometry);
+        // A file that no longer parses is an error naming it, not a panic.
+        let err = sim_station_config(
+            ControllerKind::Cb3,
+            FtTransport::Serial,
+            Some(&file("mu_shell = \"x\"\n")),
+        )
+        .unwrap_err();
+        assert!(err.to_string().contains("cars/test.toml"), "{err}");
     }
 }

@@ -90,6 +90,7 @@ impl Bench {
             backend: StationBackend::Simulated {
                 kind: ControllerKind::ESeries,
                 ft: FtTransport::Serial,
+                model: None,
             },
             ..StationConfig::simulated(StationId::parse(STATION)?)
         };

@@ -62,8 +62,12 @@
 //! ```
 //!
 //! A station is either real (`[stations.robot]` and `[stations.ft]`) or simulated
-//! (`simulated = { controller = "cb3" | "e_series", ft = "serial" | "urcap" | "both" }`,
-//! both keys optional: CB3 and serial, like `serve --sim`'s `sim-1`). The simulated
+//! (`simulated = { controller = "cb3" | "e_series", ft = "serial" | "urcap" | "both",
+//! model = "FILE" }`, every key optional: CB3, serial and the identified model, like
+//! `serve --sim`'s `sim-1`). `model` is a model file as `sim run --model` takes it
+//! (`teslacharge sim model` prints one to start from; keys left out keep the identified
+//! values); it is read and checked when the configuration loads, and an error names the
+//! model file's line. The simulated
 //! station's `ft` names the transports the way a real station's `transport` does
 //! (`"urcap"` is what `sim serve --ft tcp` calls the URCap's TCP streams).
 //!
@@ -87,8 +91,8 @@
 //!   `"https://Example.com/"` would never match, so it is refused with the spelling that
 //!   would. `"*"` is refused too: list the origins (the dashboard itself is served from the
 //!   API's own origin and needs none).
-//! * **Relative paths** (`db`) are relative to the working directory, as `--db` is, not to
-//!   the file.
+//! * **Relative paths** (`db`, `simulated.model`) are relative to the working directory,
+//!   as `--db` and `--model` are, not to the file.
 //!
 //! # The environment
 //!
@@ -147,7 +151,9 @@ use toml::Spanned;
 
 use crate::devices::{ControllerKind, FtTransport};
 use crate::drivers::ft::urcap;
+use crate::sim::model::SocketModel;
 use crate::store::WriterConfig;
+use crate::supervisor::simulated::ModelFile;
 use crate::supervisor::station::{
     FtLink, RobotLink, StationBackend, StationConfig, StationId, StationLimits,
 };

@@ -76,6 +76,7 @@ pub(super) struct RawFt {
 pub(super) struct RawSim {
     pub(super) controller: Option<Controller>,
     pub(super) ft: Option<SimFt>,
+    pub(super) model: Option<Spanned<ModelPath>>,
 }
 
 #[derive(Debug, Default, Deserialize)]

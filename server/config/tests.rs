@@ -151,6 +151,7 @@ fn the_module_docs_example_parses_to_what_it_says() {
                 backend: StationBackend::Simulated {
                     kind: ControllerKind::ESeries,
                     ft: FtTransport::Serial,
+                    model: None,
                 },
                 queue_capacity: 4,
                 limits: StationLimits::default(),
@@ -312,6 +313,7 @@ fn every_key_reaches_its_field() {
         StationBackend::Simulated {
             kind: ControllerKind::Cb3,
             ft: FtTransport::Both,
+            model: None,
         }
     );
     assert_eq!(
@@ -319,6 +321,7 @@ fn every_key_reaches_its_field() {
         StationBackend::Simulated {
             kind: ControllerKind::Cb3,
             ft: FtTransport::Tcp,
+            model: None,
         }
     );
 }
@@ -366,6 +369,51 @@ fn a_station_fills_in_its_defaults() {
 fn an_empty_simulated_table_is_what_serve_sim_adds() {
     let cfg = parse("[[stations]]\nid = \"sim-9\"\nsimulated = {}\n").unwrap();
     assert_eq!(cfg.stations, vec![StationConfig::simulated(id("sim-9"))]);
+}
+
+#[test]
+fn a_simulated_stations_model_file_is_read_and_checked_at_load() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = dir.path().join("soft-mount.toml");
+    std::fs::write(&good, "# a softer car\ninlet_axial_n_per_mm = 60.0\n").unwrap();
+    let station = |path: &Path| {
+        format!(
+            "[[stations]]\nid = \"sim-2\"\nsimulated = {{ model = {:?} }}\n",
+            path.display().to_string()
+        )
+    };
+    let cfg = parse(&station(&good)).unwrap();
+    let StationBackend::Simulated { model, .. } = &cfg.stations[0].backend else {
+        panic!("simulated: {:?}", cfg.stations[0].backend);
+    };
+    let model = model.as_ref().expect("a model");
+    assert_eq!(model.path, good);
+    assert!(model.text.contains("inlet_axial_n_per_mm = 60.0"));
+
+    // A parameter the model does not have: the config's key and line, the model file's
+    // line and the key.
+    let bad = dir.path().join("typo.toml");
+    std::fs::write(&bad, "mu_shell = 0.3\ninlet_axial = 60.0\n").unwrap();
+    let (key, line, _, message) = invalid(&station(&bad));
+    assert_eq!((key.as_str(), line), ("stations[0].simulated.model", 3));
+    assert!(
+        message.contains("typo.toml")
+            && message.contains("line 2")
+            && message.contains("`inlet_axial`"),
+        "{message}"
+    );
+    // A value outside its documented range.
+    std::fs::write(&bad, "inlet_axial_n_per_mm = 5000.0\n").unwrap();
+    let (_, _, _, message) = invalid(&station(&bad));
+    assert!(message.contains("inlet_axial_n_per_mm"), "{message}");
+    // No such file.
+    let missing = dir.path().join("missing.toml");
+    let (key, _, _, message) = invalid(&station(&missing));
+    assert_eq!(key, "stations[0].simulated.model");
+    assert!(
+        message.starts_with("cannot read") && message.contains("missing.toml"),
+        "{message}"
+    );
 }
 
 #[test]

@@ -120,6 +120,30 @@ impl Source<'_> {
         })
     }
 
+    /// A simulated station's model file, read and checked now so that `serve` refuses a
+    /// bad one before it starts (naming the model file's line, as `sim run --model`
+    /// does).
+    pub(super) fn model_file(
+        &self,
+        path: &Spanned<ModelPath>,
+        key: String,
+    ) -> Result<ModelFile, ConfigError> {
+        let file = &path.get_ref().0;
+        let text = std::fs::read_to_string(file).map_err(|e| {
+            self.error(
+                path.span(),
+                key.clone(),
+                format!("cannot read {}: {e}", file.display()),
+            )
+        })?;
+        SocketModel::from_toml(&text)
+            .map_err(|e| self.error(path.span(), key, format!("{}: {e}", file.display())))?;
+        Ok(ModelFile {
+            path: file.clone(),
+            text: text.into(),
+        })
+    }
+
     pub(super) fn station(
         &self,
         i: usize,
@@ -131,9 +155,14 @@ impl Source<'_> {
             (Some(robot), Some(ft), None) => self.real(i, robot.get_ref(), ft)?,
             (None, None, Some(sim)) => {
                 let sim = sim.into_inner();
+                let model = match sim.model {
+                    Some(path) => Some(self.model_file(&path, key("simulated.model"))?),
+                    None => None,
+                };
                 StationBackend::Simulated {
                     kind: sim.controller.map_or(ControllerKind::Cb3, Into::into),
                     ft: sim.ft.map_or(FtTransport::Serial, Into::into),
+                    model,
                 }
             }
             (Some(robot), _, Some(_)) => {

@@ -15,7 +15,9 @@
 
 use std::fmt;
 use std::future::Future;
+use std::path::PathBuf;
 use std::pin::Pin;
+use std::sync::Arc;
 
 use crate::bay::Scenario;
 use crate::devices::{ControllerKind, FtTransport};
@@ -30,13 +32,27 @@ pub type BoxFuture<'a, T> = Pin<Box<dyn Future<Output = T> + Send + 'a>>;
 /// What a simulated station refused, with its own message.
 pub type SimulatedError = Box<dyn std::error::Error + Send + Sync>;
 
+/// A simulated station's physical model (the socket's, the arm's and the car's uncertain
+/// parameters) as a model file: read and checked against the simulator's parameters when
+/// the configuration was loaded, parsed again by the simulator that starts the station.
+/// The supervisor names no simulator, so it carries the file rather than the model.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ModelFile {
+    /// Where it was read from (for messages).
+    pub path: PathBuf,
+    /// Its TOML.
+    pub text: Arc<str>,
+}
+
 /// Starts simulated stations.
 pub trait Simulator: Send + Sync + fmt::Debug {
-    /// A simulated station of that controller generation, serving its FT-150 that way.
+    /// A simulated station of that controller generation, serving its FT-150 that way, on
+    /// `model` (`None`: the simulator's default model).
     fn start(
         &self,
         kind: ControllerKind,
         ft: FtTransport,
+        model: Option<ModelFile>,
     ) -> BoxFuture<'static, Result<Box<dyn SimulatedBay>, SimulatedError>>;
 }
 

@@ -25,6 +25,7 @@ use crate::bay::Scenario;
 use crate::devices::{ControllerKind, FtTransport};
 use crate::frames::{Base, Pose, Socket};
 use crate::store::{SessionId, SessionRow, SessionState, StoreError, TelemetrySample};
+use crate::supervisor::simulated::ModelFile;
 
 /// How many live messages a slow receiver may fall behind before it skips ahead: 2 s
 /// at 500 Hz.
@@ -121,6 +122,8 @@ pub enum StationBackend {
         kind: ControllerKind,
         /// How its FT-150 is served (and so reached).
         ft: FtTransport,
+        /// Its physical model; `None` is the simulator's default (the identified model).
+        model: Option<ModelFile>,
     },
 }
 
@@ -179,6 +182,7 @@ impl StationConfig {
             backend: StationBackend::Simulated {
                 kind: ControllerKind::Cb3,
                 ft: FtTransport::Serial,
+                model: None,
             },
             queue_capacity: 4,
             limits: StationLimits::default(),

@@ -381,16 +381,20 @@ impl StationTask {
                 },
                 ft.clone(),
             ),
-            StationBackend::Simulated { kind, ft } => {
+            StationBackend::Simulated { kind, ft, model } => {
                 let sim = match &mut self.sim {
                     Some(sim) => sim,
                     empty => {
                         let sim = self
                             .simulator
-                            .start(*kind, *ft)
+                            .start(*kind, *ft, model.clone())
                             .await
                             .map_err(ConnectError::SimulatorStart)?;
-                        tracing::info!(station = %self.config.id, "simulated station started");
+                        let model = model.as_ref().map_or_else(
+                            || "the default".to_owned(),
+                            |m| m.path.display().to_string(),
+                        );
+                        tracing::info!(station = %self.config.id, %model, "simulated station started");
                         empty.insert(sim)
                     }
                 };
