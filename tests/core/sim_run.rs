@@ -169,6 +169,43 @@ fn improved_mode_seats_from_the_papers_4_degrees_and_finishes_aligned() {
 }
 
 #[test]
+fn improved_mode_settles_against_a_stiff_arm_and_car_without_ringing() {
+    use teslacharge::evaluation::FT_FRAME_TIME_S;
+    use teslacharge::evaluation::run::TracePhase;
+    use teslacharge::sim::model::SocketModel;
+    // Stiff ends of the plausible ranges (an arm of 40 N/mm, a car of 300 N/mm): pressed
+    // against the floor, they are a spring the paper's z admittance rang against through
+    // the 8.3 ms link (±9 N at 7 Hz; every attempt timed out or made no progress, 5 of
+    // 5). The seated plug's z law yields more slowly and settles.
+    let model =
+        SocketModel::from_toml("arm_linear_n_per_mm = 40.0\ninlet_axial_n_per_mm = 300.0\n")
+            .unwrap();
+    let mut cfg = RunConfig::new(Mode::Improved);
+    cfg.ft_latency_s = FT_FRAME_TIME_S;
+    model.apply(&mut cfg.world);
+    let mut trace = Vec::new();
+    let r = run(&Scenario::default(), &cfg, Some(&mut trace)).unwrap();
+    assert!(r.success && r.plug_in.attempts == 1, "{r:?}");
+    // The last 0.3 s of plug-in hold F_ref within 10 %.
+    let plug_in: Vec<_> = trace
+        .iter()
+        .filter(|row| row.phase == TracePhase::PlugIn)
+        .collect();
+    let end_s = plug_in.last().unwrap().t_s;
+    let last: Vec<f64> = plug_in
+        .iter()
+        .filter(|row| row.t_s > end_s - 0.3)
+        .map(|row| row.wrench_c[2])
+        .collect();
+    assert!(
+        last.iter().all(|f| (f + 75.6).abs() <= 7.56),
+        "F_z over the last 0.3 s: {:.1}..{:.1} N",
+        last.iter().copied().fold(f64::INFINITY, f64::min),
+        last.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+    );
+}
+
+#[test]
 fn improved_mode_corrects_10_degrees_on_one_axis_and_3_degrees_of_yaw() {
     let cfg = RunConfig::new(Mode::Improved);
     for s in [

@@ -353,7 +353,7 @@ impl PlugController {
         let f_track_z = f_ref_z.signum() * self.track_force_n;
         let input_rot_x = cfg.signs.x_from_fy.factor() * f.y;
         let input_rot_y = cfg.signs.y_from_fx.factor() * f.x;
-        let input_z = f.z - f_track_z;
+        let input_z = (f.z - f_track_z) * self.z_gain(input);
         let z_anchor = match cfg.mode {
             Mode::Paper | Mode::Improved => input.depth_m,
             Mode::Literal => self.start_depth_m,
@@ -592,6 +592,17 @@ impl PlugController {
         if self.since_out_progress_s >= stuck.after_s && depth_m > 0.0 {
             let most = (stuck.max_n - self.config.params.f_ref_n.get()).max(0.0);
             self.pull_boost_n = (self.pull_boost_n + stuck.ramp_n_s * dt_s).min(most);
+        }
+    }
+
+    /// How fast the z law yields to a force error: the improved mode's plug-in, seated,
+    /// yields more slowly (`IMPROVED.seated_force_gain`), as its tilt does.
+    fn z_gain(&self, input: &ControlInput) -> f64 {
+        let seated = input.depth_m >= self.config.params.depth_m.get() - IMPROVED.seated_zone_m;
+        if self.config.mode == Mode::Improved && self.phase == Phase::PlugIn && seated {
+            IMPROVED.seated_force_gain
+        } else {
+            1.0
         }
     }
 

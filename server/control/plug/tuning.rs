@@ -75,6 +75,14 @@ pub(super) struct ImprovedTuning {
     /// …which then yields this many times as fast: slower, so the stiff seated plug's
     /// fast tilt mode does not meet the sensor's sampling and latency and ring.
     pub seated_tilt_gain: f64,
+    /// …and its z law this many times as fast: pressed against the floor, the arm, the
+    /// socket and the car's mount in series are a stiff spring (up to about 50 N/mm over
+    /// the plausible range), and the paper's z admittance rings against it through the
+    /// sensor's sampling and the link's latency (±9 N at 7 Hz on a 20 N/mm arm; the phase
+    /// never settled). 0.3 was the best of 1, 0.5, 0.3 and 0.15 over 200 trials of the
+    /// model spread (11, 36.5, 52.5 and 45.5 % seated); it costs the identified model's
+    /// 10° seating 0.05 s at p95 (1.49 → 1.54 s, 8.3 ms link).
+    pub seated_force_gain: f64,
     /// Plug-in, inside the cavity (the nose 5 mm past the chamfer's end): in two-point
     /// contact the torque about the face is the wedge's moment — the right way but only a
     /// few tenths of a N·m — so the tilt yields faster. Outside it stays at 1: a rim
@@ -112,6 +120,7 @@ pub(super) const IMPROVED: ImprovedTuning = ImprovedTuning {
     force_ramp_n_s: 250.0,
     seated_zone_m: 0.001,
     seated_tilt_gain: 0.2,
+    seated_force_gain: 0.3,
     inside_tilt: GainPast {
         depth_m: 0.008,
         gain: 2.0,
