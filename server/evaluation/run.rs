@@ -13,6 +13,7 @@ use crate::control::{
     ControlFault, ControlInput, ControllerConfig, Mode, Phase, PhaseStatus, PlugController,
 };
 use crate::frames::{Base, Charger, Pose, Socket, Twist, Wrench, angles_rad};
+use crate::sim::evse::PinsMade;
 use crate::sim::ft::{FtSample, Zeroing};
 use crate::sim::world::{Truth, World, WorldConfig, WorldError};
 use crate::stats::plateau_median;
@@ -242,6 +243,8 @@ pub struct TraceRow {
     pub depth_measured_mm: f64,
     /// The commanded twist in the charger frame: vx, vy, vz (m/s), wx, wy, wz (rad/s).
     pub twist_c: [f64; 6],
+    /// Which contacts were made (not in the CSV).
+    pub pins_made: PinsMade,
 }
 
 impl TraceRow {
@@ -343,6 +346,7 @@ impl Station<'_> {
             contacts: truth.contacts,
             depth_measured_mm: depth_meas * 1e3,
             twist_c: twist,
+            pins_made: truth.pins_made,
         });
     }
 

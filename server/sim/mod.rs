@@ -12,7 +12,10 @@
 //!   from and written to a TOML model file.
 //! * [`world`] — the bodies, the arm's compliance, penalty contact with bristle friction,
 //!   and the integrator that ties them together.
+//! * [`evse`] — the charging as the EVSE sees it: the control and proximity pilots of
+//!   IEC 61851-1, the car's battery and on-board charger, the meter.
 
+pub mod evse;
 pub mod ft;
 pub mod model;
 pub mod robot;

@@ -77,10 +77,11 @@ use nalgebra::{
 use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::SeedableRng;
 
+use super::evse::PinsMade;
 use super::ft::{FtConfig, FtSample, FtSensor};
 use super::model::SocketModel;
 use super::robot::{RobotError, Ur10, UrModel};
-use super::socket::{Contact, ContactFeature, ContactModel, Type2Geometry};
+use super::socket::{Contact, ContactFeature, ContactModel, Pin, PinName, Type2Geometry};
 use crate::frames::{Base, Charger, Flange, Pose, Sensor, Socket, Twist, Wrench};
 
 /// Mass properties of the charger as carried by the sensor.
@@ -399,6 +400,8 @@ pub struct Truth {
     pub contacts: usize,
     /// Pins engaged in their sleeves.
     pub pins_engaged: usize,
+    /// Which contacts are made (their pins in their sleeves): what the EVSE sees.
+    pub pins_made: PinsMade,
 }
 
 /// The world: robot, charger, socket and sensor.
@@ -424,6 +427,8 @@ pub struct World {
     last_arm_force_b: Vector3<f64>,
     last_arm_torque_b: Vector3<f64>,
     last_pins_engaged: usize,
+    /// Which contacts were made at the last step.
+    last_pins_made: PinsMade,
     inertia_inv_c: Matrix3<f64>,
     /// The robot moves once per controller cycle (as its servo loop does); the physics
     /// steps in between see its TCP interpolated over the cycle: from `tcp_from` to
@@ -618,6 +623,7 @@ impl World {
             last_arm_force_b: Vector3::zeros(),
             last_arm_torque_b: Vector3::zeros(),
             last_pins_engaged: 0,
+            last_pins_made: PinsMade::default(),
             inertia_inv_c: Matrix3::from_diagonal(&cfg.body.inertia_c_kg_m2.map(|i| 1.0 / i)),
             robot_cycle: RobotCycle {
                 steps: 1,
@@ -1181,6 +1187,7 @@ impl World {
             });
         }
         self.last_pins_engaged = engaged;
+        self.last_pins_made = pins_made(&g.pins, &engaged_m);
 
         if self.cfg.latch_present {
             let depth = socket_from_plug.isometry().translation.vector.z;
@@ -1415,6 +1422,7 @@ impl World {
             apply(axis_b * f, at_b);
         }
         self.last_pins_engaged = engaged;
+        self.last_pins_made = pins_made(&g.pins, &engaged_m);
 
         if self.cfg.latch_present {
             let depth = socket_from_plug.isometry().translation.vector.z;
@@ -1440,6 +1448,7 @@ impl World {
             arm_force_b_n: self.last_arm_force_b,
             contacts: self.contacts.len(),
             pins_engaged: self.last_pins_engaged,
+            pins_made: self.last_pins_made,
         }
     }
 
@@ -1518,5 +1527,23 @@ impl World {
     /// Whether the latch's detent acts (fault injection: a broken latch).
     pub fn set_latch_present(&mut self, present: bool) {
         self.cfg.latch_present = present;
+    }
+}
+
+/// Which contacts are made, from each pin's engaged length in its sleeve (m): a contact is
+/// made once its pin is past the sleeve's chamfer.
+fn pins_made(pins: &[Pin], engaged_m: &[f64; 7]) -> PinsMade {
+    let made = |name: PinName| {
+        pins.iter()
+            .zip(engaged_m)
+            .any(|(pin, &e)| pin.name == name && e > 0.0)
+    };
+    PinsMade {
+        pp: made(PinName::Pp),
+        cp: made(PinName::Cp),
+        pe: made(PinName::Pe),
+        power: [PinName::N, PinName::L1, PinName::L2, PinName::L3]
+            .into_iter()
+            .all(made),
     }
 }

@@ -585,3 +585,62 @@ fn a_car_parked_at_a_calibrated_station_meets_the_plug_where_sim_run_starts_it()
         "the plug {mm:.3} mm and {deg:.4}° from where sim run starts it"
     );
 }
+
+#[test]
+fn the_control_pilot_makes_last_and_breaks_first_with_a_margin_before_the_power_pins() {
+    use teslacharge::evaluation::FT_FRAME_TIME_S;
+    use teslacharge::evaluation::run::TracePhase;
+    // The improved mode on the default model from the paper's 4°, the real FT link.
+    let mut cfg = RunConfig::new(Mode::Improved);
+    cfg.ft_latency_s = FT_FRAME_TIME_S;
+    let mut trace = Vec::new();
+    let r = run(&Scenario::default(), &cfg, Some(&mut trace)).unwrap();
+    assert!(r.success, "{r:?}");
+
+    // Plugging in, every contact is made by the end.
+    let plug_in: Vec<_> = trace
+        .iter()
+        .filter(|row| row.phase == TracePhase::PlugIn)
+        .collect();
+    let first = |rows: &[&TraceRow], made: &dyn Fn(&TraceRow) -> bool| {
+        rows.iter()
+            .position(|row| made(row))
+            .expect("made at some point")
+    };
+    let (pe_at, power_at, pp_at, cp_at) = (
+        first(&plug_in, &|row| row.pins_made.pe),
+        first(&plug_in, &|row| row.pins_made.power),
+        first(&plug_in, &|row| row.pins_made.pp),
+        first(&plug_in, &|row| row.pins_made.cp),
+    );
+    // PE first and CP last, as the standard requires (a tilted plug may make PP before
+    // its far power pin).
+    assert!(
+        pe_at <= power_at.min(pp_at) && cp_at >= power_at.max(pp_at),
+        "make order (cycle): PE {pe_at}, power {power_at}, PP {pp_at}, CP {cp_at}"
+    );
+    let last = plug_in.last().unwrap().pins_made;
+    assert!(last.pe && last.power && last.pp && last.cp, "{last:?}");
+
+    // Plugging out, CP breaks first; the power pins break later, a margin of depth and
+    // time in which the EVSE has already seen state A and opened its contactor.
+    let plug_out: Vec<_> = trace
+        .iter()
+        .filter(|row| row.phase == TracePhase::PlugOut)
+        .collect();
+    let cp_break = first(&plug_out, &|row| !row.pins_made.cp);
+    let power_break = first(&plug_out, &|row| !row.pins_made.power);
+    let pp_break = first(&plug_out, &|row| !row.pins_made.pp);
+    assert!(
+        cp_break < pp_break.min(power_break),
+        "break order (cycle): CP {cp_break}, PP {pp_break}, power {power_break}"
+    );
+    let margin_mm = plug_out[cp_break].depth_mm - plug_out[power_break].depth_mm;
+    let margin_ms = (plug_out[power_break].t_s - plug_out[cp_break].t_s) * 1e3;
+    // The default model's engagement depths differ by 4.1 mm (CP 18.4 mm, power 14.3
+    // mm); at the plug-out's speed that is tens of milliseconds.
+    assert!(
+        margin_mm > 3.0 && margin_ms > 40.0,
+        "CP breaks {margin_mm:.2} mm and {margin_ms:.0} ms before the power pins"
+    );
+}
