@@ -465,12 +465,12 @@ fn sensor_line(
             tokio::select! {
                 () = cancel.cancelled() => return,
                 changed = sent.changed(), if open => {
-                    if changed.is_err() {
+                    if changed.is_ok() {
+                        let sample = *sent.borrow_and_update();
+                        on_line.push_back((tokio::time::Instant::now() + latency, sample));
+                    } else {
                         open = false;
-                        continue;
                     }
-                    let sample = *sent.borrow_and_update();
-                    on_line.push_back((tokio::time::Instant::now() + latency, sample));
                 }
                 () = tokio::time::sleep_until(next_due.unwrap_or_else(tokio::time::Instant::now)), if next_due.is_some() => {
                     if let Some((_, sample)) = on_line.pop_front() {
@@ -770,5 +770,45 @@ impl Fault {
         fault.ok_or_else(|| FaultParseError {
             line: line.to_owned(),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample(t_s: f64) -> FtSample {
+        FtSample { t_s, raw: [0; 6] }
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn the_sensor_line_delivers_each_sample_one_frame_later_in_order() {
+        let latency = Duration::from_secs_f64(FT_FRAME_TIME_S);
+        let (tx, rx) = watch::channel(sample(0.0));
+        let cancel = CancellationToken::new();
+        let mut arrived = sensor_line(rx, latency, cancel.clone());
+        let start = tokio::time::Instant::now();
+        // Two samples on the line at once (a late physics tick): both arrive, in order.
+        tx.send_replace(sample(0.01));
+        tokio::time::sleep(Duration::from_millis(1)).await;
+        tx.send_replace(sample(0.02));
+        arrived.changed().await.unwrap();
+        assert!((arrived.borrow_and_update().t_s - 0.01).abs() < 1e-12);
+        let first = start.elapsed();
+        assert!(
+            first >= latency && first < latency + Duration::from_millis(1),
+            "{first:?}"
+        );
+        arrived.changed().await.unwrap();
+        assert!((arrived.borrow_and_update().t_s - 0.02).abs() < 1e-12);
+        assert!(start.elapsed() >= latency + Duration::from_millis(1));
+        // The physics stopping closes the line once it is empty.
+        drop(tx);
+        assert!(arrived.changed().await.is_err());
+        // Zero latency is the physics' own channel.
+        let (tx, rx) = watch::channel(sample(0.0));
+        let direct = sensor_line(rx, Duration::ZERO, cancel);
+        tx.send_replace(sample(0.5));
+        assert!(direct.has_changed().unwrap());
     }
 }
