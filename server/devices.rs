@@ -1,8 +1,9 @@
 //! The devices' vocabulary that more than one layer names: a UR controller's generation
-//! and its robot and safety modes (with the values RTDE carries), and how a simulated
-//! station serves its FT-150. The drivers speak these on the wire, the simulator and the
-//! simulated station model them, the configuration and the supervisor choose by them —
-//! so they live below all of those, here. Pure: no I/O, no clock.
+//! and its robot and safety modes (with the values RTDE carries), how a simulated
+//! station serves its FT-150, and the EVSE's control-pilot states. The drivers speak
+//! these on the wire, the simulator and the simulated station model them, the
+//! configuration and the supervisor choose by them — so they live below all of those,
+//! here. Pure: no I/O, no clock.
 
 use std::fmt;
 use std::time::Duration;
@@ -211,6 +212,52 @@ impl FtTransport {
     #[must_use]
     pub const fn tcp(self) -> bool {
         matches!(self, Self::Tcp | Self::Both)
+    }
+}
+
+/// The control pilot's state (IEC 61851-1), as the EVSE classifies its line: what the
+/// simulated EVSE produces, the EVSE driver reads and the supervisor acts on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+pub enum CpState {
+    /// No car.
+    A,
+    /// A car connected, not asking for power.
+    B,
+    /// Asking for power.
+    C,
+    /// Asking for power, needs ventilation.
+    D,
+    /// No pilot: CP shorted, or a level between the bands.
+    E,
+    /// The EVSE is not available (it drives −12 V).
+    F,
+}
+
+impl CpState {
+    /// Whether the car asks for power.
+    #[must_use]
+    pub const fn asks_for_power(self) -> bool {
+        matches!(self, Self::C | Self::D)
+    }
+
+    /// The state of a measured CP high level (V), in the standard's ±1 V bands.
+    #[must_use]
+    pub fn from_high_level_v(v: f64) -> Self {
+        let near = |nominal: f64| (v - nominal).abs() <= 1.0;
+        if near(12.0) {
+            Self::A
+        } else if near(9.0) {
+            Self::B
+        } else if near(6.0) {
+            Self::C
+        } else if near(3.0) {
+            Self::D
+        } else if v <= -11.0 {
+            Self::F
+        } else {
+            // 0 V (a short) and anything between the bands.
+            Self::E
+        }
     }
 }
 

@@ -58,6 +58,8 @@
 
 use thiserror::Error;
 
+pub use crate::devices::CpState;
+
 /// The EVSE's drive of the CP line (V).
 pub const CP_DRIVE_V: f64 = 12.0;
 /// The EVSE's series resistance on the CP line (Ω).
@@ -74,51 +76,6 @@ pub const CAR_VENTILATION_OHM: f64 = 270.0;
 pub const PHASE_V: f64 = 230.0;
 /// What the car's on-board charger turns into battery energy (assumption: typical 90 %).
 pub const CHARGER_EFFICIENCY: f64 = 0.9;
-
-/// The CP line's state, as the EVSE classifies it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize)]
-pub enum CpState {
-    /// No car.
-    A,
-    /// A car connected, not asking for power.
-    B,
-    /// Asking for power.
-    C,
-    /// Asking for power, needs ventilation.
-    D,
-    /// No pilot: CP shorted, or a level between the bands.
-    E,
-    /// The EVSE is not available (it drives −12 V).
-    F,
-}
-
-impl CpState {
-    /// Whether the car asks for power.
-    #[must_use]
-    pub const fn asks_for_power(self) -> bool {
-        matches!(self, Self::C | Self::D)
-    }
-
-    /// The state of a measured CP high level (V), in the standard's ±1 V bands.
-    #[must_use]
-    pub fn from_high_level_v(v: f64) -> Self {
-        let near = |nominal: f64| (v - nominal).abs() <= 1.0;
-        if near(12.0) {
-            Self::A
-        } else if near(9.0) {
-            Self::B
-        } else if near(6.0) {
-            Self::C
-        } else if near(3.0) {
-            Self::D
-        } else if v <= -11.0 {
-            Self::F
-        } else {
-            // 0 V (a short) and anything between the bands.
-            Self::E
-        }
-    }
-}
 
 /// What loads the CP line on the car's side.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
