@@ -27,6 +27,8 @@ pub const METER_BLOCK_LEN: usize = 19;
 
 /// Charging enabled (1) or not (0): written to start and stop.
 pub const ENABLED: u16 = 103;
+/// The EVSE available (1) or not (0).
+pub const AVAILABLE: u16 = 104;
 /// The charging current set-point (A × 10), read and written.
 pub const CHARGING_CURRENT: u16 = 106;
 
@@ -216,8 +218,8 @@ pub fn encode(reading: &EvseReading) -> ([u16; STATE_BLOCK_LEN], [u16; METER_BLO
     state[0] = reading.state.to_word();
     state[1..3].copy_from_slice(&split(reading.error_bits));
     state[usize::from(ENABLED - STATE_BLOCK)] = u16::from(reading.enabled);
-    // Available: this station's EVSE always is.
-    state[4] = 1;
+    // This station's EVSE is always available.
+    state[usize::from(AVAILABLE - STATE_BLOCK)] = 1;
     state[usize::from(CHARGING_CURRENT - STATE_BLOCK)] = deci_amps(reading.charging_current_a);
     let mut meter = [0_u16; METER_BLOCK_LEN];
     #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // clamped to u16
@@ -378,7 +380,7 @@ mod tests {
             e.to_string(),
             "EVSE register block at 100: 12 words, expected 13"
         );
-        let mut state = encode(&decode_ok()).0;
+        let mut state = encode(&connected_reading()).0;
         state[3] = 7;
         let e = decode(&state, &meter).unwrap_err();
         assert_eq!(e.to_string(), "EVSE register 103: 7 is not 0 or 1");
@@ -389,7 +391,7 @@ mod tests {
         }
     }
 
-    fn decode_ok() -> EvseReading {
+    fn connected_reading() -> EvseReading {
         let mut state = [0_u16; STATE_BLOCK_LEN];
         state[0] = EvseState {
             cp: CpState::B,
