@@ -1,12 +1,14 @@
 //! The charging bay: where the station's camera says the simulated bay's socket is, the
 //! pre-insertion pose in front of an estimate, and a simulated car's [`Scenario`] — how
-//! its true socket differs from the camera's estimate — with the true socket it implies.
+//! its true socket differs from the camera's estimate — with the true socket it implies,
+//! and the simulated car itself (its battery and charger, and how full it arrives).
 //! The station (its approach and its simulated car), the simulated station and the
 //! evaluation all take them from here, so `sim batch` measures what a station runs.
 //! Pure: no I/O, no clock.
 
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use serde::Serialize;
+use thiserror::Error;
 
 use crate::frames::{Base, Charger, Pose, Socket, orientation_from_angles};
 
@@ -81,4 +83,155 @@ pub fn true_socket(estimate: &Pose<Base, Socket>, s: &Scenario) -> Pose<Base, So
         Translation3::from(est.translation.vector + offset_b),
         est.rotation * socket_from_charger.inverse(),
     ))
+}
+
+// ---- The simulated car ----------------------------------------------------------------
+
+/// How many phases a car's on-board charger uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum Phases {
+    /// L1 only.
+    One,
+    /// L1, L2, L3.
+    Three,
+}
+
+impl Phases {
+    /// 1 or 3.
+    #[must_use]
+    pub const fn count(self) -> u8 {
+        match self {
+            Self::One => 1,
+            Self::Three => 3,
+        }
+    }
+}
+
+/// A simulated car: its battery and on-board charger. What its charger draws is
+/// `sim::evse`'s physics.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct CarProfile {
+    /// Usable battery capacity (kWh).
+    pub battery_kwh: f64,
+    /// The on-board charger's most AC power (kW).
+    pub max_power_kw: f64,
+    /// The phases it draws on.
+    pub phases: Phases,
+    /// Above this state of charge (%) the power falls linearly to a tenth at 100 %.
+    pub taper_from_soc_pct: f64,
+}
+
+/// A car profile outside what a car can be.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+#[error("car profile: {0}")]
+pub struct CarError(pub String);
+
+impl CarProfile {
+    /// A compact car: 40 kWh, 11 kW on three phases (assumption: the common European
+    /// on-board charger).
+    pub const COMPACT: Self = Self {
+        battery_kwh: 40.0,
+        max_power_kw: 11.0,
+        phases: Phases::Three,
+        taper_from_soc_pct: 80.0,
+    };
+    /// A city car: 22 kWh, 3.7 kW on one phase.
+    pub const CITY: Self = Self {
+        battery_kwh: 22.0,
+        max_power_kw: 3.7,
+        phases: Phases::One,
+        taper_from_soc_pct: 85.0,
+    };
+    /// A large car: 77 kWh, 11 kW on three phases.
+    pub const LARGE: Self = Self {
+        battery_kwh: 77.0,
+        max_power_kw: 11.0,
+        phases: Phases::Three,
+        taper_from_soc_pct: 80.0,
+    };
+    /// A demonstration pack of 10 Wh behind an 11 kW charger: a simulated charge of
+    /// seconds, for tests and the simulated station's default car (decision: a session
+    /// without a target charges until the car is full, and at a real car's size that is
+    /// hours).
+    pub const DEMO: Self = Self {
+        battery_kwh: 0.01,
+        max_power_kw: 11.0,
+        phases: Phases::Three,
+        taper_from_soc_pct: 80.0,
+    };
+    /// The documented profiles by name.
+    pub const PROFILES: [(&'static str, Self); 4] = [
+        ("compact", Self::COMPACT),
+        ("city", Self::CITY),
+        ("large", Self::LARGE),
+        ("demo", Self::DEMO),
+    ];
+
+    /// A profile by name.
+    #[must_use]
+    pub fn named(name: &str) -> Option<Self> {
+        Self::PROFILES
+            .iter()
+            .find(|(n, _)| *n == name)
+            .map(|(_, p)| *p)
+    }
+
+    /// Checks the numbers.
+    ///
+    /// # Errors
+    /// [`CarError`] naming the field out of range.
+    pub fn validate(&self) -> Result<(), CarError> {
+        let bad = |field: &str, v: f64, range: &str| {
+            Err(CarError(format!("{field} must be {range}, got {v}")))
+        };
+        if !(self.battery_kwh.is_finite() && self.battery_kwh > 0.0 && self.battery_kwh <= 250.0) {
+            return bad("battery_kwh", self.battery_kwh, "in (0, 250]");
+        }
+        if !(self.max_power_kw.is_finite() && self.max_power_kw >= 1.0 && self.max_power_kw <= 43.0)
+        {
+            return bad("max_power_kw", self.max_power_kw, "in [1, 43] (AC)");
+        }
+        if !(self.taper_from_soc_pct.is_finite()
+            && (0.0..=100.0).contains(&self.taper_from_soc_pct))
+        {
+            return bad("taper_from_soc_pct", self.taper_from_soc_pct, "in [0, 100]");
+        }
+        Ok(())
+    }
+}
+
+/// A simulated car as it parks: what it is and its state of charge on arrival.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ParkedCar {
+    /// Its battery and charger.
+    pub profile: CarProfile,
+    /// Its state of charge on arrival (%).
+    pub soc_pct: f64,
+}
+
+impl Default for ParkedCar {
+    /// The demonstration car at half charge: it charges to full in a few seconds.
+    fn default() -> Self {
+        Self {
+            profile: CarProfile::DEMO,
+            soc_pct: 50.0,
+        }
+    }
+}
+
+impl ParkedCar {
+    /// Checks the profile and the state of charge.
+    ///
+    /// # Errors
+    /// [`CarError`] naming the field out of range.
+    pub fn validate(&self) -> Result<(), CarError> {
+        self.profile.validate()?;
+        if !(self.soc_pct.is_finite() && (0.0..=100.0).contains(&self.soc_pct)) {
+            return Err(CarError(format!(
+                "soc_pct must be in [0, 100], got {}",
+                self.soc_pct
+            )));
+        }
+        Ok(())
+    }
 }

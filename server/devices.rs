@@ -217,9 +217,10 @@ impl FtTransport {
 
 /// The control pilot's state (IEC 61851-1), as the EVSE classifies its line: what the
 /// simulated EVSE produces, the EVSE driver reads and the supervisor acts on.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize)]
 pub enum CpState {
     /// No car.
+    #[default]
     A,
     /// A car connected, not asking for power.
     B,

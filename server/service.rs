@@ -26,7 +26,7 @@ use tokio::net::TcpListener;
 use tokio::task::JoinHandle;
 
 use crate::api::{self, ApiOptions, AppState};
-use crate::bay::Scenario;
+use crate::bay::{ParkedCar, Scenario};
 use crate::devices::{ControllerKind, FtTransport};
 use crate::drivers::ur::UrEndpoints;
 use crate::frames::{Base, Charger, Pose, Socket};
@@ -313,8 +313,9 @@ impl SimulatedBay for SimStation {
         &'a self,
         estimate: &'a Pose<Base, Socket>,
         scenario: &'a Scenario,
+        car: &'a ParkedCar,
     ) -> BoxFuture<'a, Result<(), SimulatedError>> {
-        Box::pin(async move { Ok(SimStation::park(self, estimate, scenario).await?) })
+        Box::pin(async move { Ok(SimStation::park(self, estimate, scenario, car).await?) })
     }
 
     fn socket_from_tcp(&self) -> Pose<Socket, Charger> {

@@ -34,6 +34,10 @@ pub struct ServeArgs {
     /// The URCap's FT command port.
     #[arg(long, default_value_t = Ports::STANDARD.ft_command)]
     pub ft_command_port: u16,
+    /// The EVSE's Modbus TCP port (502 is the standard; below 1024 needs privileges, 0:
+    /// ephemeral).
+    #[arg(long, default_value_t = Ports::STANDARD.evse)]
+    pub evse_port: u16,
     /// The fault-injection control port (one command per line).
     #[arg(long, default_value_t = 0)]
     pub control_port: u16,
@@ -69,6 +73,18 @@ pub struct ServeArgs {
     /// Fault: the latch is broken.
     #[arg(long)]
     pub no_latch: bool,
+    /// Fault: the car's control pilot is shorted to PE (state E).
+    #[arg(long)]
+    pub cp_short: bool,
+    /// Fault: the EVSE is faulted (state F).
+    #[arg(long)]
+    pub evse_fault: bool,
+    /// Fault: the EVSE's meter does not answer.
+    #[arg(long)]
+    pub meter_lost: bool,
+    /// Fault: the car never asks for power (it stays in state B).
+    #[arg(long)]
+    pub car_never_asks: bool,
 }
 
 /// How the FT-150 is served.
@@ -138,6 +154,7 @@ fn config(args: &ServeArgs) -> Result<SimStationConfig, String> {
         dashboard: args.dashboard_port,
         ft_stream: args.ft_stream_port,
         ft_command: args.ft_command_port,
+        evse: args.evse_port,
         control: args.control_port,
     };
     cfg.ft = match args.ft {
@@ -166,6 +183,16 @@ fn config(args: &ServeArgs) -> Result<SimStationConfig, String> {
     }
     if args.no_latch {
         cfg.faults.push(Fault::Latch(false));
+    }
+    for (on, fault) in [
+        (args.cp_short, Fault::CpShort(true)),
+        (args.evse_fault, Fault::EvseFault(true)),
+        (args.meter_lost, Fault::MeterLost(true)),
+        (args.car_never_asks, Fault::CarNeverAsks(true)),
+    ] {
+        if on {
+            cfg.faults.push(fault);
+        }
     }
     Ok(cfg)
 }

@@ -58,6 +58,8 @@
 
 use thiserror::Error;
 
+pub use crate::bay::{CarError, CarProfile, Phases};
+
 pub use crate::devices::CpState;
 
 /// The EVSE's drive of the CP line (V).
@@ -238,119 +240,20 @@ impl CableRating {
     }
 }
 
-/// How many phases a car's on-board charger uses.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
-pub enum Phases {
-    /// L1 only.
-    One,
-    /// L1, L2, L3.
-    Three,
-}
-
-impl Phases {
-    /// 1 or 3.
-    #[must_use]
-    pub const fn count(self) -> u8 {
-        match self {
-            Self::One => 1,
-            Self::Three => 3,
-        }
-    }
-}
-
-/// A car: its battery and on-board charger.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
-pub struct CarProfile {
-    /// Usable battery capacity (kWh).
-    pub battery_kwh: f64,
-    /// The on-board charger's most AC power (kW).
-    pub max_power_kw: f64,
-    /// The phases it draws on.
-    pub phases: Phases,
-    /// Above this state of charge (%) the power falls linearly to a tenth at 100 %.
-    pub taper_from_soc_pct: f64,
-}
-
-/// A car profile outside what a car can be.
-#[derive(Debug, Clone, PartialEq, Eq, Error)]
-#[error("car profile: {0}")]
-pub struct CarError(pub String);
-
-impl CarProfile {
-    /// A compact car: 40 kWh, 11 kW on three phases (assumption: the common European
-    /// on-board charger).
-    pub const COMPACT: Self = Self {
-        battery_kwh: 40.0,
-        max_power_kw: 11.0,
-        phases: Phases::Three,
-        taper_from_soc_pct: 80.0,
+/// The AC power a car's charger takes at `soc_pct` when offered `amps` per phase (W): the
+/// least of its own most and what the offer allows on its phases, times the taper above
+/// [`CarProfile::taper_from_soc_pct`] (to a tenth at 100 %).
+#[must_use]
+pub fn charger_power_w(car: &CarProfile, soc_pct: f64, amps: f64) -> f64 {
+    let offered_w = f64::from(car.phases.count()) * PHASE_V * amps.max(0.0);
+    let taper = if soc_pct <= car.taper_from_soc_pct || car.taper_from_soc_pct >= 100.0 {
+        1.0
+    } else {
+        let x =
+            ((soc_pct - car.taper_from_soc_pct) / (100.0 - car.taper_from_soc_pct)).clamp(0.0, 1.0);
+        1.0 - 0.9 * x
     };
-    /// A city car: 22 kWh, 3.7 kW on one phase.
-    pub const CITY: Self = Self {
-        battery_kwh: 22.0,
-        max_power_kw: 3.7,
-        phases: Phases::One,
-        taper_from_soc_pct: 85.0,
-    };
-    /// A large car: 77 kWh, 11 kW on three phases.
-    pub const LARGE: Self = Self {
-        battery_kwh: 77.0,
-        max_power_kw: 11.0,
-        phases: Phases::Three,
-        taper_from_soc_pct: 80.0,
-    };
-    /// The documented profiles by name.
-    pub const PROFILES: [(&'static str, Self); 3] = [
-        ("compact", Self::COMPACT),
-        ("city", Self::CITY),
-        ("large", Self::LARGE),
-    ];
-
-    /// A profile by name.
-    #[must_use]
-    pub fn named(name: &str) -> Option<Self> {
-        Self::PROFILES
-            .iter()
-            .find(|(n, _)| *n == name)
-            .map(|(_, p)| *p)
-    }
-
-    /// Checks the numbers.
-    ///
-    /// # Errors
-    /// [`CarError`] naming the field out of range.
-    pub fn validate(&self) -> Result<(), CarError> {
-        let bad = |field: &str, v: f64, range: &str| {
-            Err(CarError(format!("{field} must be {range}, got {v}")))
-        };
-        if !(self.battery_kwh.is_finite() && self.battery_kwh > 0.0 && self.battery_kwh <= 250.0) {
-            return bad("battery_kwh", self.battery_kwh, "in (0, 250]");
-        }
-        if !(self.max_power_kw.is_finite() && self.max_power_kw >= 1.0 && self.max_power_kw <= 43.0)
-        {
-            return bad("max_power_kw", self.max_power_kw, "in [1, 43] (AC)");
-        }
-        if !(self.taper_from_soc_pct.is_finite()
-            && (0.0..=100.0).contains(&self.taper_from_soc_pct))
-        {
-            return bad("taper_from_soc_pct", self.taper_from_soc_pct, "in [0, 100]");
-        }
-        Ok(())
-    }
-
-    /// The AC power its charger takes at `soc_pct` when offered `amps` per phase (W).
-    #[must_use]
-    pub fn power_w(&self, soc_pct: f64, amps: f64) -> f64 {
-        let offered_w = f64::from(self.phases.count()) * PHASE_V * amps.max(0.0);
-        let taper = if soc_pct <= self.taper_from_soc_pct || self.taper_from_soc_pct >= 100.0 {
-            1.0
-        } else {
-            let x = ((soc_pct - self.taper_from_soc_pct) / (100.0 - self.taper_from_soc_pct))
-                .clamp(0.0, 1.0);
-            1.0 - 0.9 * x
-        };
-        (self.max_power_kw * 1e3).min(offered_w) * taper
-    }
+    (car.max_power_kw * 1e3).min(offered_w) * taper
 }
 
 /// A car in the bay: its profile, its state of charge and where it stops asking.
@@ -550,7 +453,7 @@ impl Evse {
         // Current flows only through made power pins and a closed contactor.
         let power_w = match &mut self.car {
             Some(car) if self.contactor_closed && pins.power && pins.pe => {
-                let w = car.profile.power_w(car.soc_pct, offered_a);
+                let w = charger_power_w(&car.profile, car.soc_pct, offered_a);
                 car.charge(w, dt_s);
                 w
             }
@@ -648,12 +551,12 @@ mod tests {
         let p = CarProfile::COMPACT;
         p.validate().unwrap();
         // 16 A on three phases is 11.04 kW, over its 11 kW charger: the charger's limit.
-        assert!((p.power_w(50.0, 16.0) - 11_000.0).abs() < 1e-6);
+        assert!((charger_power_w(&p, 50.0, 16.0) - 11_000.0).abs() < 1e-6);
         // 10 A: the offer's limit.
-        assert!((p.power_w(50.0, 10.0) - 6_900.0).abs() < 1e-6);
+        assert!((charger_power_w(&p, 50.0, 10.0) - 6_900.0).abs() < 1e-6);
         // Above 80 %, linearly down to a tenth at 100 %.
-        assert!((p.power_w(90.0, 16.0) - 11_000.0 * 0.55).abs() < 1e-6);
-        assert!((p.power_w(100.0, 16.0) - 1_100.0).abs() < 1e-6);
+        assert!((charger_power_w(&p, 90.0, 16.0) - 11_000.0 * 0.55).abs() < 1e-6);
+        assert!((charger_power_w(&p, 100.0, 16.0) - 1_100.0).abs() < 1e-6);
 
         let mut car = Car {
             profile: CarProfile::CITY,

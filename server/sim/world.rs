@@ -1452,6 +1452,12 @@ impl World {
         }
     }
 
+    /// Which of the connector's contacts are made now (what the EVSE sees each step).
+    #[must_use]
+    pub const fn pins_made(&self) -> PinsMade {
+        self.last_pins_made
+    }
+
     /// Stops the robot (the supervisor's first reaction to a fault).
     pub fn stop_robot(&mut self) {
         self.robot.stopl(4.0);

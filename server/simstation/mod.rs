@@ -17,12 +17,15 @@
 //!   robot messages out, forwarded as requests.
 //! * [`dashboard_server`] — the dashboard server (29999): lines in, replies out,
 //!   forwarded as requests.
+//! * [`evse`] — the EVSE (its pilot, contactor and meter, from [`crate::sim::evse`])
+//!   and its Modbus TCP server (502) with the ESP32-EVSE register map.
 //!
 //! Samples come from the physics loop through a `tokio::sync::watch` of
 //! [`crate::sim::ft::FtSample`] published at 100 Hz.
 
 pub mod controller;
 pub mod dashboard_server;
+pub mod evse;
 pub mod ft150;
 pub mod ft_serve;
 pub mod primary_server;

@@ -40,16 +40,42 @@ use tokio_util::sync::CancellationToken;
 
 use super::controller::{ControllerRequest, ControllerSoftware, ScriptOutputs, write_robot_state};
 use super::dashboard_server::dashboard_serve;
+use super::evse::{self, SharedRegisters, SimulatedEvse, serve_evse};
 use super::ft_serve::{SerialSim, UrcapSim, serve_serial, serve_urcap};
 use super::ft150::{Ft150, Ft150Config};
 use super::primary_server::primary_serve;
 use super::rtde_server::{self, ControllerSnapshot, RegisterStore, ServerConfig};
-use crate::bay::{Scenario, estimated_socket, start_pose, true_socket};
+use crate::bay::{ParkedCar, Scenario, estimated_socket, start_pose, true_socket};
+use crate::devices::CpState;
 use crate::devices::{ControllerKind, FT_FRAME_TIME_S, FtTransport};
 use crate::frames::{Base, Charger, Pose, Socket};
+use crate::sim::evse::{Car, PinsMade};
 use crate::sim::ft::FtSample;
 use crate::sim::robot::UrModel;
 use crate::sim::world::{Truth, World, WorldConfig, WorldError};
+
+/// A current above this (A, on any phase) is a load: no power pin may break under it.
+pub const UNDER_LOAD_A: f64 = 0.5;
+
+/// What is electrically true at the simulated EVSE (for tests; the station sees only
+/// the registers).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct EvseTruth {
+    /// The control pilot's state.
+    pub cp: CpState,
+    /// The connector's contacts made.
+    pub pins: PinsMade,
+    /// Whether the contactor is closed.
+    pub contactor_closed: bool,
+    /// The largest phase current (A).
+    pub current_a: f64,
+    /// The meter's total register (Wh), over every session.
+    pub energy_total_wh: f64,
+    /// The car's state of charge (%), if a car is parked.
+    pub soc_pct: Option<f64>,
+    /// How many times a power pin broke with more than [`UNDER_LOAD_A`] flowing.
+    pub broke_under_load: u32,
+}
 
 /// At most this many controller cycles are simulated on one late tick.
 pub const MAX_CATCH_UP_CYCLES: u64 = 25;
@@ -69,6 +95,8 @@ pub struct Ports {
     pub ft_stream: u16,
     /// The URCap's FT commands (63350).
     pub ft_command: u16,
+    /// The EVSE's Modbus TCP server (502).
+    pub evse: u16,
     /// The simulator's own control port for fault injection (no standard: ephemeral
     /// unless given).
     pub control: u16,
@@ -83,6 +111,7 @@ impl Ports {
         dashboard: 29999,
         ft_stream: 63351,
         ft_command: 63350,
+        evse: 502,
         control: 0,
     };
 
@@ -94,6 +123,7 @@ impl Ports {
         dashboard: 0,
         ft_stream: 0,
         ft_command: 0,
+        evse: 0,
         control: 0,
     };
 }
@@ -113,6 +143,16 @@ pub enum Fault {
     FrictionScale(f64),
     /// The latch works (true) or is broken (false).
     Latch(bool),
+    /// The car's CP is shorted to PE (state E), or no longer.
+    CpShort(bool),
+    /// The EVSE faults (state F, −12 V), or recovers.
+    EvseFault(bool),
+    /// The EVSE's meter stops answering, or answers again.
+    MeterLost(bool),
+    /// The car never asks for power (it stays in B), or asks again.
+    CarNeverAsks(bool),
+    /// The car stops asking at this state of charge (%).
+    CarStopsAt(f64),
 }
 
 /// Everything the simulated station is made of.
@@ -182,6 +222,8 @@ pub struct Addresses {
     pub ft_stream: Option<SocketAddr>,
     /// The URCap's FT commands, if served.
     pub ft_command: Option<SocketAddr>,
+    /// The EVSE's Modbus TCP server (the ESP32-EVSE register map, unit 1).
+    pub evse: SocketAddr,
     /// The fault-injection control port (one command per line; see [`Fault::parse`]).
     pub control: SocketAddr,
 }
@@ -217,6 +259,7 @@ pub struct SimStation {
     /// Where the station starts a plug-in, in front of an estimate (m).
     standoff_m: f64,
     truth: watch::Receiver<Truth>,
+    evse_truth: watch::Receiver<EvseTruth>,
     cancel: CancellationToken,
     tasks: Vec<JoinHandle<()>>,
 }
@@ -242,6 +285,7 @@ impl SimStation {
         let secondary_listener = bind("the secondary interface", cfg.ports.secondary).await?;
         let dashboard_listener = bind("the dashboard server", cfg.ports.dashboard).await?;
         let control_listener = bind("the fault-injection control port", cfg.ports.control).await?;
+        let evse_listener = bind("the EVSE's Modbus server", cfg.ports.evse).await?;
         let ft_listeners = if cfg.ft.tcp() {
             Some((
                 bind("the URCap's FT stream", cfg.ports.ft_stream).await?,
@@ -311,6 +355,7 @@ impl SimStation {
             ft_serial: serial.as_ref().map(|s| s.device_path().to_path_buf()),
             ft_stream,
             ft_command,
+            evse: local(&evse_listener),
             control: local(&control_listener),
         };
 
@@ -340,6 +385,13 @@ impl SimStation {
                 }
             }));
         }
+        let evse_registers: SharedRegisters = Arc::default();
+        tasks.push(tokio::spawn(serve_evse(
+            evse_listener,
+            evse_registers.clone(),
+            cancel.child_token(),
+        )));
+        let (evse_truth_tx, evse_truth_rx) = watch::channel(EvseTruth::default());
         tasks.push(tokio::spawn(control_serve(
             control_listener,
             faults_tx.clone(),
@@ -362,6 +414,11 @@ impl SimStation {
             bay: bay_rx,
             devices,
             rtde_drop,
+            evse: SimulatedEvse::new(),
+            evse_registers,
+            evse_truth: EvseTruth::default(),
+            evse_truth_tx,
+            pins_before: PinsMade::default(),
         };
         let physics_cancel = cancel.clone();
         tasks.push(tokio::task::spawn_blocking(move || {
@@ -373,6 +430,7 @@ impl SimStation {
             bay: bay_tx,
             standoff_m: cfg.standoff_m,
             truth: truth_rx,
+            evse_truth: evse_truth_rx,
             cancel,
             tasks,
         })
@@ -395,7 +453,8 @@ impl SimStation {
     /// front of `estimate`, hangs where `sim run` starts it (see
     /// [`World::park_socket_calibrated`]). The arm stays where it is; the supervisor
     /// approaches the new socket. The scenario's seed is not used (the
-    /// sensor's noise goes on from the station's start).
+    /// sensor's noise goes on from the station's start). `car` is the car behind the
+    /// socket, as the EVSE will see it once the plug is in.
     ///
     /// # Errors
     /// [`ParkError`] when the plug is not clear of the new socket, or the station stopped.
@@ -403,6 +462,7 @@ impl SimStation {
         &self,
         estimate: &Pose<Base, Socket>,
         scenario: &Scenario,
+        car: &ParkedCar,
     ) -> Result<(), ParkError> {
         let (reply, answer) = oneshot::channel();
         let socket = true_socket(estimate, scenario);
@@ -411,6 +471,11 @@ impl SimStation {
             .send(ParkRequest {
                 socket,
                 calibrated_at,
+                car: Car {
+                    profile: car.profile,
+                    soc_pct: car.soc_pct,
+                    target_soc_pct: 100.0,
+                },
                 reply,
             })
             .map_err(|_| ParkError::Stopped)?;
@@ -425,6 +490,13 @@ impl SimStation {
     #[must_use]
     pub fn truth(&self) -> watch::Receiver<Truth> {
         self.truth.clone()
+    }
+
+    /// What is electrically true at the EVSE, updated every controller cycle: for tests
+    /// (the station reads the EVSE over Modbus).
+    #[must_use]
+    pub fn evse_truth(&self) -> watch::Receiver<EvseTruth> {
+        self.evse_truth.clone()
     }
 
     /// Stops every task and closes every connection.
@@ -554,6 +626,8 @@ struct ParkRequest {
     socket: Pose<Base, Socket>,
     /// The pre-insertion pose the station's calibration holds for this socket.
     calibrated_at: Pose<Base, Charger>,
+    /// The car behind it.
+    car: Car,
     reply: oneshot::Sender<Result<(), WorldError>>,
 }
 
@@ -627,6 +701,13 @@ struct Physics {
     bay: mpsc::UnboundedReceiver<ParkRequest>,
     devices: FtDevices,
     rtde_drop: Arc<Notify>,
+    evse: SimulatedEvse,
+    evse_registers: SharedRegisters,
+    evse_truth: EvseTruth,
+    evse_truth_tx: watch::Sender<EvseTruth>,
+    /// The contacts made at the previous cycle (a power pin breaking under load is
+    /// counted in [`EvseTruth::broke_under_load`]).
+    pins_before: PinsMade,
 }
 
 impl Physics {
@@ -676,10 +757,15 @@ impl Physics {
         while let Ok(ParkRequest {
             socket,
             calibrated_at,
+            car,
             reply,
         }) = self.bay.try_recv()
         {
-            let _ = reply.send(self.world.park_socket_calibrated(socket, &calibrated_at));
+            let parked = self.world.park_socket_calibrated(socket, &calibrated_at);
+            if parked.is_ok() {
+                self.evse.park(car);
+            }
+            let _ = reply.send(parked);
         }
         let outputs = self
             .software
@@ -689,7 +775,32 @@ impl Physics {
         if let Some(s) = samples.last() {
             self.ft_tx.send_replace(*s);
         }
+        self.step_evse(period_s);
         outputs
+    }
+
+    /// The EVSE's step through the contacts the plug has made this cycle, its registers
+    /// published; a power pin that breaks while current flows is counted.
+    fn step_evse(&mut self, period_s: f64) {
+        let pins = self.world.pins_made();
+        let settings = evse::lock(&self.evse_registers).settings();
+        let (reading, meter_answers) = self.evse.step(settings, pins, period_s);
+        evse::lock(&self.evse_registers).publish(&reading, meter_answers);
+        let t = &mut self.evse_truth;
+        // The current of this step flowed before the break (the pins were made for it):
+        // compare with the last step's current, which the break interrupts.
+        if self.pins_before.power && !pins.power && t.current_a > UNDER_LOAD_A {
+            t.broke_under_load += 1;
+            tracing::warn!("a power pin broke with {:.1} A flowing", t.current_a);
+        }
+        self.pins_before = pins;
+        t.cp = reading.status.state.cp;
+        t.pins = pins;
+        t.contactor_closed = self.evse.contactor_closed();
+        t.current_a = reading.meter.current_a.iter().copied().fold(0.0, f64::max);
+        t.energy_total_wh = self.evse.total_energy_wh();
+        t.soc_pct = self.evse.car().map(|c| c.soc_pct);
+        self.evse_truth_tx.send_replace(*t);
     }
 
     fn apply(&mut self, fault: Fault) {
@@ -711,6 +822,11 @@ impl Physics {
             Fault::ProtectiveStop => self.world.robot_mut().protective_stop(),
             Fault::FrictionScale(k) => self.world.set_friction_scale(k),
             Fault::Latch(present) => self.world.set_latch_present(present),
+            Fault::CpShort(on) => self.evse.faults_mut().cp_shorted = on,
+            Fault::EvseFault(on) => self.evse.faults_mut().evse_fault = on,
+            Fault::MeterLost(on) => self.evse.faults_mut().meter_lost = on,
+            Fault::CarNeverAsks(on) => self.evse.faults_mut().car_never_asks = on,
+            Fault::CarStopsAt(soc_pct) => self.evse.car_stops_at(soc_pct),
         }
     }
 }
@@ -741,7 +857,8 @@ pub struct FaultParseError {
 impl Fault {
     /// The control port's commands.
     pub const COMMANDS: &'static str = "`ft silent on|off`, `ft corrupt N`, `rtde drop`, \
-        `protective stop`, `friction SCALE`, `latch on|off`";
+        `protective stop`, `friction SCALE`, `latch on|off`, `cp short on|off`, \
+        `evse fault on|off`, `meter lost on|off`, `car never-asks on|off`, `car stops-at PCT`";
 
     /// Parses one line of the control port.
     ///
@@ -765,6 +882,15 @@ impl Fault {
                 .filter(|k| k.is_finite() && *k >= 0.0)
                 .map(Self::FrictionScale),
             ["latch", w] => on_off(w).map(Self::Latch),
+            ["cp", "short", w] => on_off(w).map(Self::CpShort),
+            ["evse", "fault", w] => on_off(w).map(Self::EvseFault),
+            ["meter", "lost", w] => on_off(w).map(Self::MeterLost),
+            ["car", "never-asks", w] => on_off(w).map(Self::CarNeverAsks),
+            ["car", "stops-at", pct] => pct
+                .parse::<f64>()
+                .ok()
+                .filter(|p| (0.0..=100.0).contains(p))
+                .map(Self::CarStopsAt),
             _ => None,
         };
         fault.ok_or_else(|| FaultParseError {

@@ -19,7 +19,7 @@ use std::path::PathBuf;
 use std::pin::Pin;
 use std::sync::Arc;
 
-use crate::bay::Scenario;
+use crate::bay::{ParkedCar, Scenario};
 use crate::devices::{ControllerKind, FtTransport};
 use crate::drivers::ur::UrEndpoints;
 use crate::frames::{Base, Charger, Pose, Socket};
@@ -65,11 +65,12 @@ pub trait SimulatedBay: Send + Sync {
     /// It serves no FT-150.
     fn devices(&self) -> Result<(UrEndpoints, FtLink), SimulatedError>;
 
-    /// Parks a car whose socket differs from `estimate` as `scenario` says.
+    /// Parks `car`, whose socket differs from `estimate` as `scenario` says.
     fn park<'a>(
         &'a self,
         estimate: &'a Pose<Base, Socket>,
         scenario: &'a Scenario,
+        car: &'a ParkedCar,
     ) -> BoxFuture<'a, Result<(), SimulatedError>>;
 
     /// The robot's TCP in the true socket's frame, where the car holds it unloaded: the

@@ -13,6 +13,7 @@ mod common;
 mod api;
 mod api_e2e;
 mod dashboard;
+mod evse_driver;
 mod ft_driver;
 mod rtde;
 mod serve_cli;

@@ -13,8 +13,10 @@
 //! where the table is terse. `docs/protocols/evse.md` restates what this project relies on.
 //!
 //! * [`registers`] — the register layout and its decoding and encoding: pure.
-//!
-//! The connection (an actor on `tokio-modbus` behind a typed handle, as the other
-//! drivers) comes with the simulated EVSE's server.
+//! * [`client`] — the connection: an actor on `tokio-modbus` polls both blocks ten times
+//!   a second and writes the station's orders between polls, behind an [`EvseHandle`].
 
+pub mod client;
 pub mod registers;
+
+pub use client::{EvseConfig, EvseError, EvseHandle, EvsePoll, connect};

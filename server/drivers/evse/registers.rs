@@ -97,9 +97,9 @@ impl EvseState {
     }
 }
 
-/// What one poll of the EVSE says.
+/// The state block's values: the pilot, the errors and what the station set.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
-pub struct EvseReading {
+pub struct StatusReading {
     /// Its state.
     pub state: EvseState,
     /// Its error bits (0: none; pilot fault, diode short, RCM, temperature, …).
@@ -108,6 +108,11 @@ pub struct EvseReading {
     pub enabled: bool,
     /// The charging current set-point (A).
     pub charging_current_a: f64,
+}
+
+/// The meter block's values.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
+pub struct MeterReading {
     /// Active power (W).
     pub power_w: f64,
     /// How long the session (car connected) has lasted (s).
@@ -120,6 +125,15 @@ pub struct EvseReading {
     pub voltage_v: [f64; 3],
     /// Current per phase (A).
     pub current_a: [f64; 3],
+}
+
+/// Both blocks: what one whole poll of the EVSE says.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct EvseReading {
+    /// The state block.
+    pub status: StatusReading,
+    /// The meter block.
+    pub meter: MeterReading,
 }
 
 /// A register block that cannot be decoded, or a value that cannot be written.
@@ -181,8 +195,18 @@ fn check_len(start: u16, words: &[u16], expected: usize) -> Result<(), RegisterE
 /// # Errors
 /// [`RegisterError`] naming the register that holds what it cannot mean.
 pub fn decode(state_block: &[u16], meter_block: &[u16]) -> Result<EvseReading, RegisterError> {
+    Ok(EvseReading {
+        status: decode_status(state_block)?,
+        meter: decode_meter(meter_block)?,
+    })
+}
+
+/// Decodes the state block (100..=112).
+///
+/// # Errors
+/// [`RegisterError`] naming the register that holds what it cannot mean.
+pub fn decode_status(state_block: &[u16]) -> Result<StatusReading, RegisterError> {
     check_len(STATE_BLOCK, state_block, STATE_BLOCK_LEN)?;
-    check_len(METER_BLOCK, meter_block, METER_BLOCK_LEN)?;
     let at = |register: u16| usize::from(register - STATE_BLOCK);
     let word = |register: u16| state_block.get(at(register)).copied().unwrap_or(0);
     let enabled = match word(ENABLED) {
@@ -195,12 +219,22 @@ pub fn decode(state_block: &[u16], meter_block: &[u16]) -> Result<EvseReading, R
             });
         }
     };
-    let milli = |i: usize| f64::from(word_pair(meter_block, i)) * 1e-3;
-    Ok(EvseReading {
+    Ok(StatusReading {
         state: EvseState::from_word(word(STATE_BLOCK))?,
         error_bits: word_pair(state_block, 1),
         enabled,
         charging_current_a: f64::from(word(CHARGING_CURRENT)) / 10.0,
+    })
+}
+
+/// Decodes the meter block (200..=218).
+///
+/// # Errors
+/// [`RegisterError::Length`] for a block of another length.
+pub fn decode_meter(meter_block: &[u16]) -> Result<MeterReading, RegisterError> {
+    check_len(METER_BLOCK, meter_block, METER_BLOCK_LEN)?;
+    let milli = |i: usize| f64::from(word_pair(meter_block, i)) * 1e-3;
+    Ok(MeterReading {
         power_w: f64::from(meter_block.first().copied().unwrap_or(0)),
         session_s: word_pair(meter_block, 1),
         charging_s: word_pair(meter_block, 3),
@@ -214,22 +248,23 @@ pub fn decode(state_block: &[u16], meter_block: &[u16]) -> Result<EvseReading, R
 /// authorization registers, which this station does not use, read 0).
 #[must_use]
 pub fn encode(reading: &EvseReading) -> ([u16; STATE_BLOCK_LEN], [u16; METER_BLOCK_LEN]) {
+    let (status, m) = (&reading.status, &reading.meter);
     let mut state = [0_u16; STATE_BLOCK_LEN];
-    state[0] = reading.state.to_word();
-    state[1..3].copy_from_slice(&split(reading.error_bits));
-    state[usize::from(ENABLED - STATE_BLOCK)] = u16::from(reading.enabled);
+    state[0] = status.state.to_word();
+    state[1..3].copy_from_slice(&split(status.error_bits));
+    state[usize::from(ENABLED - STATE_BLOCK)] = u16::from(status.enabled);
     // This station's EVSE is always available.
     state[usize::from(AVAILABLE - STATE_BLOCK)] = 1;
-    state[usize::from(CHARGING_CURRENT - STATE_BLOCK)] = deci_amps(reading.charging_current_a);
+    state[usize::from(CHARGING_CURRENT - STATE_BLOCK)] = deci_amps(status.charging_current_a);
     let mut meter = [0_u16; METER_BLOCK_LEN];
     #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)] // clamped to u16
     {
-        meter[0] = reading.power_w.round().clamp(0.0, f64::from(u16::MAX)) as u16;
+        meter[0] = m.power_w.round().clamp(0.0, f64::from(u16::MAX)) as u16;
     }
-    meter[1..3].copy_from_slice(&split(reading.session_s));
-    meter[3..5].copy_from_slice(&split(reading.charging_s));
-    meter[5..7].copy_from_slice(&split(reading.energy_wh));
-    for (i, (v, a)) in reading.voltage_v.iter().zip(&reading.current_a).enumerate() {
+    meter[1..3].copy_from_slice(&split(m.session_s));
+    meter[3..5].copy_from_slice(&split(m.charging_s));
+    meter[5..7].copy_from_slice(&split(m.energy_wh));
+    for (i, (v, a)) in m.voltage_v.iter().zip(&m.current_a).enumerate() {
         meter[7 + 2 * i..9 + 2 * i].copy_from_slice(&split(milli_units(*v)));
         meter[13 + 2 * i..15 + 2 * i].copy_from_slice(&split(milli_units(*a)));
     }
@@ -315,16 +350,20 @@ mod tests {
                     let name = STATES[s].as_bytes();
                     let word = u16::from_be_bytes([name[0], name.get(1).copied().unwrap_or(0)]);
                     EvseReading {
-                        state: EvseState::from_word(word).unwrap(),
-                        error_bits,
-                        enabled,
-                        charging_current_a: f64::from(deci_a) / 10.0,
-                        power_w: f64::from(power),
-                        session_s,
-                        charging_s,
-                        energy_wh,
-                        voltage_v: mv.map(|m| f64::from(m) / 1e3),
-                        current_a: ma.map(|m| f64::from(m) / 1e3),
+                        status: StatusReading {
+                            state: EvseState::from_word(word).unwrap(),
+                            error_bits,
+                            enabled,
+                            charging_current_a: f64::from(deci_a) / 10.0,
+                        },
+                        meter: MeterReading {
+                            power_w: f64::from(power),
+                            session_s,
+                            charging_s,
+                            energy_wh,
+                            voltage_v: mv.map(|m| f64::from(m) / 1e3),
+                            current_a: ma.map(|m| f64::from(m) / 1e3),
+                        },
                     }
                 },
             )
@@ -335,11 +374,13 @@ mod tests {
         fn what_a_simulated_evse_encodes_the_driver_decodes(r in reading()) {
             let (state, meter) = encode(&r);
             let back = decode(&state, &meter).unwrap();
-            prop_assert_eq!(back.state, r.state);
-            prop_assert_eq!((back.error_bits, back.enabled), (r.error_bits, r.enabled));
-            prop_assert_eq!((back.session_s, back.charging_s, back.energy_wh), (r.session_s, r.charging_s, r.energy_wh));
-            prop_assert!((back.charging_current_a - r.charging_current_a).abs() < 1e-9);
-            prop_assert!((back.power_w - r.power_w).abs() < 1e-9);
+            let (b, r) = ((back.status, back.meter), (r.status, r.meter));
+            prop_assert_eq!(b.0.state, r.0.state);
+            prop_assert_eq!((b.0.error_bits, b.0.enabled), (r.0.error_bits, r.0.enabled));
+            prop_assert_eq!((b.1.session_s, b.1.charging_s, b.1.energy_wh), (r.1.session_s, r.1.charging_s, r.1.energy_wh));
+            prop_assert!((b.0.charging_current_a - r.0.charging_current_a).abs() < 1e-9);
+            prop_assert!((b.1.power_w - r.1.power_w).abs() < 1e-9);
+            let (back, r) = (b.1, r.1);
             for i in 0..3 {
                 prop_assert!((back.voltage_v[i] - r.voltage_v[i]).abs() < 1e-9);
                 prop_assert!((back.current_a[i] - r.current_a[i]).abs() < 1e-9);
@@ -363,12 +404,12 @@ mod tests {
         meter[6] = 0x0002;
         meter[7] = 0x0003; // 230 000 mV = 0x0003_8270
         meter[8] = 0x8270;
-        let r = decode(&state, &meter).unwrap();
-        assert!(r.state.charging() && r.enabled);
-        assert!((r.charging_current_a - 16.0).abs() < 1e-12);
-        assert_eq!(r.energy_wh, 65_538);
-        assert!((r.voltage_v[0] - 230.0).abs() < 1e-12);
-        assert!((r.power_w - 11_040.0).abs() < 1e-12);
+        let EvseReading { status, meter } = decode(&state, &meter).unwrap();
+        assert!(status.state.charging() && status.enabled);
+        assert!((status.charging_current_a - 16.0).abs() < 1e-12);
+        assert_eq!(meter.energy_wh, 65_538);
+        assert!((meter.voltage_v[0] - 230.0).abs() < 1e-12);
+        assert!((meter.power_w - 11_040.0).abs() < 1e-12);
     }
 
     #[test]
@@ -379,6 +420,11 @@ mod tests {
         assert_eq!(
             e.to_string(),
             "EVSE register block at 100: 12 words, expected 13"
+        );
+        let e = decode_meter(&meter[..18]).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "EVSE register block at 200: 18 words, expected 19"
         );
         let mut state = encode(&connected_reading()).0;
         state[3] = 7;

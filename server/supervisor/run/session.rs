@@ -253,7 +253,7 @@ impl StationTask {
         }
         if let Some(station) = &self.sim {
             station
-                .park(estimate, &sim.scenario)
+                .park(estimate, &sim.scenario, &crate::bay::ParkedCar::default())
                 .await
                 .map_err(|e| End::failed(Failure::BayNotClear(e)))?;
         }
