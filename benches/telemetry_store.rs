@@ -51,6 +51,7 @@ async fn bench(rows: u32) -> Result<(), Box<dyn std::error::Error>> {
             owner_key_id: None,
             socket_pose: json!({}),
             scenario: None,
+            target: None,
         })
         .await?;
 

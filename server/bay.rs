@@ -121,10 +121,15 @@ pub struct CarProfile {
     pub taper_from_soc_pct: f64,
 }
 
-/// A car profile outside what a car can be.
+/// A car outside what a car can be: which field, and why.
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
-#[error("car profile: {0}")]
-pub struct CarError(pub String);
+#[error("car: {field} {message}")]
+pub struct CarError {
+    /// The field (`battery_kwh`, `max_power_kw`, `taper_from_soc_pct`, `soc_pct`).
+    pub field: &'static str,
+    /// What it must be, and what it was.
+    pub message: String,
+}
 
 impl CarProfile {
     /// A compact car: 40 kWh, 11 kW on three phases (assumption: the common European
@@ -181,8 +186,11 @@ impl CarProfile {
     /// # Errors
     /// [`CarError`] naming the field out of range.
     pub fn validate(&self) -> Result<(), CarError> {
-        let bad = |field: &str, v: f64, range: &str| {
-            Err(CarError(format!("{field} must be {range}, got {v}")))
+        let bad = |field: &'static str, v: f64, range: &str| {
+            Err(CarError {
+                field,
+                message: format!("must be {range}, got {v}"),
+            })
         };
         if !(self.battery_kwh.is_finite() && self.battery_kwh > 0.0 && self.battery_kwh <= 250.0) {
             return bad("battery_kwh", self.battery_kwh, "in (0, 250]");
@@ -227,10 +235,10 @@ impl ParkedCar {
     pub fn validate(&self) -> Result<(), CarError> {
         self.profile.validate()?;
         if !(self.soc_pct.is_finite() && (0.0..=100.0).contains(&self.soc_pct)) {
-            return Err(CarError(format!(
-                "soc_pct must be in [0, 100], got {}",
-                self.soc_pct
-            )));
+            return Err(CarError {
+                field: "soc_pct",
+                message: format!("must be in [0, 100], got {}", self.soc_pct),
+            });
         }
         Ok(())
     }

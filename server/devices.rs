@@ -241,6 +241,27 @@ impl CpState {
         matches!(self, Self::C | Self::D)
     }
 
+    /// Its letter, `A` … `F`.
+    #[must_use]
+    pub const fn letter(self) -> &'static str {
+        match self {
+            Self::A => "A",
+            Self::B => "B",
+            Self::C => "C",
+            Self::D => "D",
+            Self::E => "E",
+            Self::F => "F",
+        }
+    }
+
+    /// The state a letter names.
+    #[must_use]
+    pub fn from_letter(letter: &str) -> Option<Self> {
+        [Self::A, Self::B, Self::C, Self::D, Self::E, Self::F]
+            .into_iter()
+            .find(|s| s.letter() == letter)
+    }
+
     /// The state of a measured CP high level (V), in the standard's ±1 V bands.
     #[must_use]
     pub fn from_high_level_v(v: f64) -> Self {

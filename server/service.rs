@@ -31,12 +31,14 @@ use crate::devices::{ControllerKind, FtTransport};
 use crate::drivers::ur::UrEndpoints;
 use crate::frames::{Base, Charger, Pose, Socket};
 use crate::sim::model::SocketModel;
-use crate::simstation::station::{SimStation, SimStationConfig};
+use crate::simstation::station::{Addresses, SimStation, SimStationConfig};
 use crate::store::{
     KeyName, Role, StationLock, Store, StoreError, TelemetryCounters, TelemetryWriter,
     WriterConfig, WriterStats,
 };
-use crate::supervisor::simulated::{BoxFuture, ModelFile, SimulatedBay, SimulatedError, Simulator};
+use crate::supervisor::simulated::{
+    BoxFuture, ChargingTruth, ModelFile, SimDevices, SimulatedBay, SimulatedError, Simulator,
+};
 use crate::supervisor::station::FtLink;
 use crate::supervisor::{LoopMetrics, StationConfig, Supervisor, SupervisorError};
 
@@ -80,9 +82,17 @@ pub struct Service {
     writer: JoinHandle<WriterStats>,
     interrupted: Vec<StationLock>,
     operator_key: Option<String>,
+    simulated: SimStations,
 }
 
 impl Service {
+    /// Where the simulated stations started so far listen (their devices and their
+    /// fault-injection ports), in the order they started: for tests and benches.
+    #[must_use]
+    pub fn simulated_addresses(&self) -> Vec<Addresses> {
+        self.simulated.addresses()
+    }
+
     /// Starts the service over `store` with `stations`, in the order the module docs give.
     ///
     /// # Errors
@@ -110,12 +120,13 @@ impl Service {
         let (telemetry_tx, writer) = TelemetryWriter::spawn_with(store.clone(), options.telemetry);
         let telemetry = telemetry_tx.counters();
         let metrics = options.metrics;
+        let simulated = SimStations::default();
         let supervisor = Supervisor::start(
             store.clone(),
             stations,
             telemetry_tx,
             metrics.clone(),
-            Arc::new(SimStations),
+            Arc::new(simulated.clone()),
         )
         .await?;
         let state = AppState::new(
@@ -135,6 +146,7 @@ impl Service {
             writer,
             interrupted,
             operator_key,
+            simulated,
         })
     }
 
@@ -247,9 +259,21 @@ impl Service {
 }
 
 /// The simulated stations of `simstation`, started on loopback with ephemeral ports, as
-/// the supervisor's [`Simulator`].
-#[derive(Debug, Clone, Copy)]
-pub struct SimStations;
+/// the supervisor's [`Simulator`]; it remembers where each listens.
+#[derive(Debug, Clone, Default)]
+pub struct SimStations {
+    started: Arc<std::sync::Mutex<Vec<Addresses>>>,
+}
+
+impl SimStations {
+    /// Where every simulated station started so far listens, in the order they started.
+    #[must_use]
+    pub fn addresses(&self) -> Vec<Addresses> {
+        self.started
+            .lock()
+            .map_or_else(|p| p.into_inner().clone(), |a| a.clone())
+    }
+}
 
 impl Simulator for SimStations {
     fn start(
@@ -258,9 +282,14 @@ impl Simulator for SimStations {
         ft: FtTransport,
         model: Option<ModelFile>,
     ) -> BoxFuture<'static, Result<Box<dyn SimulatedBay>, SimulatedError>> {
+        let started = self.started.clone();
         Box::pin(async move {
             let config = sim_station_config(kind, ft, model.as_ref())?;
             let station = SimStation::start(config).await?;
+            started
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner)
+                .push(station.addresses().clone());
             // The station task logs the start; where its devices listen is a detail.
             tracing::debug!(addresses = ?station.addresses(), "simulated station listening");
             Ok(Box::new(station) as Box<dyn SimulatedBay>)
@@ -288,7 +317,7 @@ fn sim_station_config(
 }
 
 impl SimulatedBay for SimStation {
-    fn devices(&self) -> Result<(UrEndpoints, FtLink), SimulatedError> {
+    fn devices(&self) -> Result<SimDevices, SimulatedError> {
         let a = self.addresses();
         let ft = match (&a.ft_serial, a.ft_stream, a.ft_command) {
             (Some(path), _, _) => FtLink::Serial {
@@ -306,7 +335,19 @@ impl SimulatedBay for SimStation {
             secondary: a.secondary,
             dashboard: a.dashboard,
         };
-        Ok((ur, ft))
+        Ok(SimDevices {
+            ur,
+            ft,
+            evse: a.evse,
+        })
+    }
+
+    fn charging_truth(&self) -> ChargingTruth {
+        let t = *self.evse_truth().borrow();
+        ChargingTruth {
+            soc_pct: t.soc_pct,
+            broke_under_load: t.broke_under_load,
+        }
     }
 
     fn park<'a>(

@@ -14,7 +14,7 @@ use crate::calibration::{AxisReport, ParamsReport};
 use crate::control::PlugParams;
 use crate::store::{ParameterSet, Provenance, SessionEvent, SessionRow, SessionState};
 use crate::supervisor::station::{
-    CurrentSession, EstopOutcome, FtHealth, RobotHealth, StationLimits, StopOutcome,
+    CurrentSession, EstopOutcome, EvseHealth, FtHealth, RobotHealth, StationLimits, StopOutcome,
 };
 use crate::supervisor::{StationHandle, StationStatus};
 
@@ -50,8 +50,8 @@ pub struct PoseDto {
 }
 
 /// The simulated car (simulated stations only): the socket's true errors against the
-/// estimate, as the `sim run` flags, and the charging time. Every field is optional.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Deserialize, ToSchema)]
+/// estimate, as the `sim run` flags, and the car behind it. Every field is optional.
+#[derive(Debug, Clone, PartialEq, Default, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ScenarioIn {
     /// θx of the charger against the true socket (deg, |·| ≤ 15; default 4).
@@ -64,8 +64,65 @@ pub struct ScenarioIn {
     pub offset_mm: Option<[f64; 2]>,
     /// Seed of the simulated sensor's noise (default 1).
     pub seed: Option<u64>,
-    /// Simulated charging time (s, 0 to the station's `max_charge_s`; default 2).
-    pub charge_s: Option<f64>,
+    /// The car: a profile's name (`compact`, `city`, `large`, `demo`; at 50 %) or its
+    /// numbers (default: `demo`, a 10 Wh pack at 50 %, which charges full in seconds).
+    pub car: Option<CarIn>,
+}
+
+/// A simulated car: a documented profile by name, or its numbers.
+#[derive(Debug, Clone, PartialEq, Deserialize, ToSchema)]
+#[serde(untagged)]
+pub enum CarIn {
+    /// `compact` (40 kWh, 11 kW, 3 phases), `city` (22 kWh, 3.7 kW, 1 phase), `large`
+    /// (77 kWh, 11 kW, 3 phases) or `demo` (10 Wh, 11 kW, 3 phases), at 50 %.
+    #[schema(example = "compact")]
+    Profile(String),
+    /// Its numbers; those left out are the profile's (`demo` unless named).
+    Spec(CarSpecIn),
+}
+
+/// A simulated car's numbers.
+#[derive(Debug, Clone, PartialEq, Default, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct CarSpecIn {
+    /// The profile the other fields change (default `demo`).
+    pub profile: Option<String>,
+    /// Usable battery (kWh, (0, 250]).
+    pub battery_kwh: Option<f64>,
+    /// State of charge on arrival (%, [0, 100]; default 50).
+    pub soc_pct: Option<f64>,
+    /// The on-board charger's most power (kW, [1, 43]).
+    pub max_power_kw: Option<f64>,
+    /// 1 or 3.
+    pub phases: Option<u8>,
+}
+
+/// The simulated car as stored and shown.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct CarOut {
+    /// Usable battery (kWh).
+    pub battery_kwh: f64,
+    /// State of charge on arrival (%).
+    pub soc_pct: f64,
+    /// The on-board charger's most power (kW).
+    pub max_power_kw: f64,
+    /// 1 or 3.
+    pub phases: u8,
+    /// Above this state of charge (%) its charger tapers to a tenth at 100 %.
+    pub taper_from_soc_pct: f64,
+}
+
+/// Where a session's charge ends (`target` of `POST /api/v1/sessions`): exactly one of
+/// the two. Without a target, a session charges until the car is full (it stops asking)
+/// or the station's `max_charge_s`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct TargetIn {
+    /// Energy into the car as the EVSE's meter counts it (Wh, (0, 200000]).
+    pub energy_wh: Option<f64>,
+    /// The car's state of charge (%, (0, 100]): simulated stations only (the control
+    /// pilot carries no state of charge).
+    pub soc_pct: Option<f64>,
 }
 
 /// The scenario as stored and shown: every field filled in.
@@ -81,8 +138,8 @@ pub struct ScenarioOut {
     pub offset_mm: [f64; 2],
     /// Noise seed.
     pub seed: u64,
-    /// Charging time (s).
-    pub charge_s: f64,
+    /// The car.
+    pub car: CarOut,
 }
 
 /// `POST /api/v1/sessions`.
@@ -101,6 +158,10 @@ pub struct CreateSession {
     /// Simulated stations only (422 otherwise).
     #[serde(default)]
     pub scenario: Option<ScenarioIn>,
+    /// Where charging ends; left out: when the car is full or at the station's
+    /// `max_charge_s`.
+    #[serde(default)]
+    pub target: Option<TargetIn>,
 }
 
 /// One entry of a session's state history.
@@ -118,6 +179,10 @@ pub struct SessionEventDto {
     pub to: SessionState,
     /// Why, when there is more to say.
     pub detail: Option<String>,
+    /// While charging (`from` and `to` both `charging`): the control pilot's new state,
+    /// `A` … `F` (IEC 61851-1). Absent on a state transition.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cp_state: Option<String>,
 }
 
 impl From<&SessionEvent> for SessionEventDto {
@@ -129,6 +194,7 @@ impl From<&SessionEvent> for SessionEventDto {
             from: e.from_state,
             to: e.to_state,
             detail: e.detail.clone(),
+            cp_state: e.cp_state.clone(),
         }
     }
 }
@@ -150,6 +216,8 @@ pub struct SessionLinks {
     pub self_: String,
     /// Its telemetry (`?format=csv|json`).
     pub telemetry: String,
+    /// Its charge over time (the EVSE's polls).
+    pub charging: String,
     /// `POST` here to stop it.
     pub stop: String,
     /// Its station's live stream (WebSocket).
@@ -182,6 +250,9 @@ pub struct Session {
     /// The simulated scenario, every field filled in (simulated stations).
     #[schema(value_type = Option<ScenarioOut>)]
     pub scenario: Option<serde_json::Value>,
+    /// Where charging ends (`{"energy_wh": N}` or `{"soc_pct": N}`), as asked.
+    #[schema(value_type = Option<Object>)]
+    pub target: Option<serde_json::Value>,
     /// The state history, oldest first. Present on a single session; left out of lists.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub history: Option<Vec<SessionEventDto>>,
@@ -211,6 +282,7 @@ impl Session {
             updated_at_ms: row.updated_at_ms,
             socket_pose: row.socket_pose.clone(),
             scenario: row.scenario.clone(),
+            target: row.target.clone(),
             history: history.map(|h| h.iter().map(SessionEventDto::from).collect()),
             result: row.result.clone(),
             failure: row.failure_reason.as_ref().map(|reason| FailureDto {
@@ -219,6 +291,7 @@ impl Session {
             }),
             links: SessionLinks {
                 telemetry: format!("{self_}/telemetry"),
+                charging: format!("{self_}/charging"),
                 stop: format!("{self_}/stop"),
                 live: format!("/api/v1/stations/{}/live", row.station_id),
                 self_,
@@ -277,6 +350,9 @@ pub struct EstopResponse {
     /// Whether the robot's own stop (dashboard `stop`) was confirmed; the speed-zero
     /// command is sent either way.
     pub robot_stop_confirmed: bool,
+    /// Whether the EVSE was seen with charging off (its contactor open); the disable is
+    /// sent either way.
+    pub charging_off_confirmed: bool,
 }
 
 impl EstopResponse {
@@ -287,6 +363,7 @@ impl EstopResponse {
             station_id: station_id.to_owned(),
             aborted_session: o.aborted_session.map(|s| s.to_string()),
             robot_stop_confirmed: o.robot_stop_confirmed,
+            charging_off_confirmed: o.charging_off_confirmed,
         }
     }
 }
@@ -320,6 +397,31 @@ impl From<&RobotHealth> for RobotHealthDto {
             robot_mode: r.robot_mode.clone(),
             safety_mode: r.safety_mode.clone(),
             program_running: r.program_running,
+        }
+    }
+}
+
+/// The EVSE's health and what it sees.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, ToSchema)]
+pub struct EvseHealthDto {
+    /// Its polls are fresh.
+    pub connected: bool,
+    /// The control pilot's state, `A` … `F` (IEC 61851-1).
+    #[schema(value_type = Option<String>, example = "B")]
+    pub cp_state: Option<crate::devices::CpState>,
+    /// It offers a current (its PWM on).
+    pub pwm: bool,
+    /// Active power (W); `null` while its meter does not answer.
+    pub power_w: Option<f64>,
+}
+
+impl From<&EvseHealth> for EvseHealthDto {
+    fn from(e: &EvseHealth) -> Self {
+        Self {
+            connected: e.connected,
+            cp_state: e.cp_state,
+            pwm: e.pwm,
+            power_w: e.power_w,
         }
     }
 }
@@ -383,6 +485,8 @@ pub struct StationStatusDto {
     pub robot: Option<RobotHealthDto>,
     /// `null` until the sensor has connected once.
     pub ft: Option<FtHealthDto>,
+    /// `null` until the EVSE has connected once.
+    pub evse: Option<EvseHealthDto>,
     /// The parameter set the next (or current) session uses; `null`: the paper's.
     pub parameter_set: Option<ParameterSetRef>,
     /// The session in progress.
@@ -400,6 +504,7 @@ impl From<&StationStatus> for StationStatusDto {
             problem: s.problem.clone(),
             robot: s.robot.as_ref().map(Into::into),
             ft: s.ft.as_ref().map(Into::into),
+            evse: s.evse.as_ref().map(Into::into),
             parameter_set: s.parameter_set.as_ref().map(|(id, name)| ParameterSetRef {
                 id: *id,
                 name: name.clone(),
@@ -420,7 +525,7 @@ pub struct StationLimitsDto {
     pub max_torque_nm: f64,
     /// The longest approach or retract move (s).
     pub move_timeout_s: f64,
-    /// The longest `scenario.charge_s` accepted (s).
+    /// The longest a session charges (s).
     pub max_charge_s: f64,
     /// How many times a failed plug-in is backed off and tried again (improved mode).
     pub plug_in_retries: u32,

@@ -11,7 +11,7 @@
 //!
 //! | route | who | module |
 //! |---|---|---|
-//! | `POST /sessions`, `GET /sessions`, `GET /sessions/{id}`, `POST /sessions/{id}/stop`, `GET /sessions/{id}/telemetry?format=csv\|json` | app (its own), operator | [`sessions`] |
+//! | `POST /sessions`, `GET /sessions`, `GET /sessions/{id}`, `POST /sessions/{id}/stop`, `GET /sessions/{id}/telemetry?format=csv\|json`, `GET /sessions/{id}/charging` | app (its own), operator | [`sessions`] |
 //! | `GET /stations`, `GET /stations/{id}`, `POST /stations/{id}/estop` | any key | [`stations`] |
 //! | `POST /stations/{id}/ack` | operator | [`stations`] |
 //! | `GET /stations/{id}/live` (WebSocket) | any key | [`live`] |
@@ -286,6 +286,7 @@ pub fn router(state: AppState, opts: &ApiOptions) -> Router {
         .route("/sessions/{id}", get(sessions::get))
         .route("/sessions/{id}/stop", post(sessions::stop))
         .route("/sessions/{id}/telemetry", get(sessions::telemetry))
+        .route("/sessions/{id}/charging", get(sessions::charging))
         .route("/stations", get(stations::list))
         .route("/stations/{id}", get(stations::get))
         .route("/stations/{id}/estop", post(stations::estop))

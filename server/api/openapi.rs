@@ -24,6 +24,7 @@ use super::{dto, live, ops, params, sessions, stations};
         sessions::get,
         sessions::stop,
         sessions::telemetry,
+        sessions::charging,
         stations::list,
         stations::get,
         stations::estop,
@@ -40,6 +41,7 @@ use super::{dto, live, ops, params, sessions, stations};
     components(schemas(
         super::error::Problem,
         dto::ScenarioOut,
+        dto::CarOut,
         crate::store::TelemetryJson,
         crate::store::TelemetrySample,
         sessions::TelemetryFormat,

@@ -11,23 +11,26 @@ use utoipa::{IntoParams, ToSchema};
 use super::AppState;
 use super::auth::Auth;
 use super::dto::{
-    CreateSession, PoseDto, ScenarioIn, ScenarioOut, Session, SessionList, StopResponse,
+    CarIn, CarOut, CreateSession, PoseDto, ScenarioIn, ScenarioOut, Session, SessionList,
+    StopResponse, TargetIn,
 };
 use super::error::{ApiError, Problem};
 use super::extract::{Json, Query};
-use crate::bay::Scenario;
+use crate::bay::{CarProfile, ParkedCar, Phases, Scenario};
 use crate::frames::{Base, Pose, Socket};
 use crate::store::telemetry::{telemetry_csv, telemetry_json};
 use crate::store::{NewSession, SessionFilter, SessionId, SessionRow, SessionState};
 use crate::supervisor::station::StationConfig;
-use crate::supervisor::{Order, SimScenario};
+use crate::supervisor::{ChargeTarget, Order, SimScenario};
 
 /// The largest |angle| of a scenario (deg).
 pub const MAX_SCENARIO_ANGLE_DEG: f64 = 15.0;
 /// The largest |offset| of a scenario, per axis (mm).
 pub const MAX_SCENARIO_OFFSET_MM: f64 = 10.0;
-/// The charging time of a scenario that does not give one (s).
-pub const DEFAULT_CHARGE_S: f64 = 2.0;
+/// The largest energy target (Wh): a large car's whole battery, and more.
+pub const MAX_TARGET_ENERGY_WH: f64 = 200_000.0;
+/// A simulated car's state of charge on arrival when the scenario names none (%).
+pub const DEFAULT_CAR_SOC_PCT: f64 = 50.0;
 /// The largest |coordinate| of a socket position (m): a UR10 reaches 1.3 m; anything
 /// beyond this is a unit mistake (mm sent as m).
 pub const MAX_POSITION_M: f64 = 5.0;
@@ -81,12 +84,126 @@ pub fn socket_estimate(pose: &PoseDto) -> Result<Pose<Base, Socket>, ApiError> {
     ))
 }
 
-/// A scenario with its defaults filled in and every value checked against the bounds
-/// and the station's `max_charge_s`.
+/// The simulated car a scenario names, every number checked.
+///
+/// # Errors
+/// An unknown profile or a number out of range, naming the field.
+pub fn car(input: Option<&CarIn>) -> Result<ParkedCar, ApiError> {
+    let names = || {
+        CarProfile::PROFILES
+            .iter()
+            .map(|(n, _)| *n)
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let profile = |field: &str, name: &str| {
+        CarProfile::named(name).ok_or_else(|| {
+            invalid(
+                field,
+                format!("unknown car profile {name:?}: one of {}", names()),
+            )
+        })
+    };
+    let car = match input {
+        None => ParkedCar {
+            profile: CarProfile::DEMO,
+            soc_pct: DEFAULT_CAR_SOC_PCT,
+        },
+        Some(CarIn::Profile(name)) => ParkedCar {
+            profile: profile("scenario.car", name)?,
+            soc_pct: DEFAULT_CAR_SOC_PCT,
+        },
+        Some(CarIn::Spec(spec)) => {
+            let mut p = match &spec.profile {
+                Some(name) => profile("scenario.car.profile", name)?,
+                None => CarProfile::DEMO,
+            };
+            p.battery_kwh = spec.battery_kwh.unwrap_or(p.battery_kwh);
+            p.max_power_kw = spec.max_power_kw.unwrap_or(p.max_power_kw);
+            p.phases = match spec.phases {
+                None => p.phases,
+                Some(1) => Phases::One,
+                Some(3) => Phases::Three,
+                Some(n) => {
+                    return Err(invalid(
+                        "scenario.car.phases",
+                        format!("must be 1 or 3, got {n}"),
+                    ));
+                }
+            };
+            ParkedCar {
+                profile: p,
+                soc_pct: spec.soc_pct.unwrap_or(DEFAULT_CAR_SOC_PCT),
+            }
+        }
+    };
+    car.validate()
+        .map_err(|e| invalid(format!("scenario.car.{}", e.field), e.message))?;
+    Ok(car)
+}
+
+/// The car as stored and shown.
+#[must_use]
+pub fn car_out(car: &ParkedCar) -> CarOut {
+    CarOut {
+        battery_kwh: car.profile.battery_kwh,
+        soc_pct: car.soc_pct,
+        max_power_kw: car.profile.max_power_kw,
+        phases: car.profile.phases.count(),
+        taper_from_soc_pct: car.profile.taper_from_soc_pct,
+    }
+}
+
+/// A session's target, checked: exactly one of its fields, in range; a state of charge
+/// only where the station can know it (a simulated car).
+///
+/// # Errors
+/// Both or neither given, a value out of range, or `soc_pct` on a real station.
+pub fn target(input: &TargetIn, config: &StationConfig) -> Result<ChargeTarget, ApiError> {
+    match (input.energy_wh, input.soc_pct) {
+        (Some(wh), None) => {
+            if wh.is_finite() && wh > 0.0 && wh <= MAX_TARGET_ENERGY_WH {
+                Ok(ChargeTarget::EnergyWh(wh))
+            } else {
+                Err(invalid(
+                    "target.energy_wh",
+                    format!("must be in (0, {MAX_TARGET_ENERGY_WH}] Wh, got {wh}"),
+                ))
+            }
+        }
+        (None, Some(pct)) => {
+            if !config.is_simulated() {
+                return Err(invalid(
+                    "target.soc_pct",
+                    "this station cannot read a car's state of charge (the control pilot \
+                     carries none): give target.energy_wh instead",
+                ));
+            }
+            if pct.is_finite() && pct > 0.0 && pct <= 100.0 {
+                Ok(ChargeTarget::SocPct(pct))
+            } else {
+                Err(invalid(
+                    "target.soc_pct",
+                    format!("must be in (0, 100] %, got {pct}"),
+                ))
+            }
+        }
+        (Some(_), Some(_)) => Err(invalid(
+            "target",
+            "give one of energy_wh and soc_pct, not both",
+        )),
+        (None, None) => Err(invalid(
+            "target",
+            "give energy_wh or soc_pct (or leave target out)",
+        )),
+    }
+}
+
+/// A scenario with its defaults filled in and every value checked against the bounds.
 ///
 /// # Errors
 /// A value out of bounds, naming it.
-pub fn scenario(input: &ScenarioIn, config: &StationConfig) -> Result<ScenarioOut, ApiError> {
+pub fn scenario(input: &ScenarioIn) -> Result<(ScenarioOut, ParkedCar), ApiError> {
     let defaults = Scenario::default();
     let angle = |name: &str, v: Option<f64>, default: f64| {
         bounded(
@@ -105,22 +222,16 @@ pub fn scenario(input: &ScenarioIn, config: &StationConfig) -> Result<ScenarioOu
             "mm",
         )?;
     }
-    let charge_s = input.charge_s.unwrap_or(DEFAULT_CHARGE_S);
-    let max_charge_s = config.limits.max_charge_s;
-    if !(charge_s.is_finite() && (0.0..=max_charge_s).contains(&charge_s)) {
-        return Err(invalid(
-            "scenario.charge_s",
-            format!("must be between 0 and {max_charge_s} s (the station's limit), got {charge_s}"),
-        ));
-    }
-    Ok(ScenarioOut {
+    let parked = car(input.car.as_ref())?;
+    let out = ScenarioOut {
         angle_x_deg: angle("angle_x_deg", input.angle_x_deg, defaults.angle_x_deg)?,
         angle_y_deg: angle("angle_y_deg", input.angle_y_deg, defaults.angle_y_deg)?,
         yaw_deg: angle("yaw_deg", input.yaw_deg, defaults.yaw_deg)?,
         offset_mm: offset,
         seed: input.seed.unwrap_or(defaults.seed),
-        charge_s,
-    })
+        car: car_out(&parked),
+    };
+    Ok((out, parked))
 }
 
 fn vehicle_id(s: &str) -> Result<(), ApiError> {
@@ -206,8 +317,13 @@ pub async fn create(
             });
         }
         (None, false) => None,
-        (given, true) => Some(scenario(&given.unwrap_or_default(), config)?),
+        (given, true) => Some(scenario(&given.clone().unwrap_or_default())?),
     };
+    let target = body
+        .target
+        .as_ref()
+        .map(|t| target(t, config))
+        .transpose()?;
     let slot = station.reserve()?;
     let new = NewSession {
         station_id: body.station_id.clone(),
@@ -216,16 +332,21 @@ pub async fn create(
         socket_pose: serde_json::to_value(body.socket_pose)
             .map_err(|e| ApiError::Internal(format!("socket pose to JSON: {e}")))?,
         scenario: scenario
-            .map(serde_json::to_value)
+            .as_ref()
+            .map(|(s, _)| serde_json::to_value(s))
             .transpose()
             .map_err(|e| ApiError::Internal(format!("scenario to JSON: {e}")))?,
+        target: target
+            .map(serde_json::to_value)
+            .transpose()
+            .map_err(|e| ApiError::Internal(format!("target to JSON: {e}")))?,
     };
     // If storing fails the slot is dropped, which gives the place back.
     let row = state.store().create_session(&new).await?;
     slot.send(Order {
         session: row.clone(),
         socket_estimate,
-        sim: scenario.map(|s| SimScenario {
+        sim: scenario.map(|(s, car)| SimScenario {
             scenario: Scenario {
                 angle_x_deg: s.angle_x_deg,
                 angle_y_deg: s.angle_y_deg,
@@ -233,8 +354,9 @@ pub async fn create(
                 offset_mm: s.offset_mm,
                 seed: s.seed,
             },
-            charge_s: s.charge_s,
+            car,
         }),
+        target,
     });
     tracing::info!(session = %row.id, station = %row.station_id, key = %auth.0.key_id, "session queued");
     let json = session_json(&state, &row).await?;
@@ -359,6 +481,31 @@ pub async fn stop(
         }),
     )
         .into_response())
+}
+
+/// A session's charge over time: one sample per EVSE poll while it charged (ten a
+/// second): the control pilot, power, the energy delivered so far, currents, and the
+/// car's state of charge where the station knows it.
+#[utoipa::path(
+    get, path = "/api/v1/sessions/{id}/charging", tag = "sessions",
+    params(("id" = String, Path, description = "The session id")),
+    responses(
+        (status = 200, description = "The samples, oldest first", body = crate::store::ChargingJson),
+        (status = 404, description = "No such session (or another app's)", body = Problem, content_type = "application/problem+json"),
+    ),
+    security(("bearer" = []))
+)]
+pub async fn charging(
+    State(state): State<AppState>,
+    auth: Auth,
+    Path(id): Path<String>,
+) -> Result<AxumJson<crate::store::ChargingJson>, ApiError> {
+    let row = visible_session(&state, &auth, &id).await?;
+    let samples = state.store().charging_samples(&row.id).await?;
+    Ok(AxumJson(crate::store::ChargingJson {
+        session_id: row.id.to_string(),
+        samples,
+    }))
 }
 
 /// The telemetry's format.

@@ -38,6 +38,10 @@
 //! [stations.ft]
 //! transport = "serial"           # required; "serial" or "urcap"
 //! device = "/dev/ttyUSB0"        # serial only, required: an absolute path
+//! [stations.evse]                # required: the AC charge controller (ESP32-EVSE map)
+//! host = "192.168.1.20"          # required; an IP address
+//! port = 502                     # default 502 (Modbus TCP)
+//! unit = 1                       # default 1; 1 to 247
 //! [stations.limits]              # all optional, defaults shown
 //! max_force_n = 120.0            # (0, 150]: the FT-150's rated range
 //! max_torque_nm = 12.0           # (0, 15]
@@ -55,13 +59,15 @@
 //! host = "192.168.1.11"          # default: the robot's host
 //! stream_port = 63351            # default 63351
 //! command_port = 63350           # default 63350
+//! [stations.evse]
+//! host = "192.168.1.21"
 //!
 //! [[stations]]                   # the simulated station, in-process on loopback
 //! id = "sim-2"
 //! simulated = { controller = "e_series", ft = "serial" }
 //! ```
 //!
-//! A station is either real (`[stations.robot]` and `[stations.ft]`) or simulated
+//! A station is either real (`[stations.robot]`, `[stations.ft]` and `[stations.evse]`) or simulated
 //! (`simulated = { controller = "cb3" | "e_series", ft = "serial" | "urcap" | "both",
 //! model = "FILE" }`, every key optional: CB3, serial and the identified model, like
 //! `serve --sim`'s `sim-1`). `model` is a model file as `sim run --model` takes it
@@ -155,7 +161,7 @@ use crate::sim::model::SocketModel;
 use crate::store::WriterConfig;
 use crate::supervisor::simulated::ModelFile;
 use crate::supervisor::station::{
-    FtLink, RobotLink, StationBackend, StationConfig, StationId, StationLimits,
+    EvseLink, FtLink, RobotLink, StationBackend, StationConfig, StationId, StationLimits,
 };
 
 mod env;
@@ -192,6 +198,10 @@ pub const DEFAULT_RTDE_PORT: u16 = 30004;
 pub const DEFAULT_SECONDARY_PORT: u16 = 30002;
 /// A UR controller's dashboard server.
 pub const DEFAULT_DASHBOARD_PORT: u16 = 29999;
+/// An EVSE's Modbus TCP port.
+pub const DEFAULT_EVSE_PORT: u16 = 502;
+/// An ESP32-EVSE's Modbus unit id as it ships.
+pub const DEFAULT_EVSE_UNIT: u8 = 1;
 
 /// The FT-150's rated force range (N): above it the reading saturates.
 pub const FT150_FORCE_RANGE_N: f64 = 150.0;

@@ -271,6 +271,10 @@ macro_rules! int_leaf {
 }
 
 int_leaf!(Port(u16) in 1..=65535);
+int_leaf!(
+    /// A Modbus unit id: 1 to 247 address a device (0 is broadcast, above 247 reserved).
+    UnitId(u8) in 1..=247
+);
 int_leaf!(QueueCapacity(usize) in 1..=64);
 int_leaf!(
     /// 256 MiB: the API's bodies are JSON and calibration CSVs.

@@ -38,6 +38,7 @@ pub(super) struct RawStation {
     pub(super) queue_capacity: Option<QueueCapacity>,
     pub(super) robot: Option<Spanned<RawRobot>>,
     pub(super) ft: Option<Spanned<RawFt>>,
+    pub(super) evse: Option<Spanned<RawEvse>>,
     pub(super) simulated: Option<Spanned<RawSim>>,
     #[serde(default)]
     pub(super) limits: RawLimits,
@@ -69,6 +70,14 @@ pub(super) struct RawFt {
     pub(super) host: Option<Spanned<Host>>,
     pub(super) stream_port: Option<Spanned<Port>>,
     pub(super) command_port: Option<Spanned<Port>>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawEvse {
+    pub(super) host: Host,
+    pub(super) port: Option<Port>,
+    pub(super) unit: Option<UnitId>,
 }
 
 #[derive(Debug, Deserialize)]

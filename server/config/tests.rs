@@ -92,6 +92,8 @@ controller = "cb3"
 [stations.ft]
 transport = "serial"
 device = "/dev/ttyUSB0"
+[stations.evse]
+host = "192.168.1.20"
 "#;
 
 // ----------------------------------------------------------------------------------------
@@ -123,6 +125,11 @@ fn the_module_docs_example_parses_to_what_it_says() {
                     ft: FtLink::Serial {
                         device: PathBuf::from("/dev/ttyUSB0"),
                     },
+                    evse: EvseLink {
+                        host: ip("192.168.1.20"),
+                        port: 502,
+                        unit: 1,
+                    },
                 },
                 queue_capacity: 4,
                 limits: StationLimits::default(),
@@ -141,6 +148,11 @@ fn the_module_docs_example_parses_to_what_it_says() {
                         host: ip("192.168.1.11"),
                         stream_port: 63351,
                         command_port: 63350,
+                    },
+                    evse: EvseLink {
+                        host: ip("192.168.1.21"),
+                        port: 502,
+                        unit: 1,
                     },
                 },
                 queue_capacity: 4,
@@ -244,6 +256,10 @@ fn every_key_reaches_its_field() {
         host = "10.0.0.2"
         stream_port = 4
         command_port = 5
+        [stations.evse]
+        host = "10.0.0.3"
+        port = 1502
+        unit = 7
         [stations.limits]
         max_force_n = 150
         max_torque_nm = 0.5
@@ -295,6 +311,11 @@ fn every_key_reaches_its_field() {
                 host: ip("10.0.0.2"),
                 stream_port: 4,
                 command_port: 5,
+            },
+            evse: EvseLink {
+                host: ip("10.0.0.3"),
+                port: 1502,
+                unit: 7,
             },
         }
     );
@@ -465,7 +486,7 @@ fn a_misspelt_key_is_an_error_at_its_line() {
 
     let text = format!("{STATION_FULL}[stations.limits]\nmax_forse_n = 100.0\n");
     let (key, line, _, _) = invalid(&text);
-    assert_eq!((key.as_str(), line), ("stations[0].limits.max_forse_n", 11));
+    assert_eq!((key.as_str(), line), ("stations[0].limits.max_forse_n", 13));
 
     let text = STATION_FULL.replace("controller = \"cb3\"", "controller = \"cb3\"\nport = 1");
     let (key, line, _, _) = invalid(&text);
@@ -520,7 +541,7 @@ fn limits_must_be_positive_finite_and_within_the_sensors_range() {
         let (key, line, col, msg) = invalid(&text);
         assert_eq!(
             (key.as_str(), line, col),
-            ("stations[0].limits.max_force_n", 11, 15)
+            ("stations[0].limits.max_force_n", 13, 15)
         );
         assert!(msg.starts_with(wanted), "{value}: {msg}");
     }
@@ -534,7 +555,7 @@ fn limits_must_be_positive_finite_and_within_the_sensors_range() {
     ] {
         let text = format!("{STATION_FULL}[stations.limits]\n{k} = {bad}\n");
         let (key, line, _, _) = invalid(&text);
-        assert_eq!((key, line), (format!("stations[0].limits.{k}"), 11));
+        assert_eq!((key, line), (format!("stations[0].limits.{k}"), 13));
     }
 }
 
@@ -638,7 +659,7 @@ fn station_ids_are_checked_and_unique() {
     let text =
         format!("{STATION_FULL}\n[[stations]]\nid = \"sim\"\nsimulated = {{}}\n{STATION_FULL}");
     let (key, line, col, msg) = invalid(&text);
-    assert_eq!((key.as_str(), line, col), ("stations[2].id", 16, 6));
+    assert_eq!((key.as_str(), line, col), ("stations[2].id", 18, 6));
     assert_eq!(
         msg,
         "duplicate station id \"bay-1\": stations[0] (line 3) has it too"
@@ -696,6 +717,20 @@ fn a_station_is_real_or_simulated_and_complete() {
     let (key, _, _, msg) = invalid(&text);
     assert_eq!(key, "stations[0].robot");
     assert!(msg.contains("missing field `host`"), "{msg}");
+
+    // A real station charges through its EVSE: without one it is refused, naming it.
+    let text = STATION_FULL.replace("[stations.evse]\nhost = \"192.168.1.20\"\n", "");
+    let (key, line, _, msg) = invalid(&text);
+    assert_eq!((key.as_str(), line), ("stations[0].evse", 4));
+    assert!(msg.contains("charge controller"), "{msg}");
+    let text = format!("{STATION_FULL}unit = 0\n");
+    let (key, _, _, msg) = invalid(&text);
+    assert_eq!(key, "stations[0].evse.unit");
+    assert!(msg.contains("1 to 247"), "{msg}");
+    let text = "[[stations]]\nid = \"a\"\nsimulated = {}\n[stations.evse]\nhost = \"10.0.0.1\"\n";
+    let (key, line, _, msg) = invalid(text);
+    assert_eq!((key.as_str(), line), ("stations[0].evse", 4));
+    assert!(msg.contains("simulated"), "{msg}");
 }
 
 #[test]
@@ -1206,7 +1241,7 @@ proptest! {
             }
             Err(e) => {
                 prop_assert!(!ok, "{} refused: {}", v, e);
-                prop_assert!(e.to_string().starts_with("station.toml:11:15: stations[0].limits.max_force_n: "));
+                prop_assert!(e.to_string().starts_with("station.toml:13:15: stations[0].limits.max_force_n: "));
             }
         }
     }

@@ -152,8 +152,34 @@ impl Source<'_> {
     ) -> Result<StationConfig, ConfigError> {
         let key = |k: &str| format!("stations[{i}].{k}");
         let backend = match (raw.robot, raw.ft, raw.simulated) {
-            (Some(robot), Some(ft), None) => self.real(i, robot.get_ref(), ft)?,
+            (Some(robot), Some(ft), None) => {
+                let Some(evse) = raw.evse else {
+                    return Err(self.error(
+                        robot.span(),
+                        key("evse"),
+                        "missing: a station with [stations.robot] needs [stations.evse], the \
+                         charge controller it charges through (host, port = 502, unit = 1)"
+                            .to_owned(),
+                    ));
+                };
+                let evse = evse.into_inner();
+                let evse = EvseLink {
+                    host: evse.host.0,
+                    port: evse.port.map_or(DEFAULT_EVSE_PORT, |p| p.0),
+                    unit: evse.unit.map_or(DEFAULT_EVSE_UNIT, |u| u.0),
+                };
+                self.real(i, robot.get_ref(), ft, evse)?
+            }
             (None, None, Some(sim)) => {
+                if let Some(evse) = &raw.evse {
+                    return Err(self.error(
+                        evse.span(),
+                        key("evse"),
+                        "a simulated station's EVSE is simulated with it: drop [stations.evse], \
+                         or drop `simulated`"
+                            .to_owned(),
+                    ));
+                }
                 let sim = sim.into_inner();
                 let model = match sim.model {
                     Some(path) => Some(self.model_file(&path, key("simulated.model"))?),
@@ -238,6 +264,7 @@ impl Source<'_> {
         i: usize,
         robot: &RawRobot,
         ft: Spanned<RawFt>,
+        evse: EvseLink,
     ) -> Result<StationBackend, ConfigError> {
         let key = |k: &str| format!("stations[{i}].ft.{k}");
         let ft_span = ft.span();
@@ -298,7 +325,7 @@ impl Source<'_> {
                 }
             }
         };
-        Ok(StationBackend::Real { robot, ft })
+        Ok(StationBackend::Real { robot, ft, evse })
     }
 }
 

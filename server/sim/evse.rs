@@ -335,6 +335,8 @@ pub struct EvseFaults {
     pub meter_lost: bool,
     /// The car never asks for power (it stays in B).
     pub car_never_asks: bool,
+    /// The car's pilot wire is broken: the EVSE sees no car (A) with the plug in.
+    pub car_pilot_open: bool,
 }
 
 /// What the EVSE measures and does, each step.
@@ -436,7 +438,7 @@ impl Evse {
             None
         };
         let load = match &self.car {
-            _ if !pins.cp => CpLoad::Open,
+            _ if !pins.cp || self.faults.car_pilot_open => CpLoad::Open,
             _ if self.faults.cp_shorted => CpLoad::Shorted,
             None => CpLoad::Open,
             // A car asks only when a PWM offers it a current (state B2 → C).

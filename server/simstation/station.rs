@@ -61,6 +61,8 @@ pub const UNDER_LOAD_A: f64 = 0.5;
 /// the registers).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
 pub struct EvseTruth {
+    /// The simulated time of this step (s).
+    pub t_s: f64,
     /// The control pilot's state.
     pub cp: CpState,
     /// The connector's contacts made.
@@ -75,6 +77,11 @@ pub struct EvseTruth {
     pub soc_pct: Option<f64>,
     /// How many times a power pin broke with more than [`UNDER_LOAD_A`] flowing.
     pub broke_under_load: u32,
+    /// The farthest the plug has moved out of its socket (mm, along the socket's axis)
+    /// from the deepest it was while more than [`UNDER_LOAD_A`] flowed, since the station
+    /// started: a plug held still while charging stays within a fraction of a mm; a
+    /// plug-out begun under load reaches the CP's break (about 4 mm).
+    pub moved_out_under_load_mm: f64,
 }
 
 /// At most this many controller cycles are simulated on one late tick.
@@ -151,6 +158,8 @@ pub enum Fault {
     MeterLost(bool),
     /// The car never asks for power (it stays in B), or asks again.
     CarNeverAsks(bool),
+    /// The car's pilot wire is broken (the EVSE sees A with the plug in), or mended.
+    CpOpen(bool),
     /// The car stops asking at this state of charge (%).
     CarStopsAt(f64),
 }
@@ -395,6 +404,7 @@ impl SimStation {
         tasks.push(tokio::spawn(control_serve(
             control_listener,
             faults_tx.clone(),
+            evse_truth_rx.clone(),
             cancel.child_token(),
         )));
         let devices = FtDevices { serial, urcap };
@@ -419,6 +429,7 @@ impl SimStation {
             evse_truth: EvseTruth::default(),
             evse_truth_tx,
             pins_before: PinsMade::default(),
+            deepest_loaded_m: None,
         };
         let physics_cancel = cancel.clone();
         tasks.push(tokio::task::spawn_blocking(move || {
@@ -561,10 +572,12 @@ fn sensor_line(
 }
 
 /// The fault-injection port: one command per line ([`Fault::parse`]), answered `ok` or
-/// with the error.
+/// with the error; and one question, `evse truth`, answered with the [`EvseTruth`] as
+/// one JSON line (for tests across a process boundary).
 async fn control_serve(
     listener: TcpListener,
     faults: mpsc::UnboundedSender<Fault>,
+    evse_truth: watch::Receiver<EvseTruth>,
     cancel: CancellationToken,
 ) {
     loop {
@@ -578,7 +591,7 @@ async fn control_serve(
                 }
             },
         };
-        let (faults, cancel) = (faults.clone(), cancel.clone());
+        let (faults, cancel, evse_truth) = (faults.clone(), cancel.clone(), evse_truth.clone());
         tokio::spawn(async move {
             let (rd, mut wr) = stream.into_split();
             let mut lines = BufReader::new(rd.take(64 * 1024)).lines();
@@ -594,6 +607,11 @@ async fn control_serve(
                     continue;
                 }
                 let reply = match Fault::parse(&line) {
+                    Err(_) if line.split_whitespace().eq(["evse", "truth"]) => {
+                        let truth = *evse_truth.borrow();
+                        serde_json::to_string(&truth)
+                            .map_or_else(|e| format!("error: {e}\n"), |json| format!("{json}\n"))
+                    }
                     Ok(fault) => {
                         tracing::info!("fault injected: {fault:?}");
                         let _ = faults.send(fault);
@@ -708,6 +726,8 @@ struct Physics {
     /// The contacts made at the previous cycle (a power pin breaking under load is
     /// counted in [`EvseTruth::broke_under_load`]).
     pins_before: PinsMade,
+    /// The deepest the plug has been while current flows (m), `None` while none flows.
+    deepest_loaded_m: Option<f64>,
 }
 
 impl Physics {
@@ -794,6 +814,23 @@ impl Physics {
             tracing::warn!("a power pin broke with {:.1} A flowing", t.current_a);
         }
         self.pins_before = pins;
+        let loaded = reading.meter.current_a.iter().any(|a| *a > UNDER_LOAD_A);
+        self.deepest_loaded_m = if loaded {
+            let depth_m = self
+                .world
+                .truth()
+                .socket_from_plug
+                .isometry()
+                .translation
+                .vector
+                .z;
+            let deepest = self.deepest_loaded_m.map_or(depth_m, |d| d.max(depth_m));
+            t.moved_out_under_load_mm = t.moved_out_under_load_mm.max((deepest - depth_m) * 1e3);
+            Some(deepest)
+        } else {
+            None
+        };
+        t.t_s = self.world.time_s();
         t.cp = reading.status.state.cp;
         t.pins = pins;
         t.contactor_closed = self.evse.contactor_closed();
@@ -826,6 +863,7 @@ impl Physics {
             Fault::EvseFault(on) => self.evse.faults_mut().evse_fault = on,
             Fault::MeterLost(on) => self.evse.faults_mut().meter_lost = on,
             Fault::CarNeverAsks(on) => self.evse.faults_mut().car_never_asks = on,
+            Fault::CpOpen(on) => self.evse.faults_mut().car_pilot_open = on,
             Fault::CarStopsAt(soc_pct) => self.evse.car_stops_at(soc_pct),
         }
     }
@@ -858,7 +896,8 @@ impl Fault {
     /// The control port's commands.
     pub const COMMANDS: &'static str = "`ft silent on|off`, `ft corrupt N`, `rtde drop`, \
         `protective stop`, `friction SCALE`, `latch on|off`, `cp short on|off`, \
-        `evse fault on|off`, `meter lost on|off`, `car never-asks on|off`, `car stops-at PCT`";
+        `evse fault on|off`, `meter lost on|off`, `car never-asks on|off`, `car stops-at PCT`, \
+        `cp open on|off`";
 
     /// Parses one line of the control port.
     ///
@@ -883,6 +922,7 @@ impl Fault {
                 .map(Self::FrictionScale),
             ["latch", w] => on_off(w).map(Self::Latch),
             ["cp", "short", w] => on_off(w).map(Self::CpShort),
+            ["cp", "open", w] => on_off(w).map(Self::CpOpen),
             ["evse", "fault", w] => on_off(w).map(Self::EvseFault),
             ["meter", "lost", w] => on_off(w).map(Self::MeterLost),
             ["car", "never-asks", w] => on_off(w).map(Self::CarNeverAsks),

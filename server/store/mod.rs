@@ -30,9 +30,11 @@
 //!   crash can lose.
 //!
 //! The submodules: [`session`] (the session state machine's table and the sessions,
-//! events and stations), [`keys`] (API keys), [`params`] (parameter sets) and
-//! [`telemetry`] (the batching writer and the read-back, CSV included).
+//! events and stations), [`keys`] (API keys), [`params`] (parameter sets),
+//! [`telemetry`] (the batching writer and the read-back, CSV included) and [`charging`]
+//! (a charge's EVSE polls).
 
+pub mod charging;
 pub mod keys;
 pub mod params;
 pub mod session;
@@ -49,6 +51,7 @@ use sqlx::migrate::{Migration, MigrationSource, MigrationType, Migrator};
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
 use thiserror::Error;
 
+pub use charging::{ChargingJson, ChargingSample};
 pub use keys::{ApiKeyRow, CreatedKey, KeyId, KeyName, Principal, Role};
 pub use params::{ParameterSet, ParameterSetId, Provenance};
 pub use session::{
@@ -139,6 +142,11 @@ pub const MIGRATIONS: &[(i64, &str, &str)] = &[
         2,
         "true angles",
         include_str!("../../migrations/0002_true_angles.sql"),
+    ),
+    (
+        3,
+        "charging",
+        include_str!("../../migrations/0003_charging.sql"),
     ),
 ];
 

@@ -179,7 +179,7 @@ impl FromStr for SessionState {
 pub struct SessionId([u8; 16]);
 
 impl SessionId {
-    fn random() -> Result<Self, StoreError> {
+    pub(super) fn random() -> Result<Self, StoreError> {
         let mut bytes = [0_u8; 16];
         os_random(&mut bytes)?;
         Ok(Self(bytes))
@@ -237,6 +237,9 @@ pub struct NewSession {
     pub socket_pose: serde_json::Value,
     /// The simulated socket's true errors (simulated stations only).
     pub scenario: Option<serde_json::Value>,
+    /// What to charge to (`{"energy_wh": N}` or `{"soc_pct": N}`); `None`: until the car
+    /// is full or the station's maximum.
+    pub target: Option<serde_json::Value>,
 }
 
 /// A session as stored.
@@ -254,6 +257,8 @@ pub struct SessionRow {
     pub state: SessionState,
     /// The simulated scenario.
     pub scenario: Option<serde_json::Value>,
+    /// What to charge to.
+    pub target: Option<serde_json::Value>,
     /// The socket pose.
     pub socket_pose: serde_json::Value,
     /// The measures, once completed.
@@ -281,6 +286,8 @@ pub struct SessionEvent {
     pub to_state: SessionState,
     /// Why, when there is more to say.
     pub detail: Option<String>,
+    /// While charging: the control pilot's new state (`A` … `F`); `None` on a transition.
+    pub cp_state: Option<String>,
 }
 
 /// Which sessions to list, newest first.
@@ -355,6 +362,23 @@ fn parse_json(
         .transpose()
 }
 
+/// A session's state and the seq its next event takes, inside `tx`.
+async fn state_and_next_seq(
+    tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
+    id: &SessionId,
+) -> Result<(SessionState, i64), StoreError> {
+    let row = sqlx::query(
+        "SELECT state, (SELECT COALESCE(MAX(seq), -1) + 1 FROM session_events \
+         WHERE session_id = ?1) AS next_seq FROM sessions WHERE id = ?1",
+    )
+    .bind(id.to_string())
+    .fetch_optional(&mut **tx)
+    .await?
+    .ok_or_else(|| StoreError::SessionNotFound(*id))?;
+    let state = parse_state("sessions.state", &row.try_get::<String, _>("state")?)?;
+    Ok((state, row.try_get("next_seq")?))
+}
+
 fn session_from_row(row: &SqliteRow) -> Result<SessionRow, StoreError> {
     let state: String = row.try_get("state")?;
     Ok(SessionRow {
@@ -364,6 +388,7 @@ fn session_from_row(row: &SqliteRow) -> Result<SessionRow, StoreError> {
         owner_key_id: row.try_get::<Option<i64>, _>("owner_key_id")?.map(KeyId),
         state: parse_state("sessions.state", &state)?,
         scenario: parse_json("sessions.scenario", row.try_get("scenario")?)?,
+        target: parse_json("sessions.target", row.try_get("target")?)?,
         socket_pose: parse_json("sessions.socket_pose", row.try_get("socket_pose")?)?
             .unwrap_or(serde_json::Value::Null),
         result: parse_json("sessions.result", row.try_get("result")?)?,
@@ -477,6 +502,7 @@ impl Store {
             .as_ref()
             .map(serde_json::to_string)
             .transpose()?;
+        let target = new.target.as_ref().map(serde_json::to_string).transpose()?;
         let mut tx = self.pool().begin_with("BEGIN IMMEDIATE").await?;
         let station = sqlx::query("SELECT 1 FROM stations WHERE id = ?")
             .bind(&new.station_id)
@@ -487,7 +513,8 @@ impl Store {
         }
         sqlx::query(
             "INSERT INTO sessions (id, station_id, vehicle_id, owner_key_id, state, scenario, \
-             socket_pose, created_at_ms, updated_at_ms) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+             target, socket_pose, created_at_ms, updated_at_ms) \
+             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
         )
         .bind(id.to_string())
         .bind(&new.station_id)
@@ -495,6 +522,7 @@ impl Store {
         .bind(new.owner_key_id.map(|k| k.0))
         .bind(SessionState::Queued.as_str())
         .bind(scenario)
+        .bind(target)
         .bind(socket_pose)
         .bind(now)
         .bind(now)
@@ -517,6 +545,7 @@ impl Store {
             owner_key_id: new.owner_key_id,
             state: SessionState::Queued,
             scenario: new.scenario.clone(),
+            target: new.target.clone(),
             socket_pose: new.socket_pose.clone(),
             result: None,
             failure_reason: None,
@@ -587,7 +616,7 @@ impl Store {
     /// The database fails or a stored value is corrupt.
     pub async fn session_events(&self, id: &SessionId) -> Result<Vec<SessionEvent>, StoreError> {
         let rows = sqlx::query(
-            "SELECT seq, at_ms, from_state, to_state, detail FROM session_events \
+            "SELECT seq, at_ms, from_state, to_state, detail, cp_state FROM session_events \
              WHERE session_id = ? ORDER BY seq",
         )
         .bind(id.to_string())
@@ -605,6 +634,7 @@ impl Store {
                         .transpose()?,
                     to_state: parse_state("session_events.to_state", &to)?,
                     detail: row.try_get("detail")?,
+                    cp_state: row.try_get("cp_state")?,
                 })
             })
             .collect()
@@ -638,6 +668,43 @@ impl Store {
         .await
     }
 
+    /// Records a change of the control pilot while the session charges: an event from
+    /// `charging` to `charging` with the pilot's new state (`cp_state`, one of `A` … `F`)
+    /// and a sentence.
+    ///
+    /// # Errors
+    /// [`StoreError::TransitionRefused`] when the session is not charging; the database.
+    pub async fn record_cp_change(
+        &self,
+        id: &SessionId,
+        cp_state: &str,
+        detail: &str,
+    ) -> Result<(), StoreError> {
+        let mut tx = self.pool().begin_with("BEGIN IMMEDIATE").await?;
+        let (state, seq) = state_and_next_seq(&mut tx, id).await?;
+        if state != SessionState::Charging {
+            return Err(StoreError::TransitionRefused {
+                id: *id,
+                from: state,
+                to: SessionState::Charging,
+            });
+        }
+        sqlx::query(
+            "INSERT INTO session_events \
+             (session_id, seq, at_ms, from_state, to_state, detail, cp_state) \
+             VALUES (?, ?, ?, 'charging', 'charging', ?, ?)",
+        )
+        .bind(id.to_string())
+        .bind(seq)
+        .bind(now_ms())
+        .bind(detail)
+        .bind(cp_state)
+        .execute(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        Ok(())
+    }
+
     /// Ends a session `completed` with its measures (the `sim run --json` shape).
     ///
     /// # Errors
@@ -668,13 +735,30 @@ impl Store {
         reason: &str,
         detail: &str,
     ) -> Result<SessionState, StoreError> {
+        self.end_session_with_result(id, ending, reason, detail, None)
+            .await
+    }
+
+    /// As [`Store::end_session`], keeping what the session did before it ended (a stop
+    /// while charging: the charge so far).
+    ///
+    /// # Errors
+    /// As [`Store::transition_session`].
+    pub async fn end_session_with_result(
+        &self,
+        id: &SessionId,
+        ending: Ending,
+        reason: &str,
+        detail: &str,
+        result: Option<&serde_json::Value>,
+    ) -> Result<SessionState, StoreError> {
         let to = match ending {
             Ending::Failed => SessionState::Failed,
             Ending::Aborted => SessionState::Aborted,
         };
         let outcome = Outcome {
             detail: Some(detail),
-            result: None,
+            result,
             failure: Some((reason, detail)),
         };
         self.apply_transition(id, to, outcome).await
@@ -687,16 +771,7 @@ impl Store {
         outcome: Outcome<'_>,
     ) -> Result<SessionState, StoreError> {
         let mut tx = self.pool().begin_with("BEGIN IMMEDIATE").await?;
-        let row = sqlx::query(
-            "SELECT state, (SELECT COALESCE(MAX(seq), -1) + 1 FROM session_events \
-             WHERE session_id = ?1) AS next_seq FROM sessions WHERE id = ?1",
-        )
-        .bind(id.to_string())
-        .fetch_optional(&mut *tx)
-        .await?
-        .ok_or_else(|| StoreError::SessionNotFound(*id))?;
-        let from = parse_state("sessions.state", &row.try_get::<String, _>("state")?)?;
-        let seq: i64 = row.try_get("next_seq")?;
+        let (from, seq) = state_and_next_seq(&mut tx, id).await?;
         if !from.allows(to) {
             return Err(StoreError::TransitionRefused { id: *id, from, to });
         }

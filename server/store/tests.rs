@@ -19,6 +19,7 @@ async fn station_and_session(store: &Store) -> SessionRow {
             owner_key_id: None,
             socket_pose: json!({"position_m": [0.8, 0.1, 0.5], "rpy_rad": [0.0, 0.0, 0.0]}),
             scenario: Some(json!({"angle_x_deg": 2.0})),
+            target: None,
         })
         .await
         .expect("create session")
@@ -258,6 +259,7 @@ async fn unknown_session_and_station_are_typed_errors() {
         owner_key_id: None,
         socket_pose: json!({}),
         scenario: None,
+        target: None,
     };
     assert!(matches!(
         store.create_session(&new).await,
@@ -284,6 +286,7 @@ async fn listing_filters_by_state_and_owner_and_pages() {
                 owner_key_id: (i % 2 == 0).then_some(key.id),
                 socket_pose: json!({}),
                 scenario: None,
+                target: None,
             })
             .await
             .expect("create");
@@ -375,6 +378,7 @@ async fn restart_marks_active_sessions_interrupted_and_locks_their_stations() {
             owner_key_id: None,
             socket_pose: json!({}),
             scenario: None,
+            target: None,
         })
         .await
         .expect("create")
@@ -889,7 +893,28 @@ async fn telemetry_stored_under_the_first_schema_reads_back_after_the_migrations
         .await
         .expect("the first schema");
     let old = Store { pool };
-    let id = session_in(&old, SessionState::PluggingIn).await;
+    // Rows as the first schema's code wrote them (today's code writes columns it lacks).
+    let id = SessionId::random().expect("id");
+    sqlx::query("INSERT INTO stations (id, created_at_ms) VALUES ('sim-1', 0)")
+        .execute(old.pool())
+        .await
+        .expect("an old-schema station");
+    sqlx::query(
+        "INSERT INTO sessions (id, station_id, vehicle_id, state, socket_pose, created_at_ms, \
+         updated_at_ms) VALUES (?, 'sim-1', 'car-42', 'plugging_in', '{}', 0, 0)",
+    )
+    .bind(id.to_string())
+    .execute(old.pool())
+    .await
+    .expect("an old-schema session");
+    sqlx::query(
+        "INSERT INTO session_events (session_id, seq, at_ms, from_state, to_state) \
+         VALUES (?, 0, 0, NULL, 'queued')",
+    )
+    .bind(id.to_string())
+    .execute(old.pool())
+    .await
+    .expect("an old-schema event");
     sqlx::query(
         "INSERT INTO telemetry (session_id, t_s, state, fx_n, fy_n, fz_n, tx_nm, ty_nm, \
          tz_nm, theta_x_rad, theta_y_rad, yaw_rad, depth_m, vx_m_s, vy_m_s, vz_m_s, \
@@ -904,6 +929,18 @@ async fn telemetry_stored_under_the_first_schema_reads_back_after_the_migrations
     old.close().await;
 
     let store = Store::open(&path).await.expect("migrated on open");
+    // The session reads back without a target, its history without pilot changes.
+    let session = store
+        .get_session(&id)
+        .await
+        .expect("read")
+        .expect("the session");
+    assert_eq!(
+        (session.state, session.target),
+        (SessionState::PluggingIn, None)
+    );
+    let events = store.session_events(&id).await.expect("events");
+    assert!(events.iter().all(|e| e.cp_state.is_none()), "{events:?}");
     let rows = store.telemetry(&id).await.expect("read back");
     assert_eq!(rows.len(), 1);
     let r = &rows[0];

@@ -20,8 +20,8 @@ use std::sync::Arc;
 
 pub use metrics::{CycleRecorder, LoopMetrics};
 pub use station::{
-    LiveMessage, Order, QueueSlot, SimScenario, StationConfig, StationHandle, StationId,
-    StationStatus, SupervisorError,
+    ChargeTarget, LiveMessage, Order, QueueSlot, SimScenario, StationConfig, StationHandle,
+    StationId, StationStatus, SupervisorError,
 };
 
 use crate::store::{Store, TelemetryTx};

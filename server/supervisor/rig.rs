@@ -13,8 +13,9 @@ use tokio::time::{Instant, timeout};
 use tokio_util::sync::CancellationToken;
 
 use super::simulated::SimulatedError;
-use super::station::{FtHealth, FtLink, RobotHealth, StationStatus};
+use super::station::{EvseHealth, FtHealth, FtLink, RobotHealth, StationStatus};
 use crate::devices::ControllerKind;
+use crate::drivers::evse::{EvseConfig, EvseError, EvseHandle, connect as connect_evse};
 use crate::drivers::ft::serial::{SerialConfig, connect_serial};
 use crate::drivers::ft::tcp::{UrcapConfig, connect_urcap};
 use crate::drivers::ft::{FtError, FtHandle, FtStatus};
@@ -53,6 +54,9 @@ pub enum ConnectError {
     /// The FT-150 refused or failed.
     #[error("FT-150: {0}")]
     Ft(FtError),
+    /// The EVSE did not answer, refused or failed.
+    #[error("{0}")]
+    Evse(EvseError),
 }
 
 /// The connected drivers: the only way the station task reaches its devices.
@@ -61,6 +65,7 @@ pub(super) struct Rig {
     pub(super) ur: Ur,
     pub(super) rtde: RtdeHandle,
     pub(super) ft: FtHandle,
+    pub(super) evse: EvseHandle,
     cancel: CancellationToken,
     health: JoinHandle<()>,
 }
@@ -76,6 +81,7 @@ impl Rig {
         kind: ControllerKind,
         endpoints: UrEndpoints,
         ft_link: FtLink,
+        evse: EvseConfig,
         status: Arc<watch::Sender<StationStatus>>,
     ) -> Result<Self, ConnectError> {
         let ur_config = UrConfig::new(endpoints, kind.base_rate_hz())?;
@@ -113,9 +119,18 @@ impl Rig {
                 return Err(ConnectError::FtTimeout(DEVICE_BOUND));
             }
         };
+        let evse = match connect_evse(&evse, cancel.clone()).await {
+            Ok(evse) => evse,
+            Err(e) => {
+                ft.shutdown();
+                let _ = rtde.shutdown().await;
+                return Err(ConnectError::Evse(e));
+            }
+        };
         let health = tokio::spawn(watch_health(
             rtde.clone(),
             ft.clone(),
+            evse.clone(),
             status,
             cancel.clone(),
         ));
@@ -123,6 +138,7 @@ impl Rig {
             ur,
             rtde,
             ft,
+            evse,
             cancel,
             health,
         })
@@ -130,13 +146,16 @@ impl Rig {
 
     /// Whether a driver has died (the rig must be connected again).
     pub(super) fn is_dead(&self) -> bool {
-        self.rtde.fault().is_some() || matches!(self.ft.status(), FtStatus::Stopped(_))
+        self.rtde.fault().is_some()
+            || matches!(self.ft.status(), FtStatus::Stopped(_))
+            || self.evse.is_dead()
     }
 
     pub(super) async fn close(self) {
         self.cancel.cancel();
         self.health.abort();
         self.ft.shutdown();
+        self.evse.shutdown();
         let _ = self.rtde.shutdown().await;
     }
 }
@@ -145,6 +164,7 @@ impl Rig {
 async fn watch_health(
     rtde: RtdeHandle,
     ft: FtHandle,
+    evse: EvseHandle,
     status: Arc<watch::Sender<StationStatus>>,
     cancel: CancellationToken,
 ) {
@@ -191,6 +211,8 @@ async fn watch_health(
             ))
         } else if !streaming {
             Some("the FT-150 stream is stale".to_owned())
+        } else if let Err(e) = evse.latest() {
+            Some(e.to_string())
         } else if state.is_protective_stopped() {
             Some("the robot is in a protective stop".to_owned())
         } else if state.is_emergency_stopped() {
@@ -198,9 +220,17 @@ async fn watch_health(
         } else {
             None
         };
+        let poll = evse.latest().ok();
+        let evse_health = EvseHealth {
+            connected: poll.is_some(),
+            cp_state: poll.map(|p| p.status.state.cp),
+            pwm: poll.is_some_and(|p| p.status.state.pwm),
+            power_w: poll.and_then(|p| p.meter).map(|m| m.power_w),
+        };
         status.send_modify(|s| {
             s.robot = Some(robot);
             s.ft = Some(ft_health);
+            s.evse = Some(evse_health);
             s.healthy = problem.is_none();
             s.problem = problem;
         });

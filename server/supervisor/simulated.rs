@@ -15,6 +15,7 @@
 
 use std::fmt;
 use std::future::Future;
+use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::pin::Pin;
 use std::sync::Arc;
@@ -44,6 +45,27 @@ pub struct ModelFile {
     pub text: Arc<str>,
 }
 
+/// Where a simulated station's devices listen.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SimDevices {
+    /// The UR controller's interfaces.
+    pub ur: UrEndpoints,
+    /// The FT-150, on the transport the station prefers (its serial line when served).
+    pub ft: FtLink,
+    /// The EVSE's Modbus TCP server.
+    pub evse: SocketAddr,
+}
+
+/// What only a simulation knows about the charging: the car's battery and whether a
+/// power pin ever broke under load.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ChargingTruth {
+    /// The car's state of charge (%), if a car is parked.
+    pub soc_pct: Option<f64>,
+    /// How many times a power pin broke with current flowing, since the station started.
+    pub broke_under_load: u32,
+}
+
 /// Starts simulated stations.
 pub trait Simulator: Send + Sync + fmt::Debug {
     /// A simulated station of that controller generation, serving its FT-150 that way, on
@@ -58,12 +80,14 @@ pub trait Simulator: Send + Sync + fmt::Debug {
 
 /// A running simulated station.
 pub trait SimulatedBay: Send + Sync {
-    /// Where its devices listen: the UR controller's interfaces and the FT-150 (the
-    /// transport the station prefers: its serial line when it serves one).
+    /// Where its devices listen.
     ///
     /// # Errors
     /// It serves no FT-150.
-    fn devices(&self) -> Result<(UrEndpoints, FtLink), SimulatedError>;
+    fn devices(&self) -> Result<SimDevices, SimulatedError>;
+
+    /// The car's battery and the power pins' history, now.
+    fn charging_truth(&self) -> ChargingTruth;
 
     /// Parks `car`, whose socket differs from `estimate` as `scenario` says.
     fn park<'a>(

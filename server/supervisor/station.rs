@@ -21,10 +21,12 @@ use serde::Serialize;
 use thiserror::Error;
 use tokio::sync::{broadcast, mpsc, oneshot, watch};
 
-use crate::bay::Scenario;
-use crate::devices::{ControllerKind, FtTransport};
+use crate::bay::{ParkedCar, Scenario};
+use crate::devices::{ControllerKind, CpState, FtTransport};
 use crate::frames::{Base, Pose, Socket};
-use crate::store::{SessionId, SessionRow, SessionState, StoreError, TelemetrySample};
+use crate::store::{
+    ChargingSample, SessionId, SessionRow, SessionState, StoreError, TelemetrySample,
+};
 use crate::supervisor::simulated::ModelFile;
 
 /// How many live messages a slow receiver may fall behind before it skips ahead: 2 s
@@ -105,6 +107,18 @@ pub enum FtLink {
     },
 }
 
+/// Where a real station's EVSE (its AC charge controller) is reached: Modbus TCP with
+/// the ESP32-EVSE register map.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct EvseLink {
+    /// Its address.
+    pub host: IpAddr,
+    /// Its Modbus TCP port (502).
+    pub port: u16,
+    /// Its unit id (1).
+    pub unit: u8,
+}
+
 /// What a station is made of.
 #[derive(Debug, Clone, PartialEq)]
 pub enum StationBackend {
@@ -114,6 +128,8 @@ pub enum StationBackend {
         robot: RobotLink,
         /// The sensor.
         ft: FtLink,
+        /// The charge controller.
+        evse: EvseLink,
     },
     /// The simulated station, started in-process on 127.0.0.1 (ephemeral ports) and
     /// reached through the same drivers as a real one.
@@ -197,13 +213,25 @@ impl StationConfig {
 }
 
 /// What the simulated car is like: the socket's true errors against the camera's
-/// estimate (the `sim run` flags) and how long it charges.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// estimate (the `sim run` flags), and the car itself (battery, charger, state of charge).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct SimScenario {
     /// The errors and the noise seed.
     pub scenario: Scenario,
-    /// The simulated charging time (s).
-    pub charge_s: f64,
+    /// The car behind the socket.
+    pub car: ParkedCar,
+}
+
+/// What a session charges to: it ends charging there (or earlier: the car full, a stop,
+/// the station's maximum duration, a fault).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ChargeTarget {
+    /// This much energy into the car, as the EVSE's meter counts it (Wh).
+    EnergyWh(f64),
+    /// The car's state of charge (%). Only a simulated car tells it: IEC 61851-1's
+    /// pilot carries no state of charge.
+    SocPct(f64),
 }
 
 /// A session handed to the station: already stored as `queued`.
@@ -214,8 +242,10 @@ pub struct Order {
     /// The camera's estimate of the socket, in the robot's base frame.
     pub socket_estimate: Pose<Base, Socket>,
     /// Simulated stations: the car. `None` on a simulated station is the default
-    /// scenario with a 2 s charge.
+    /// scenario and car ([`SimScenario::default`]).
     pub sim: Option<SimScenario>,
+    /// Where charging ends; `None`: when the car is full or at the station's maximum.
+    pub target: Option<ChargeTarget>,
 }
 
 /// A place in a station's queue, taken before the session is stored.
@@ -248,6 +278,9 @@ pub struct EstopOutcome {
     /// Whether the robot's own stop (the dashboard's `stop`) was confirmed; the speed-zero
     /// command is sent either way.
     pub robot_stop_confirmed: bool,
+    /// Whether the EVSE was seen with charging off (its contactor open); the disable is
+    /// sent either way.
+    pub charging_off_confirmed: bool,
 }
 
 /// The station task's controls.
@@ -313,6 +346,19 @@ pub struct FtHealth {
     pub age_ms: Option<f64>,
 }
 
+/// The EVSE's health and what it sees.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct EvseHealth {
+    /// Whether the driver's polls are fresh.
+    pub connected: bool,
+    /// The control pilot's state (`A` … `F`), from the newest poll.
+    pub cp_state: Option<CpState>,
+    /// Whether it offers a current (the PWM on).
+    pub pwm: bool,
+    /// Active power (W); `None` while the meter does not answer.
+    pub power_w: Option<f64>,
+}
+
 /// The robot's health.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize)]
 pub struct RobotHealth {
@@ -350,6 +396,8 @@ pub struct StationStatus {
     pub robot: Option<RobotHealth>,
     /// `None` until the sensor has connected once.
     pub ft: Option<FtHealth>,
+    /// `None` until the EVSE has connected once.
+    pub evse: Option<EvseHealth>,
     /// Drivers connected, robot able to move, FT streaming fresh.
     pub healthy: bool,
     /// Why not healthy, when not.
@@ -391,6 +439,17 @@ pub struct StateChange {
     pub detail: Option<String>,
 }
 
+/// One EVSE poll while a session charges, in its stored shape beside its session's id
+/// (`{"type": "charging", "session_id": …, "t_s": …, "cp_state": "C", …}` on the wire).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct LiveCharging {
+    /// The session.
+    pub session_id: SessionId,
+    /// The poll.
+    #[serde(flatten)]
+    pub sample: ChargingSample,
+}
+
 /// What the live stream carries.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(tag = "type", rename_all = "snake_case")]
@@ -399,6 +458,8 @@ pub enum LiveMessage {
     Sample(LiveSample),
     /// A session changed state.
     State(StateChange),
+    /// While charging: the EVSE's newest poll.
+    Charging(LiveCharging),
 }
 
 /// The API's end of one station. Cheap to clone.

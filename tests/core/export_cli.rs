@@ -25,6 +25,7 @@ fn prepare(db: &std::path::Path) -> String {
                 owner_key_id: None,
                 socket_pose: serde_json::json!({}),
                 scenario: None,
+                target: None,
             })
             .await
             .expect("session");

@@ -34,7 +34,8 @@ async fn create_answers_201_with_location_history_and_links() {
                 "station_id": "sim-1",
                 "vehicle_id": "WVW-1",
                 "socket_pose": {"position_m": [0.8, 0.0, 0.6], "rpy_rad": [0.1, 0.0, 0.0]},
-                "scenario": {"angle_x_deg": 2.0, "charge_s": 1.0}
+                "scenario": {"angle_x_deg": 2.0, "car": {"profile": "city", "soc_pct": 30}},
+                "target": {"energy_wh": 500}
             })),
         )
         .await;
@@ -56,8 +57,10 @@ async fn create_answers_201_with_location_history_and_links() {
     // The scenario is stored with every default filled in.
     assert_eq!(
         s["scenario"],
-        json!({"angle_x_deg": 2.0, "angle_y_deg": 4.0, "yaw_deg": 0.0, "offset_mm": [0.0, 0.0], "seed": 1, "charge_s": 1.0})
+        json!({"angle_x_deg": 2.0, "angle_y_deg": 4.0, "yaw_deg": 0.0, "offset_mm": [0.0, 0.0], "seed": 1,
+            "car": {"battery_kwh": 22.0, "soc_pct": 30.0, "max_power_kw": 3.7, "phases": 1, "taper_from_soc_pct": 85.0}})
     );
+    assert_eq!(s["target"], json!({"energy_wh": 500.0}));
     assert_eq!(s["socket_pose"]["rpy_rad"], json!([0.1, 0.0, 0.0]));
     // The owner is the app's key: it is in the app's list.
     let list = app
@@ -401,8 +404,35 @@ async fn bad_input_is_a_4xx_problem_naming_the_field() {
             json!({"scenario": {"offset_mm": [0, 10.5]}}),
             "scenario.offset_mm[1]",
         ),
-        (json!({"scenario": {"charge_s": 4000}}), "scenario.charge_s"),
-        (json!({"scenario": {"charge_s": -1}}), "scenario.charge_s"),
+        (json!({"scenario": {"car": "truck"}}), "scenario.car"),
+        (
+            json!({"scenario": {"car": {"profile": "van"}}}),
+            "scenario.car.profile",
+        ),
+        (
+            json!({"scenario": {"car": {"battery_kwh": 0}}}),
+            "scenario.car.battery_kwh",
+        ),
+        (
+            json!({"scenario": {"car": {"soc_pct": 101}}}),
+            "scenario.car.soc_pct",
+        ),
+        (
+            json!({"scenario": {"car": {"phases": 2}}}),
+            "scenario.car.phases",
+        ),
+        (
+            json!({"scenario": {"car": {"max_power_kw": 50}}}),
+            "scenario.car.max_power_kw",
+        ),
+        (json!({"target": {"energy_wh": 0}}), "target.energy_wh"),
+        (json!({"target": {"energy_wh": 1e9}}), "target.energy_wh"),
+        (json!({"target": {"soc_pct": 120}}), "target.soc_pct"),
+        (
+            json!({"target": {"soc_pct": 80, "energy_wh": 100}}),
+            "target",
+        ),
+        (json!({"target": {}}), "target"),
     ] {
         let r = app
             .call(
@@ -444,6 +474,18 @@ async fn bad_input_is_a_4xx_problem_naming_the_field() {
         .await
         .problem(422, "scenario-not-allowed");
     assert_eq!(p["field"], "scenario");
+    // A state-of-charge target where the pilot carries none: refused, naming it.
+    let mut body = session_body("real-1");
+    body["target"] = json!({"soc_pct": 80});
+    let p = app
+        .call(Method::POST, "/api/v1/sessions", Some(&key), Some(body))
+        .await
+        .problem(422, "invalid-value");
+    assert_eq!(p["field"], "target.soc_pct", "{p}");
+    assert!(
+        p["detail"].as_str().expect("detail").contains("energy_wh"),
+        "{p}"
+    );
 
     // Oversized (declared and streamed), no content type, a wrong one.
     let big = vec![b' '; 65 * 1024];
@@ -577,6 +619,7 @@ async fn a_locked_station_refuses_before_storing() {
                 owner_key_id: None,
                 socket_pose: json!({}),
                 scenario: None,
+                target: None,
             })
             .await
             .expect("session");

@@ -50,10 +50,16 @@ impl TestApp {
         }
     }
 
-    async fn post_session(&self, key: &str, charge_s: f64) -> Value {
+    /// A session on the simulated bay: `long` a compact car at 20 % that charges until
+    /// stopped, else the demonstration pack to 1 Wh (a third of a second at 11 kW).
+    async fn post_session(&self, key: &str, long: bool) -> Value {
         let mut body = session_body("sim-1");
         body["socket_pose"] = serde_json::to_value(api::dto::simulated_bay_pose()).expect("pose");
-        body["scenario"] = json!({"charge_s": charge_s});
+        if long {
+            body["scenario"] = json!({"car": {"profile": "compact", "soc_pct": 20}});
+        } else {
+            body["target"] = json!({"energy_wh": 1});
+        }
         let r = self
             .call(Method::POST, "/api/v1/sessions", Some(key), Some(body))
             .await;
@@ -67,12 +73,24 @@ impl TestApp {
     }
 }
 
+/// The session's state transitions (not the pilot's changes while charging).
 fn states(session: &Value) -> Vec<String> {
     session["history"]
         .as_array()
         .expect("history")
         .iter()
+        .filter(|e| e.get("cp_state").is_none())
         .map(|e| e["to"].as_str().expect("to").to_owned())
+        .collect()
+}
+
+/// The control pilot's changes while charging, as the history records them.
+fn pilot(session: &Value) -> Vec<String> {
+    session["history"]
+        .as_array()
+        .expect("history")
+        .iter()
+        .filter_map(|e| e["cp_state"].as_str().map(str::to_owned))
         .collect()
 }
 
@@ -96,13 +114,14 @@ async fn a_charge_through_rest_completes_with_telemetry_and_live_samples() {
         .expect("upgrade");
     assert_eq!(next_json(&mut ws).await["snapshot"], true);
 
-    let created = app.post_session(&app.app1, 0.5).await;
+    let created = app.post_session(&app.app1, false).await;
     let id = created["id"].as_str().expect("id").to_owned();
 
     // Read the stream until the session completes (or fails: then the test says why).
     let (mut samples, mut seen_states, mut first_t, mut last_t) = (0_u32, Vec::new(), None, 0.0);
     let mut joined_mid_session = None;
     let mut a_live_sample = None;
+    let mut live_charging = Vec::new();
     let deadline = tokio::time::Instant::now() + SESSION_WAIT;
     loop {
         assert!(
@@ -138,11 +157,47 @@ async fn a_charge_through_rest_completes_with_telemetry_and_live_samples() {
                     break;
                 }
             }
+            Some("charging") if m["session_id"] == id.as_str() => live_charging.push(m),
             _ => {}
         }
     }
     let session = app.session(&id).await;
     assert_eq!(session["state"], "completed", "{session}");
+    // Seated → B → C → energy → the target → the contactor open → plug-out: the pilot's
+    // changes in the history, the charge in the result, the polls live and stored.
+    assert_eq!(pilot(&session), ["B", "C", "B"], "{session}");
+    let charging = &session["result"]["charging"];
+    assert_eq!(charging["ended"], "target_reached", "{charging}");
+    assert_eq!(charging["target"], json!({"energy_wh": 1.0}), "{charging}");
+    let energy = charging["energy_wh"].as_u64().expect("energy");
+    assert!((1..=3).contains(&energy), "{charging}");
+    assert!(
+        live_charging
+            .iter()
+            .any(|m| m["cp_state"] == "C" && m["power_w"].as_f64() > Some(1000.0)),
+        "{live_charging:?}"
+    );
+    let stored = app
+        .call(
+            Method::GET,
+            session["links"]["charging"].as_str().expect("link"),
+            Some(&app.app1),
+            None,
+        )
+        .await
+        .json();
+    let polls = stored["samples"].as_array().expect("samples");
+    assert_eq!(
+        polls.len(),
+        live_charging.len(),
+        "every poll stored and streamed"
+    );
+    let last_energy = polls
+        .iter()
+        .filter_map(|p| p["energy_wh"].as_u64())
+        .max()
+        .expect("metered polls");
+    assert!(last_energy >= 1 && last_energy <= energy, "{stored}");
     assert_eq!(
         states(&session),
         [
@@ -271,14 +326,14 @@ async fn a_charge_through_rest_completes_with_telemetry_and_live_samples() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn stop_while_charging_and_a_full_queue_over_rest() {
     let app = spawn_app().await;
-    let first = app.post_session(&app.app1, 60.0).await;
+    let first = app.post_session(&app.app1, true).await;
     let first_id = first["id"].as_str().expect("id").to_owned();
     app.wait_for_state(&first_id, &["charging"]).await;
 
     // The queue holds 4: four more wait, the fifth is refused and nothing is stored.
     let mut queued = Vec::new();
     for _ in 0..4 {
-        let s = app.post_session(&app.app2, 0.5).await;
+        let s = app.post_session(&app.app2, false).await;
         assert_eq!(s["state"], "queued");
         queued.push(s["id"].as_str().expect("id").to_owned());
     }
@@ -389,7 +444,7 @@ async fn stop_while_charging_and_a_full_queue_over_rest() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn an_estop_by_an_app_aborts_and_locks_until_an_operator_acknowledges() {
     let app = spawn_app().await;
-    let s = app.post_session(&app.app1, 30.0).await;
+    let s = app.post_session(&app.app1, true).await;
     let id = s["id"].as_str().expect("id").to_owned();
     app.wait_for_state(&id, &["plugging_in"]).await;
     // Any key may e-stop, even an app that does not own the session.
@@ -449,7 +504,7 @@ async fn an_estop_by_an_app_aborts_and_locks_until_an_operator_acknowledges() {
         r.json(),
         json!({"station_id": "sim-1", "unlocked_session": id})
     );
-    let next = app.post_session(&app.app1, 0.5).await;
+    let next = app.post_session(&app.app1, false).await;
     assert_eq!(next["state"], "queued");
     app.shutdown().await;
 }
@@ -458,7 +513,7 @@ async fn an_estop_by_an_app_aborts_and_locks_until_an_operator_acknowledges() {
 async fn a_restart_mid_session_interrupts_it_and_locks_the_station() {
     let first = spawn_app().await;
     let dir = std::sync::Arc::clone(&first.dir);
-    let s = first.post_session(&first.app1, 60.0).await;
+    let s = first.post_session(&first.app1, true).await;
     let id = s["id"].as_str().expect("id").to_owned();
     first.wait_for_state(&id, &["charging"]).await;
     // The service stops: the arm is brought to a safe stop; the session stays active in
@@ -502,7 +557,7 @@ async fn a_restart_mid_session_interrupts_it_and_locks_the_station() {
         .await;
     assert_eq!(r.status, StatusCode::OK);
     assert_eq!(r.json()["unlocked_session"], id.as_str());
-    let next = second.post_session(&second.app1, 0.5).await;
+    let next = second.post_session(&second.app1, false).await;
     assert_eq!(next["state"], "queued");
     second.shutdown().await;
 }

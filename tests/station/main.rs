@@ -12,6 +12,7 @@ mod common;
 
 mod api;
 mod api_e2e;
+mod charging;
 mod dashboard;
 mod evse_driver;
 mod ft_driver;

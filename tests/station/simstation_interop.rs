@@ -2,7 +2,9 @@
 //! (pymodbus, from PyPI) reads the simulated FT-150's registers over its pseudo-terminal
 //! and starts its stream (`tests/interop/modbus_ft150.py`); a widely used third-party
 //! RTDE client (SDU's `ur_rtde`) negotiates v2 and streams its own e-Series output recipe
-//! at 500 Hz (`tests/interop/ur_rtde_receive.py`).
+//! at 500 Hz (`tests/interop/ur_rtde_receive.py`); pymodbus as a Modbus TCP client reads
+//! the simulated EVSE's ESP32-EVSE register map while a service session holds a seated
+//! plug (`tests/interop/modbus_evse.py`).
 //!
 //! The Python packages come from `tests/interop/requirements.txt`: if the machine's
 //! `python3` cannot import them, the test installs them into a virtual environment under
@@ -13,8 +15,13 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
 
+use teslacharge::bay::{CarProfile, ParkedCar, Scenario};
 use teslacharge::devices::{ControllerKind, FtTransport};
+use teslacharge::service::{Service, ServiceOptions};
 use teslacharge::simstation::station::{Ports, SimStation, SimStationConfig};
+use teslacharge::store::{SessionState, Store};
+use teslacharge::supervisor::{StationConfig, StationId};
+use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
 
 /// A Python with the interop requirements, installing them if needed — once per test
 /// binary, so tests running in parallel do not build the same virtual environment twice.
@@ -140,4 +147,75 @@ async fn a_third_party_rtde_client_streams_an_e_series_recipe_at_500_hz() {
     let x = pose[0].as_f64().unwrap();
     let z = pose[2].as_f64().unwrap();
     assert!((x - 0.792).abs() < 0.002 && (z - 0.6).abs() < 0.002, "{v}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_standard_modbus_tcp_client_sees_the_seated_plugs_car_in_state_b() {
+    let _one = crate::common::one_station().await;
+    let dir = tempfile::tempdir().unwrap();
+    let store = Store::open(dir.path().join("t.db")).await.unwrap();
+    let station = StationConfig::simulated(StationId::parse("sim-1").unwrap());
+    let service = Service::start(store.clone(), vec![station], ServiceOptions::default())
+        .await
+        .unwrap();
+    let addresses = tokio::time::timeout(Duration::from_secs(30), async {
+        loop {
+            if let Some(a) = service.simulated_addresses().first() {
+                return a.clone();
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    })
+    .await
+    .expect("the simulated station starts");
+    // A car that never asks for power holds the pilot in B once the plug is seated.
+    let control = tokio::net::TcpStream::connect(addresses.control)
+        .await
+        .unwrap();
+    let (rd, mut wr) = control.into_split();
+    wr.write_all(b"car never-asks on\n").await.unwrap();
+    let mut ok = String::new();
+    BufReader::new(rd).read_line(&mut ok).await.unwrap();
+    assert_eq!(ok.trim(), "ok");
+
+    let car = ParkedCar {
+        profile: CarProfile::COMPACT,
+        soc_pct: 20.0,
+    };
+    let id = crate::common::queue_simulated(&service, &store, Scenario::default(), car, None).await;
+    let handle = service.supervisor().station("sim-1").unwrap();
+    tokio::time::timeout(Duration::from_secs(60), async {
+        loop {
+            let s = store.get_session(&id).await.unwrap().unwrap();
+            assert!(
+                !s.state.is_terminal(),
+                "{:?}: {:?}",
+                s.state,
+                s.failure_detail
+            );
+            if s.state == SessionState::Charging {
+                return;
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    })
+    .await
+    .expect("the session reaches charging");
+    let v = run_client("modbus_evse.py", addresses.evse.to_string().as_ref()).await;
+    handle.stop(id).await.unwrap();
+    service.shutdown().await;
+    // The plug seated and seen: B (the digit says whether the EVSE offers: the station
+    // enables it once it sees the car), no error, the meter's voltages in mV, no power.
+    let state = v["state"].as_str().unwrap();
+    assert!(state == "B1" || state == "B2", "{v}");
+    assert_eq!(v["error_bits"], 0, "{v}");
+    assert_eq!(v["power_w"], 0, "{v}");
+    assert_eq!(
+        v["voltage_mv"],
+        serde_json::json!([230_000, 230_000, 230_000]),
+        "{v}"
+    );
+    // Outside the map: exception 02, illegal data address.
+    assert_eq!(v["outside_is_error"], true, "{v}");
+    assert_eq!(v["outside_exception_code"], 2, "{v}");
 }

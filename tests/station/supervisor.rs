@@ -6,22 +6,18 @@
 
 use std::time::Duration;
 
-use teslacharge::bay::{Scenario, estimated_socket};
+use teslacharge::bay::{CarProfile, ParkedCar, Scenario};
 use teslacharge::control::Positive;
 use teslacharge::control::motion::MAX_COUNTER_TURN_RAD;
 use teslacharge::control::plug::{ControllerConfig, Mode};
 use teslacharge::service::{Service, ServiceOptions};
 use teslacharge::store::params::Provenance;
-use teslacharge::store::{
-    NewSession, SessionId, SessionState, Store, TelemetrySample, WriterConfig,
-};
+use teslacharge::store::{SessionId, SessionState, Store, TelemetrySample, WriterConfig};
 use teslacharge::supervisor::station::{LiveMessage, StationLimits, StopOutcome};
 use teslacharge::supervisor::{
-    CycleRecorder, LoopMetrics, Order, SimScenario, StationConfig, StationHandle, StationId,
-    Supervisor,
+    ChargeTarget, CycleRecorder, LoopMetrics, StationConfig, StationHandle, StationId, Supervisor,
 };
 use tokio::sync::broadcast::error::TryRecvError;
-use tokio::time::timeout;
 
 /// Every wait is bounded: a bug fails the test instead of hanging it.
 const BOUND: Duration = Duration::from_secs(60);
@@ -63,32 +59,48 @@ async fn start() -> Harness {
     }
 }
 
+/// The car behind the socket and where its charge ends.
+#[derive(Debug, Clone, Copy)]
+struct Charge {
+    car: ParkedCar,
+    target: Option<ChargeTarget>,
+}
+
+impl Charge {
+    /// The demonstration pack, to 1 Wh: about a third of a second at 11 kW.
+    fn quick() -> Self {
+        Self {
+            car: ParkedCar::default(),
+            target: Some(ChargeTarget::EnergyWh(1.0)),
+        }
+    }
+
+    /// A compact car at 20 % with no target: it charges for hours, until stopped.
+    fn long() -> Self {
+        Self {
+            car: ParkedCar {
+                profile: CarProfile::COMPACT,
+                soc_pct: 20.0,
+            },
+            target: None,
+        }
+    }
+}
+
 impl Harness {
     fn station(&self) -> &StationHandle {
         self.supervisor.station("sim-1").unwrap()
     }
 
-    async fn submit(&self, scenario: Scenario, charge_s: f64) -> SessionId {
-        let station = self.station();
-        let slot = station.reserve().unwrap();
-        let session = self
-            .store
-            .create_session(&NewSession {
-                station_id: "sim-1".to_owned(),
-                vehicle_id: "car-1".to_owned(),
-                owner_key_id: None,
-                socket_pose: serde_json::json!({}),
-                scenario: None,
-            })
-            .await
-            .unwrap();
-        let id = session.id;
-        slot.send(Order {
-            session,
-            socket_estimate: estimated_socket(),
-            sim: Some(SimScenario { scenario, charge_s }),
-        });
-        id
+    async fn submit(&self, scenario: Scenario, charge: Charge) -> SessionId {
+        crate::common::queue_simulated(
+            &self.service,
+            &self.store,
+            scenario,
+            charge.car,
+            charge.target,
+        )
+        .await
     }
 
     async fn wait_for(
@@ -96,25 +108,7 @@ impl Harness {
         id: &SessionId,
         wanted: impl Fn(SessionState) -> bool,
     ) -> SessionState {
-        timeout(BOUND, async {
-            loop {
-                let s = self.store.get_session(id).await.unwrap().unwrap();
-                if wanted(s.state) {
-                    return s.state;
-                }
-                // A session that ended otherwise will not get there: say how it ended.
-                assert!(
-                    !s.state.is_terminal(),
-                    "session ended {:?} ({:?}: {:?}) before the state waited for",
-                    s.state,
-                    s.failure_reason,
-                    s.failure_detail
-                );
-                tokio::time::sleep(Duration::from_millis(50)).await;
-            }
-        })
-        .await
-        .expect("the session reaches the state within the bound")
+        crate::common::wait_for_session(&self.store, id, wanted, BOUND).await
     }
 }
 
@@ -123,7 +117,7 @@ async fn a_session_runs_through_every_state_to_completed_with_telemetry_and_live
     let _one = crate::common::one_station().await;
     let svc = start().await;
     let mut live = svc.station().subscribe();
-    let id = svc.submit(Scenario::default(), 0.5).await;
+    let id = svc.submit(Scenario::default(), Charge::quick()).await;
     let state = svc.wait_for(&id, SessionState::is_terminal).await;
     let session = svc.store.get_session(&id).await.unwrap().unwrap();
     assert_eq!(
@@ -134,13 +128,18 @@ async fn a_session_runs_through_every_state_to_completed_with_telemetry_and_live
         session.failure_detail
     );
 
-    // The history is the nominal path, in order.
-    let history: Vec<_> = svc
-        .store
-        .session_events(&id)
-        .await
-        .unwrap()
-        .into_iter()
+    // The history is the nominal path, in order; while charging, the control pilot's
+    // changes: the car seen (B), asking and drawing (C), and the contactor open (B)
+    // before plug-out.
+    let events = svc.store.session_events(&id).await.unwrap();
+    let pilot: Vec<_> = events
+        .iter()
+        .filter_map(|e| e.cp_state.as_deref())
+        .collect();
+    assert_eq!(pilot, ["B", "C", "B"], "{events:?}");
+    let history: Vec<_> = events
+        .iter()
+        .filter(|e| e.cp_state.is_none())
         .map(|e| e.to_state)
         .collect();
     use SessionState as S;
@@ -160,6 +159,19 @@ async fn a_session_runs_through_every_state_to_completed_with_telemetry_and_live
 
     // The result carries the measures; the plateau is the simulator's for the same car.
     let result = session.result.unwrap();
+    // The charge: to the 1 Wh target on the meter's register, the car fuller.
+    let c = &result["charging"];
+    assert_eq!(c["ended"], "target_reached", "{c}");
+    let energy = c["energy_wh"].as_u64().unwrap();
+    assert!((1..=3).contains(&energy), "{c}");
+    let (soc0, soc1) = (
+        c["soc_start_pct"].as_f64().unwrap(),
+        c["soc_end_pct"].as_f64().unwrap(),
+    );
+    assert!((soc0 - 50.0).abs() < 1e-9, "{c}");
+    // 1 Wh of AC into a 10 Wh pack at 90 % efficiency is 9 % of charge; the register
+    // counts whole Wh, so up to a little under 2 Wh flowed.
+    assert!(soc1 - soc0 >= 8.5 && soc1 - soc0 < 20.0, "{c}");
     let fz = result["plug_in"]["fz_plateau_n"].as_f64().unwrap();
     crate::common::assert_plug_in_plateau_as_simulated(fz);
     let ax = result["plug_in"]["final_angle_error_deg"]["x"]
@@ -236,6 +248,7 @@ async fn a_session_runs_through_every_state_to_completed_with_telemetry_and_live
                 samples += 1;
             }
             Ok(LiveMessage::State(c)) => states.push(c.to),
+            Ok(LiveMessage::Charging(_)) => {}
             Err(TryRecvError::Lagged(_)) => {}
             Err(_) => break,
         }
@@ -252,8 +265,8 @@ async fn a_session_runs_through_every_state_to_completed_with_telemetry_and_live
 async fn a_stop_while_charging_plugs_out_and_ends_aborted_and_a_queued_stop_never_moves() {
     let _one = crate::common::one_station().await;
     let svc = start().await;
-    let first = svc.submit(Scenario::default(), 30.0).await;
-    let second = svc.submit(Scenario::default(), 0.5).await;
+    let first = svc.submit(Scenario::default(), Charge::long()).await;
+    let second = svc.submit(Scenario::default(), Charge::quick()).await;
     svc.wait_for(&first, |s| s == SessionState::Charging).await;
     assert_eq!(
         svc.station().status().queued,
@@ -301,7 +314,7 @@ async fn an_estop_while_plugging_in_aborts_at_once_locks_the_station_and_the_nex
  {
     let _one = crate::common::one_station().await;
     let svc = start().await;
-    let id = svc.submit(Scenario::default(), 0.5).await;
+    let id = svc.submit(Scenario::default(), Charge::quick()).await;
     svc.wait_for(&id, |s| s == SessionState::PluggingIn).await;
     // Well into the insertion (it takes 2–3 s): the plug is in the socket.
     tokio::time::sleep(Duration::from_millis(1500)).await;
@@ -318,7 +331,7 @@ async fn an_estop_while_plugging_in_aborts_at_once_locks_the_station_and_the_nex
     assert_eq!(svc.station().acknowledge().await.unwrap(), Some(id));
     // The plug was left where the e-stop caught it: the next session takes it out of the
     // last car first (the simulated bay refuses a new car otherwise), then charges.
-    let next = svc.submit(Scenario::default(), 0.5).await;
+    let next = svc.submit(Scenario::default(), Charge::quick()).await;
     let state = svc.wait_for(&next, SessionState::is_terminal).await;
     let session = svc.store.get_session(&next).await.unwrap().unwrap();
     assert_eq!(
@@ -356,7 +369,7 @@ async fn a_failed_plug_in_backs_off_and_tries_again_from_the_estimate_then_past_
         offset_mm: [3.0, 4.2],
         ..Scenario::default()
     };
-    let id = svc.submit(missed, 0.2).await;
+    let id = svc.submit(missed, Charge::quick()).await;
     svc.wait_for(&id, SessionState::is_terminal).await;
     let session = svc.store.get_session(&id).await.unwrap().unwrap();
     // Each attempt slides the face a little on the car's paint and the retry keeps that,

@@ -1,9 +1,11 @@
 // The dashboard in a real headless Chromium against a real `teslacharge serve --sim`
 // (started by tests/station/dashboard.rs, which passes its address and key):
-// a wrong key is refused plainly; the right one logs in; a simulated charge streams
-// into the plots and reaches `completed`; its session page replays the telemetry and
-// downloads the CSV; a second charge is e-stopped to `aborted` and the locked station
-// is acknowledged. Every wait is bounded; screenshots go to DASHBOARD_ARTIFACTS.
+// a wrong key is refused plainly; the right one logs in; a simulated charge (the `demo`
+// car, to a 1 Wh target) streams into the plots and reaches `completed`; its session page
+// says the charge reached its target, replays the telemetry and downloads the CSV; a
+// second charge (a `compact` car at 20 %, no target: hours of charging) is e-stopped
+// to `aborted` and the locked station is acknowledged. Every wait is bounded;
+// screenshots go to DASHBOARD_ARTIFACTS.
 import { mkdirSync, readFileSync, rmSync, writeFileSync } from 'node:fs';
 import { setPriority, tmpdir } from 'node:os';
 import { join } from 'node:path';
@@ -125,9 +127,16 @@ try {
       log('acknowledged the lock the failed session left');
     }
   };
-  const startCharge = async (chargeS) => {
+  /**
+   * Starts a simulated session from the form: `car` a profile (demo, compact, city,
+   * large), `socPct` its state of charge on arrival, `targetWh` where charging ends
+   * (Wh), or `null` for no target: until the car is full or the session is stopped.
+   */
+  const startCharge = async ({ car, socPct = 50, targetWh }) => {
     const previous = await currentId();
-    await page.locator('#start-charge_s').fill(String(chargeS));
+    await page.locator('#start-car').selectOption(car);
+    await page.locator('#start-soc_pct').fill(String(socPct));
+    await page.locator('#start-target_energy_wh').fill(targetWh === null ? '' : String(targetWh));
     await page.locator('#start-session').click();
     // The new session is on the page (it may already have moved on, or failed), or the
     // form says why not.
@@ -151,7 +160,8 @@ try {
     // Counted in samples received, which only grow: after a failed attempt the plots
     // still hold that session's points until the new session's first sample.
     const samplesBefore = (await stats()).samples;
-    sessionId = await startCharge(1);
+    // The demo car (a 10 Wh pack) to 1 Wh: charging takes a moment, and ends on the target.
+    sessionId = await startCharge({ car: 'demo', socPct: 50, targetWh: 1 });
     log('session', sessionId);
     await page.waitForFunction(
       (n) => window.__dashboardStats.samples > n + 50 || /failed/.test(document.querySelector('#session-state')?.textContent ?? ''),
@@ -188,11 +198,20 @@ try {
   const done = await stats();
   log(`completed; ${done.samples} samples received, ${done.livePoints} in the plots`);
   if (done.livePoints < 100) throw new Error(`only ${done.livePoints} points plotted`);
+  // The EVSE's polls came live too: the session card keeps the last one's numbers.
+  const cpLive = await page.locator('#charging-cp').getAttribute('data-value', { timeout: STEP_MS });
+  if (done.chargingPolls < 1 || !/^[A-F]$/.test(cpLive ?? '')) {
+    throw new Error(`no EVSE poll of the session reached the live view (${done.chargingPolls} polls; CP ${JSON.stringify(cpLive)})`);
+  }
+  log(`live charging: ${done.chargingPolls} EVSE polls; the last: ${await text('#charging-cp')}, ${await text('#charging-energy')}, ${await text('#charging-soc')}`);
   await page.screenshot({ path: join(OUT, 'live-view.png'), fullPage: true });
 
   // ---- its session page ---------------------------------------------------------------
   await page.locator('#session-link').click();
   await waitText('#page-session-state', /^completed$/);
+  // The charge ended on its 1 Wh target.
+  await waitText('#charging-ended', /^target_reached$/);
+  const chargedWh = await text('#charging-result-energy');
   await page.waitForFunction(() => window.__dashboardStats.replayPoints > 100, null, { timeout: STEP_MS });
   const rows = await page.locator('#state-history tbody tr').count();
   if (rows < 8) throw new Error(`the state history has ${rows} rows`);
@@ -203,7 +222,7 @@ try {
   const header = csv.split('\n')[0] ?? '';
   if (!header.startsWith('t_s,phase,fx_n,fy_n,fz_n,')) throw new Error(`CSV header: ${header}`);
   const lines = csv.trim().split('\n').length;
-  log(`session page: ${rows} state changes, ${(await stats()).replayPoints} samples replayed; CSV ${lines} lines: ${header}`);
+  log(`session page: charge ended target_reached, ${chargedWh} delivered; ${rows} state changes, ${(await stats()).replayPoints} samples replayed; CSV ${lines} lines: ${header}`);
   // From the top: a full-page shot draws the sticky header where the page is scrolled.
   await page.evaluate(() => window.scrollTo(0, 0));
   await page.screenshot({ path: join(OUT, 'session-page.png'), fullPage: true });
@@ -218,7 +237,9 @@ try {
   let stateAtStop;
   for (let attempt = 1; ; attempt++) {
     const before = (await stats()).samples;
-    await startCharge(30);
+    // A compact car (40 kWh) at 20 % with no target charges for hours: whenever the
+    // e-stop lands, the session is still running, never completed.
+    await startCharge({ car: 'compact', socPct: 20, targetWh: null });
     // Mid-insertion: plugging in, and samples of it on the plots.
     await waitText('#session-state', /^(plugging_in|failed)$/, CHARGE_MS);
     const why = await failedWhy();

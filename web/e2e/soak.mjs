@@ -10,7 +10,8 @@
 // It starts `teslacharge serve --sim` on a fresh database (or uses DASHBOARD_URL and
 // DASHBOARD_KEY), logs in through the form, keeps the station busy through the REST API
 // (samples only flow while the arm plugs in and out, so charges are queued back to
-// back with charge_s = 0), and writes soak.json to DASHBOARD_ARTIFACTS.
+// back, each the `demo` car to a 1 Wh target: charging is over in a moment), and writes
+// soak.json to DASHBOARD_ARTIFACTS.
 import { spawn } from 'node:child_process';
 import { mkdirSync, mkdtempSync, rmSync, writeFileSync } from 'node:fs';
 import { setPriority, tmpdir } from 'node:os';
@@ -84,7 +85,8 @@ const body = (seed) => ({
   station_id: 'sim-1',
   vehicle_id: `soak-${seed}`,
   socket_pose: station.bay.socket_pose,
-  scenario: { angle_x_deg: 4, angle_y_deg: -3, yaw_deg: 1, offset_mm: [1, -1], seed, charge_s: 0 },
+  scenario: { angle_x_deg: 4, angle_y_deg: -3, yaw_deg: 1, offset_mm: [1, -1], seed, car: 'demo' },
+  target: { energy_wh: 1 },
 });
 
 const heap = async () => {

@@ -9,7 +9,7 @@ import { Api, ApiError, checkKey, storeKey, storedKey } from './api';
 import { fill, h } from './dom';
 import { LiveClient, liveUrl, type ConnectionState } from './live';
 import { LiveModel } from './livemodel';
-import type { LiveMessage } from './messages';
+import type { ChargingMessage, LiveMessage } from './messages';
 import { stats } from './stats';
 import {
   TERMINAL_STATES,
@@ -51,6 +51,10 @@ export class App {
   stationId: string | null = null;
   status: StationStatus | null = null;
   session: SessionSummary | null = null;
+  /** The newest EVSE poll of a charging session (the live view shows it for its session). */
+  charging: ChargingMessage | null = null;
+  /** Counts the polls, so a view redraws the numbers only when a new one came. */
+  chargingSeq = 0;
   /** F_ref of the parameters in use (N), for the F_z reference line; null if unknown. */
   fRefN: number | null = null;
   connection: ConnectionState = { kind: 'stopped' };
@@ -221,6 +225,7 @@ export class App {
     this.view?.unmount();
     this.view = null;
     stats.replayPoints = 0;
+    stats.chargingPoints = 0;
     const hash = location.hash.replace(/^#/, '') || '/';
     const [path = '/', query = ''] = hash.split('?');
     const params = new URLSearchParams(query);
@@ -251,6 +256,8 @@ export class App {
     this.stationId = id;
     this.status = this.station?.status ?? null;
     this.session = null;
+    this.charging = null;
+    this.chargingSeq++;
     this.model.reset(null);
     if (this.estopBtn) {
       this.estopBtn.disabled = id === null;
@@ -283,6 +290,16 @@ export class App {
         this.model.add(m);
         stats.samples = this.model.received;
         return;
+      case 'charging': {
+        // Ten a second: the view updates its numbers on the next frame, and is told
+        // (to show the charging panel) only at a session's first poll.
+        const first = this.charging?.session_id !== m.session_id;
+        this.charging = m;
+        this.chargingSeq++;
+        stats.chargingPolls++;
+        if (!first) return;
+        break;
+      }
       case 'snapshot':
         this.status = m.station;
         if (m.session) this.setSession(m.session);
@@ -380,14 +397,20 @@ export class App {
     const id = this.stationId;
     if (!this.api || !id) return;
     try {
-      const r = await this.api.post<{ aborted_session: string | null; robot_stop_confirmed: boolean }>(
+      const r = await this.api.post<{
+        aborted_session: string | null;
+        robot_stop_confirmed: boolean;
+        charging_off_confirmed: boolean;
+      }>(
         `/api/v1/stations/${encodeURIComponent(id)}/estop`,
       );
       this.say(
         `Emergency stop sent to ${id}: ${
           r.aborted_session ? `session ${r.aborted_session.slice(0, 8)} aborted` : 'no session was running'
-        }; robot stop ${r.robot_stop_confirmed ? 'confirmed' : 'NOT confirmed — check the robot'}.`,
-        r.robot_stop_confirmed ? 'info' : 'error',
+        }; robot stop ${r.robot_stop_confirmed ? 'confirmed' : 'NOT confirmed — check the robot'}; charging ${
+          r.charging_off_confirmed ? 'off' : 'NOT confirmed off — check the EVSE'
+        }.`,
+        r.robot_stop_confirmed && r.charging_off_confirmed ? 'info' : 'error',
       );
     } catch (e) {
       this.say(`Emergency stop FAILED: ${e instanceof Error ? e.message : String(e)}`, 'error');

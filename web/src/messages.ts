@@ -2,7 +2,9 @@
 // does not have the expected shape is reported and skipped, never allowed to throw
 // inside the plot loop.
 import {
+  isCpState,
   isSessionState,
+  type ChargingSample,
   type Session,
   type SessionState,
   type StationStatus,
@@ -16,6 +18,12 @@ export interface SampleMessage extends TelemetrySample {
 }
 
 type Triple = [number, number, number];
+
+/** One EVSE poll while a session charges (about ten a second), beside its session's id. */
+export interface ChargingMessage extends ChargingSample {
+  type: 'charging';
+  session_id: string;
+}
 
 export interface SnapshotMessage {
   type: 'snapshot';
@@ -44,6 +52,7 @@ export interface LaggedMessage {
 
 export type LiveMessage =
   | SampleMessage
+  | ChargingMessage
   | SnapshotMessage
   | StateChangeMessage
   | StationMessage
@@ -117,6 +126,46 @@ function parseSample(m: Obj): ParseResult {
   };
 }
 
+/** A finite number, `null` for null, `undefined` for anything else (a bad frame). */
+function nullableNumber(v: unknown): number | null | undefined {
+  return isFiniteNumber(v) ? v : v === null ? null : undefined;
+}
+
+// Unlike a sample, a poll with a `null` (the meter not answering) is kept: it is what
+// the operator must see.
+function parseCharging(m: Obj): ParseResult {
+  if (typeof m.session_id !== 'string') return fail('charging: session_id');
+  if (!isFiniteNumber(m.t_s)) return fail('charging: t_s');
+  if (!isCpState(m.cp_state)) return fail('charging: cp_state');
+  if (typeof m.pwm !== 'boolean') return fail('charging: pwm');
+  const power = nullableNumber(m.power_w);
+  if (power === undefined) return fail('charging: power_w');
+  const energy = nullableNumber(m.energy_wh);
+  if (energy === undefined) return fail('charging: energy_wh');
+  const soc = nullableNumber(m.soc_pct);
+  if (soc === undefined) return fail('charging: soc_pct');
+  let current: ChargingSample['current_a'] = null;
+  if (m.current_a !== null) {
+    const c = Array.isArray(m.current_a) && m.current_a.length === 3 ? m.current_a.map(nullableNumber) : null;
+    if (!c || c.includes(undefined)) return fail('charging: current_a');
+    current = c as [number | null, number | null, number | null];
+  }
+  return {
+    ok: true,
+    message: {
+      type: 'charging',
+      session_id: m.session_id,
+      t_s: m.t_s,
+      cp_state: m.cp_state,
+      pwm: m.pwm,
+      power_w: power,
+      energy_wh: energy,
+      current_a: current,
+      soc_pct: soc,
+    },
+  };
+}
+
 function isStatus(v: unknown): v is StationStatus {
   return isObj(v) && typeof v.healthy === 'boolean' && typeof v.queued === 'number';
 }
@@ -133,6 +182,8 @@ export function parseLiveMessage(text: string): ParseResult {
   switch (m.type) {
     case 'sample':
       return parseSample(m);
+    case 'charging':
+      return parseCharging(m);
     case 'state':
       if (m.snapshot === true) {
         if (!isStatus(m.station)) return fail('snapshot: station');

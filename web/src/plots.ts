@@ -272,3 +272,64 @@ export class PlotSet {
     ctx.restore();
   }
 }
+
+/**
+ * A stored charge: the EVSE's power (kW) and the energy delivered so far (Wh) against
+ * the seconds since charging began. One chart, drawn once (the session page).
+ */
+export class ChargingPlot {
+  private readonly chart: uPlot;
+  private readonly observer: ResizeObserver | null;
+  private points = 0;
+
+  constructor(container: HTMLElement) {
+    const width = Math.max(280, container.clientWidth || 600);
+    const figure = document.createElement('figure');
+    figure.className = 'plot';
+    const caption = document.createElement('figcaption');
+    caption.textContent = 'Charging: power (kW) and energy delivered (Wh)';
+    figure.append(caption);
+    container.append(figure);
+    const opts: uPlot.Options = {
+      width,
+      height: 200,
+      scales: { x: { time: false }, kW: { range: (_u, _min, max) => [0, Math.max(1, max * 1.1)] }, Wh: {} },
+      series: [
+        { label: 't (s)', value: (_u, v) => (v == null ? '–' : v.toFixed(1)) },
+        line('power (kW)', BLUE, 'kW'),
+        line('energy (Wh)', GREEN, 'Wh', [6, 3]),
+      ],
+      axes: [
+        { label: 's since charging began' },
+        { scale: 'kW', label: 'kW' },
+        { scale: 'Wh', label: 'Wh', side: 1, grid: { show: false } },
+      ],
+      legend: { live: true },
+      cursor: { drag: { x: true, y: false } },
+    };
+    this.chart = new uPlot(opts, [[], [], []] as unknown as uPlot.AlignedData, figure);
+    this.observer =
+      typeof ResizeObserver === 'undefined'
+        ? null
+        : new ResizeObserver(() => {
+            const w = Math.max(280, container.clientWidth);
+            if (this.chart.width !== w) this.chart.setSize({ width: w, height: 200 });
+          });
+    this.observer?.observe(container);
+  }
+
+  get length(): number {
+    return this.points;
+  }
+
+  /** Time (s), power (kW), energy (Wh): nulls where the meter gave nothing. */
+  setData(t: Column, kw: Column, wh: Column): void {
+    this.points = t.length;
+    this.chart.setData([t, kw, wh] as unknown as uPlot.AlignedData);
+  }
+
+  destroy(): void {
+    this.observer?.disconnect();
+    this.chart.destroy();
+  }
+}

@@ -17,6 +17,10 @@ export interface DashboardStats {
   connection: string;
   badFrames: number;
   lagged: number;
+  /** Live EVSE polls received (`charging` messages, all sessions). */
+  chargingPolls: number;
+  /** Points in the session page's charging plot. */
+  chargingPoints: number;
 }
 
 export const stats: DashboardStats = {
@@ -31,6 +35,8 @@ export const stats: DashboardStats = {
   connection: 'stopped',
   badFrames: 0,
   lagged: 0,
+  chargingPolls: 0,
+  chargingPoints: 0,
 };
 
 declare global {

@@ -32,6 +32,25 @@ export interface Pose {
   rpy_rad: [number, number, number];
 }
 
+/** The control pilot's state (IEC 61851-1). */
+export const CP_STATES = ['A', 'B', 'C', 'D', 'E', 'F'] as const;
+export type CpState = (typeof CP_STATES)[number];
+
+export function isCpState(s: unknown): s is CpState {
+  return typeof s === 'string' && (CP_STATES as readonly string[]).includes(s);
+}
+
+/** The EVSE (charge controller) as the station sees it. */
+export interface EvseHealth {
+  /** Its polls are fresh. */
+  connected: boolean;
+  cp_state: CpState | null;
+  /** It offers a current (PWM on). */
+  pwm: boolean;
+  /** Active power (W); `null` while its meter does not answer. */
+  power_w: number | null;
+}
+
 export interface StationStatus {
   healthy: boolean;
   problem: string | null;
@@ -42,6 +61,8 @@ export interface StationStatus {
     program_running: boolean;
   } | null;
   ft: { streaming: boolean; rate_hz: number; age_ms: number | null } | null;
+  /** `null` until the EVSE has connected once (absent from an older service). */
+  evse?: EvseHealth | null;
   parameter_set: { id: number; name: string } | null;
   current: { session_id: string; state: SessionState } | null;
   queued: number;
@@ -66,6 +87,61 @@ export interface SessionEvent {
   from: SessionState | null;
   to: SessionState;
   detail: string | null;
+  /** Only on a control-pilot change while charging (`from` and `to` both `charging`). */
+  cp_state?: CpState;
+}
+
+/** The simulated car, as stored. */
+export interface CarOut {
+  battery_kwh: number;
+  /** State of charge on arrival (%). */
+  soc_pct: number;
+  max_power_kw: number;
+  phases: number;
+  /** Above this state of charge (%) the car's charger tapers. */
+  taper_from_soc_pct: number;
+}
+
+/** A simulated session's scenario, every field filled in. */
+export interface ScenarioOut {
+  angle_x_deg: number;
+  angle_y_deg: number;
+  yaw_deg: number;
+  offset_mm: [number, number];
+  seed: number;
+  /** Absent only on a session stored before the EVSE charged for real. */
+  car?: CarOut;
+}
+
+/** Where a session's charge ends: exactly one of the two. */
+export type ChargeTarget = { energy_wh: number } | { soc_pct: number };
+
+export const CHARGE_ENDINGS = ['target_reached', 'car_full', 'stopped', 'max_duration', 'fault'] as const;
+export type ChargeEnded = (typeof CHARGE_ENDINGS)[number];
+
+/** What a charge did: the result's `charging`. */
+export interface ChargingResult {
+  energy_wh: number;
+  duration_s: number;
+  soc_start_pct: number | null;
+  soc_end_pct: number | null;
+  ended: ChargeEnded;
+  /** `reason`: cp_short, evse_fault, meter_lost, plug_lost, car_never_asked, evse_link_lost, evse_refused. */
+  fault: { reason: string; detail: string } | null;
+  target: ChargeTarget | null;
+}
+
+export interface SessionResult extends Record<string, unknown> {
+  /** `null`: stopped before charging began; absent on an older session. */
+  charging?: ChargingResult | null;
+}
+
+export interface SessionLinks {
+  self: string;
+  telemetry: string;
+  charging: string;
+  stop: string;
+  live: string;
 }
 
 export interface Session {
@@ -77,10 +153,12 @@ export interface Session {
   created_at_ms: number;
   updated_at: string;
   updated_at_ms: number;
-  scenario: Record<string, unknown> | null;
+  scenario: ScenarioOut | null;
+  target?: ChargeTarget | null;
   history?: SessionEvent[];
-  result: Record<string, unknown> | null;
+  result: SessionResult | null;
   failure: { reason: string; detail: string } | null;
+  links?: SessionLinks;
 }
 
 export interface SessionList {
@@ -114,6 +192,26 @@ export interface TelemetrySample {
 export interface TelemetryDoc {
   session_id: string;
   samples: TelemetrySample[];
+}
+
+/** One EVSE poll while charging (`GET /api/v1/sessions/{id}/charging`). */
+export interface ChargingSample {
+  /** Since charging began (s). */
+  t_s: number;
+  cp_state: CpState;
+  /** The EVSE offers a current (PWM on). */
+  pwm: boolean;
+  power_w: number | null;
+  /** Delivered so far (Wh). */
+  energy_wh: number | null;
+  /** L1–L3 (A). */
+  current_a: [number | null, number | null, number | null] | null;
+  soc_pct: number | null;
+}
+
+export interface ChargingDoc {
+  session_id: string;
+  samples: ChargingSample[];
 }
 
 export interface Axis {

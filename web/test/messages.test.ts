@@ -30,6 +30,19 @@ const STATUS = {
   locked_by: null,
 };
 
+// An EVSE poll while charging, as the service sends it (`LiveCharging`).
+const CHARGING = {
+  type: 'charging',
+  session_id: '3f2a9c0d5b7e41a6b8c9d0e1f2a3b4c5',
+  t_s: 1.3,
+  cp_state: 'C',
+  pwm: true,
+  power_w: 11000.0,
+  energy_wh: 1,
+  current_a: [15.9, 15.9, 15.9],
+  soc_pct: 52.1,
+};
+
 describe('parseLiveMessage', () => {
   it('reads a sample', () => {
     const r = parseLiveMessage(JSON.stringify(SAMPLE));
@@ -56,6 +69,49 @@ describe('parseLiveMessage', () => {
       message: { type: 'station', status: STATUS },
     });
     expect(parseLiveMessage('{"type":"lagged","missed":12}')).toEqual({ ok: true, message: { type: 'lagged', missed: 12 } });
+  });
+
+  it('reads an EVSE poll while charging', () => {
+    expect(parseLiveMessage(JSON.stringify(CHARGING))).toEqual({ ok: true, message: CHARGING });
+    // The meter not answering, a real car that does not tell its state of charge: kept,
+    // as nulls, for the operator to see.
+    const blind = { ...CHARGING, cp_state: 'B', pwm: false, power_w: null, energy_wh: null, current_a: null, soc_pct: null };
+    expect(parseLiveMessage(JSON.stringify(blind))).toEqual({ ok: true, message: blind });
+    const onePhase = { ...CHARGING, current_a: [16, null, 0] };
+    expect(parseLiveMessage(JSON.stringify(onePhase))).toEqual({ ok: true, message: onePhase });
+    // Fields it does not know are left out, not passed on.
+    const more = parseLiveMessage(JSON.stringify({ ...CHARGING, voltage_v: [230, 230, 230] }));
+    expect(more).toEqual({ ok: true, message: CHARGING });
+  });
+
+  it('refuses a malformed EVSE poll, saying what, and never throws', () => {
+    const cases: [unknown, string][] = [
+      [{ ...CHARGING, session_id: 7 }, 'charging: session_id'],
+      [{ ...CHARGING, t_s: 'soon' }, 'charging: t_s'],
+      [{ ...CHARGING, t_s: null }, 'charging: t_s'],
+      [{ ...CHARGING, cp_state: 'G' }, 'charging: cp_state'],
+      [{ ...CHARGING, cp_state: 'c' }, 'charging: cp_state'],
+      [{ ...CHARGING, cp_state: null }, 'charging: cp_state'],
+      [{ ...CHARGING, pwm: 'on' }, 'charging: pwm'],
+      [{ ...CHARGING, power_w: '11 kW' }, 'charging: power_w'],
+      [{ ...CHARGING, power_w: undefined }, 'charging: power_w'],
+      [{ ...CHARGING, energy_wh: [1] }, 'charging: energy_wh'],
+      [{ ...CHARGING, soc_pct: {} }, 'charging: soc_pct'],
+      [{ ...CHARGING, current_a: [16, 16] }, 'charging: current_a'],
+      [{ ...CHARGING, current_a: [16, 16, 'x'] }, 'charging: current_a'],
+      [{ ...CHARGING, current_a: 16 }, 'charging: current_a'],
+      [{ ...CHARGING, current_a: undefined }, 'charging: current_a'],
+    ];
+    for (const [input, why] of cases) {
+      let r: ReturnType<typeof parseLiveMessage> | undefined;
+      expect(() => {
+        r = parseLiveMessage(JSON.stringify(input));
+      }, JSON.stringify(input)).not.toThrow();
+      expect(r?.ok, JSON.stringify(input)).toBe(false);
+      if (r && !r.ok) expect(r.error).toBe(why);
+    }
+    // Not JSON numbers at all (NaN, Infinity are not JSON): a frame that is not JSON.
+    expect(parseLiveMessage('{"type":"charging","t_s":NaN}')).toEqual({ ok: false, error: 'not JSON' });
   });
 
   it('refuses what it cannot use, saying what', () => {

@@ -102,6 +102,13 @@ pub(super) enum Failure {
     ChargingLinkLost(RtdeError),
     /// The robot stopped (protective or emergency) while the plug was in.
     ChargingRobotStopped,
+    /// The EVSE could not be seen with its contactor open and no current: the plug was
+    /// not taken out.
+    LoadNotOff(String),
+    /// The EVSE refused or could not be reached before the plug went in.
+    Evse(crate::drivers::evse::EvseError),
+    /// The plug seated but the EVSE never saw the car on its control pilot.
+    PlugNotDetected(crate::devices::CpState),
     /// A stage ended in a way the task does not expect (a bug, not a device's fault).
     Internal(&'static str),
 }
@@ -123,6 +130,9 @@ impl Failure {
             Self::Zeroing(_) => "ft_fault",
             Self::ChargingLinkLost(_) => "robot_link_lost",
             Self::ChargingRobotStopped => "robot_stopped",
+            Self::LoadNotOff(_) => "load_not_off",
+            Self::Evse(_) => "evse_unavailable",
+            Self::PlugNotDetected(_) => "plug_not_detected",
             Self::Internal(_) => "internal_error",
         }
     }
@@ -181,6 +191,15 @@ impl fmt::Display for Failure {
             Self::Zeroing(e) => write!(f, "Zeroing the sensor failed: {e}."),
             Self::ChargingLinkLost(e) => write!(f, "The robot link failed while charging: {e}."),
             Self::ChargingRobotStopped => f.write_str("The robot stopped while charging."),
+            Self::LoadNotOff(why) => write!(
+                f,
+                "The plug was not taken out: {why}; it may be under load, so the station is locked."
+            ),
+            Self::Evse(e) => write!(f, "The EVSE: {e}."),
+            Self::PlugNotDetected(cp) => write!(
+                f,
+                "The plug seated but the EVSE never saw the car (its control pilot read {cp:?}); the plug was taken out with nothing enabled."
+            ),
             Self::Internal(what) => f.write_str(what),
         }
     }

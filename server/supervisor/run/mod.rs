@@ -72,6 +72,7 @@ use super::metrics::{LoopMetrics, PublishRecord, StationLabel};
 use super::plug::{KnownTruth, LoopOptions, PhaseError, PhaseLoop, SampleStamp, StationGeometry};
 use super::rig::{ConnectError, DEVICE_BOUND, Rig};
 
+mod charging;
 mod failure;
 mod recovery;
 mod report;
@@ -90,6 +91,7 @@ use crate::control::Positive;
 use crate::control::motion::{MoveLimits, RetryTurn};
 use crate::control::plug::{ControllerConfig, Mode, Phase};
 use crate::devices::{ControllerKind, RobotMode, sensor_from_charger};
+use crate::drivers::evse::EvseConfig;
 use crate::drivers::ur::UrEndpoints;
 use crate::frames::{Base, Charger, Pose, Socket};
 use crate::store::{
@@ -115,9 +117,6 @@ pub const MOVE_FORCE_LIMIT_N: f64 = 30.0;
 /// Reconnection attempts back off up to this.
 const MAX_RECONNECT_DELAY: Duration = Duration::from_secs(10);
 
-/// The simulated station's charge when the session names none (s).
-const DEFAULT_SIM_CHARGE_S: f64 = 2.0;
-
 /// Starts a station's task and returns its handle.
 pub(crate) fn spawn(
     config: StationConfig,
@@ -139,6 +138,7 @@ pub(crate) fn spawn(
         control_rate_hz: kind.base_rate_hz(),
         robot: None,
         ft: None,
+        evse: None,
         healthy: false,
         problem: Some("connecting".to_owned()),
         parameter_set: None,
@@ -372,14 +372,18 @@ impl StationTask {
     /// Connects the drivers (starting the simulated station first, once).
     async fn connect(&mut self) -> Result<(), ConnectError> {
         let kind = controller_kind(&self.config.backend);
-        let (endpoints, ft_link) = match &self.config.backend {
-            StationBackend::Real { robot, ft } => (
+        let (endpoints, ft_link, evse) = match &self.config.backend {
+            StationBackend::Real { robot, ft, evse } => (
                 UrEndpoints {
                     rtde: (robot.host, robot.rtde_port).into(),
                     secondary: (robot.host, robot.secondary_port).into(),
                     dashboard: (robot.host, robot.dashboard_port).into(),
                 },
                 ft.clone(),
+                EvseConfig {
+                    unit: evse.unit,
+                    ..EvseConfig::new((evse.host, evse.port).into())
+                },
             ),
             StationBackend::Simulated { kind, ft, model } => {
                 let sim = match &mut self.sim {
@@ -398,10 +402,11 @@ impl StationTask {
                         empty.insert(sim)
                     }
                 };
-                sim.devices().map_err(ConnectError::SimulatedDevices)?
+                let devices = sim.devices().map_err(ConnectError::SimulatedDevices)?;
+                (devices.ur, devices.ft, EvseConfig::new(devices.evse))
             }
         };
-        let rig = Rig::connect(kind, endpoints, ft_link, self.status.clone()).await?;
+        let rig = Rig::connect(kind, endpoints, ft_link, evse, self.status.clone()).await?;
         tracing::info!(station = %self.config.id, "drivers connected");
         self.rig = Some(rig);
         Ok(())
@@ -415,9 +420,11 @@ impl StationTask {
             }
             Control::Estop { reply } => {
                 let robot_stop_confirmed = self.stop_arm_now(0).await;
+                let charging_off_confirmed = self.stop_charging().await;
                 let _ = reply.send(Ok(EstopOutcome {
                     aborted_session: None,
                     robot_stop_confirmed,
+                    charging_off_confirmed,
                 }));
             }
             Control::Acknowledge { reply } => {
@@ -499,6 +506,34 @@ impl StationTask {
         }
     }
 
+    /// Charging disabled, at once (an e-stop, a shutdown, the robot losing its hold): the
+    /// EVSE opens its contactor. Returns whether a poll after the write showed it off
+    /// (not C2/D2), within 2 s; a failure is logged. The plug stays where it is.
+    async fn stop_charging(&self) -> bool {
+        let Some(rig) = &self.rig else { return false };
+        let confirmed = timeout(Duration::from_secs(2), async {
+            rig.evse.disable().await?;
+            loop {
+                let poll = rig.evse.next_poll(Duration::from_secs(2)).await?;
+                if !poll.status.state.charging() {
+                    return Ok::<_, crate::drivers::evse::EvseError>(());
+                }
+            }
+        })
+        .await;
+        match confirmed {
+            Ok(Ok(())) => true,
+            Ok(Err(e)) => {
+                tracing::error!(station = %self.config.id, "cannot disable charging: {e}");
+                false
+            }
+            Err(_) => {
+                tracing::error!(station = %self.config.id, "charging not seen off within 2 s");
+                false
+            }
+        }
+    }
+
     fn announce(&self, change: StateChange) {
         let _ = self.live.send(LiveMessage::State(change));
     }
@@ -537,12 +572,14 @@ impl StationTask {
             self.last_estimate = Some(order.socket_estimate);
         }
         let shutdown = match outcome {
-            Ok(_) if ctx.stop_requested => {
-                self.finish(
+            Ok(result) if ctx.stop_requested => {
+                // What it did before the stop (its charge so far) is kept.
+                self.finish_with(
                     &ctx,
                     Ending::Aborted,
                     "stopped",
                     "Stopped on request; the plug was taken out and the arm retracted.",
+                    Some(&result),
                 )
                 .await;
                 None
@@ -595,6 +632,18 @@ impl StationTask {
 
     /// Ends a session `failed` or `aborted`, stored then announced.
     async fn finish(&self, ctx: &Ctx, ending: Ending, reason: &str, detail: &str) {
+        self.finish_with(ctx, ending, reason, detail, None).await;
+    }
+
+    /// As [`StationTask::finish`], storing `result` with it.
+    async fn finish_with(
+        &self,
+        ctx: &Ctx,
+        ending: Ending,
+        reason: &str,
+        detail: &str,
+        result: Option<&serde_json::Value>,
+    ) {
         let to = match ending {
             Ending::Failed => SessionState::Failed,
             Ending::Aborted => SessionState::Aborted,
@@ -607,7 +656,7 @@ impl StationTask {
         });
         match self
             .store
-            .end_session(&ctx.id, ending, reason, detail)
+            .end_session_with_result(&ctx.id, ending, reason, detail, result)
             .await
         {
             Ok(_) => self.announce(StateChange {
@@ -697,6 +746,7 @@ impl StationTask {
             Interrupt::Stopped => Ok(None),
             Interrupt::Estop(reply) => {
                 let robot_stop_confirmed = self.stop_arm_now(ctx.sequence).await;
+                let charging_off_confirmed = self.stop_charging().await;
                 const DETAIL: &str = "Emergency stop: the arm was stopped where it was.";
                 let plug_may_be_in = matches!(
                     ctx.state,
@@ -710,6 +760,7 @@ impl StationTask {
                 let _ = reply.send(Ok(EstopOutcome {
                     aborted_session: Some(ctx.id),
                     robot_stop_confirmed,
+                    charging_off_confirmed,
                 }));
                 Err(End::Estopped)
             }
@@ -721,6 +772,7 @@ impl StationTask {
                         .send_stop(ctx.sequence, LoopOptions::default().stop_decel_m_s2)
                         .await;
                 }
+                self.stop_charging().await;
                 Err(End::Shutdown(reply))
             }
         }

@@ -34,7 +34,8 @@ impl StationTask {
         tracing::info!(station = %self.config.id, "the charger is at the last car's socket: plugging out before the next car");
         let failed = |e| End::failed_locked(Failure::Recovery(e));
         // No zeroing here: the plug may be touching the car. The last zero, taken in free
-        // air before that car, still holds.
+        // air before that car, still holds. Nothing leaves under load.
+        self.no_load(rig, None).await?;
         self.script_running(rig, true).await?;
         phases
             .run(config, Phase::PlugOut, sequence, |_| {})
@@ -129,6 +130,11 @@ impl StationTask {
     ) -> End {
         if !matches!(error, PhaseError::Control(_)) {
             return fault(error, true);
+        }
+        // The plug may be in the mouth: nothing leaves under load (nothing was enabled
+        // yet; the gate says so before the arm moves).
+        if let Err(end) = self.no_load(rig, None).await {
+            return end;
         }
         let id = ctx.id;
         if let Err(e) = rig.ur.ensure_control_script(&rig.rtde, DEVICE_BOUND).await {

@@ -5,9 +5,11 @@
 use serde_json::json;
 
 use super::super::plug::PhaseSummary;
+use super::charging::ChargeReport;
 use crate::frames::{Charger, Pose, Socket, angles_rad};
 
-/// The measures of a completed session, the `sim run --json` shape. The final angle
+/// The measures of a completed session, the `sim run --json` shape, with what the
+/// charge did (`charging`: `null` when a stop during plug-in ended it first). The final angle
 /// errors are the simulator's truth on a simulated station, `null` on a real one (the
 /// station measures the charger against the camera's estimate, not against the socket).
 pub(super) fn result_json(
@@ -15,7 +17,7 @@ pub(super) fn result_json(
     plug_in_attempts: u32,
     socket_from_tcp: Option<&Pose<Socket, Charger>>,
     plug_out: &PhaseSummary,
-    charged_s: f64,
+    charging: Option<&ChargeReport>,
 ) -> serde_json::Value {
     let angle_error = socket_from_tcp.map(|p| {
         let (x, y, _) = angles_rad(p);
@@ -40,7 +42,7 @@ pub(super) fn result_json(
             "peak_force_n": plug_out.peak_force_n,
             "cycles": plug_out.cycles,
         },
-        "charge_s": charged_s,
+        "charging": charging.map(ChargeReport::json),
         "failure": null,
     })
 }

@@ -24,10 +24,7 @@ impl StationTask {
         }
         let config = self.controller_config().await?;
         let previous = self.last_estimate;
-        let sim = order.sim.unwrap_or(SimScenario {
-            scenario: crate::bay::Scenario::default(),
-            charge_s: DEFAULT_SIM_CHARGE_S,
-        });
+        let sim = order.sim.unwrap_or_default();
         let this = &*self;
         let Some(rig) = this.rig.as_ref() else {
             return Err(End::failed(Failure::StationUnavailable(None)));
@@ -116,21 +113,31 @@ impl StationTask {
         };
         let plug_in_truth = this.sim.as_ref().map(|sim| sim.socket_from_tcp());
 
-        // Charging: the car charges; a stop ends it.
+        // Charging: the EVSE charges the car until the target, the car, a stop, the
+        // station's maximum or a fault ends it (`charging`); a stop during plug-in ends it
+        // before it begins.
         self.enter(ctx, SessionState::Charging).await?;
-        let charge_s = if this.config.is_simulated() {
-            sim.charge_s
+        let charged = if ctx.stop_requested {
+            None
         } else {
-            this.config.limits.max_charge_s
+            Some(this.charge(ctx, controls, rig, order.target).await?)
         };
-        let charged_from = Instant::now();
-        if !ctx.stop_requested {
-            this.race(ctx, controls, true, async |_seq: &mut i32| {
-                charge(rig, Duration::from_secs_f64(charge_s)).await
+        // Nothing leaves under load: the contactor open and no current, or no plug-out.
+        let id = ctx.id;
+        let last_poll = this
+            .race(ctx, controls, false, async |_seq: &mut i32| {
+                this.no_load(rig, Some(id)).await
             })
-            .await?;
-        }
-        let charged_s = charged_from.elapsed().as_secs_f64();
+            .await?
+            .ok_or_else(never_stopped)?;
+        let charged = charged.map(|c| match c {
+            charging::Charged::Report(mut report) => {
+                report.soc_end_pct = this.sim.as_ref().and_then(|s| s.charging_truth().soc_pct);
+                charging::Charged::Report(report)
+            }
+            other => other,
+        });
+        let final_wh = last_poll.meter.map(|m| m.energy_wh);
 
         // Plugging out.
         self.enter(ctx, SessionState::PluggingOut).await?;
@@ -159,12 +166,24 @@ impl StationTask {
         )
         .await?;
 
+        let charging = match charged {
+            Some(charging::Charged::NotDetected(cp)) => {
+                return Err(End::failed(Failure::PlugNotDetected(cp)));
+            }
+            Some(charging::Charged::Report(mut report)) => {
+                if let (Some(wh), Some(start)) = (final_wh, report.start_wh) {
+                    report.energy_wh = wh.saturating_sub(start);
+                }
+                Some(report)
+            }
+            None => None,
+        };
         Ok(result_json(
             &plug_in,
             attempts,
             plug_in_truth.as_ref(),
             &plug_out,
-            charged_s,
+            charging.as_ref(),
         ))
     }
 
@@ -251,9 +270,14 @@ impl StationTask {
         if let Some(previous) = previous {
             self.clear_of(rig, previous, config, sequence).await?;
         }
+        // Nothing charges until the plug is seated and the EVSE sees the car.
+        rig.evse
+            .disable()
+            .await
+            .map_err(|e| End::failed(Failure::Evse(e)))?;
         if let Some(station) = &self.sim {
             station
-                .park(estimate, &sim.scenario, &crate::bay::ParkedCar::default())
+                .park(estimate, &sim.scenario, &sim.car)
                 .await
                 .map_err(|e| End::failed(Failure::BayNotClear(e)))?;
         }
@@ -262,26 +286,5 @@ impl StationTask {
             .await
             .map_err(|e| End::failed(Failure::Zeroing(e)))?;
         Ok(())
-    }
-}
-
-/// The charging dwell: `charge` long, watching that the robot holds the plug (a lost
-/// link or a stopped robot mid-charge fails the session and locks the station).
-async fn charge(rig: &Rig, charge: Duration) -> Result<(), End> {
-    let until = Instant::now() + charge;
-    let mut check = tokio::time::interval(Duration::from_millis(50));
-    loop {
-        tokio::select! {
-            () = tokio::time::sleep_until(until) => return Ok(()),
-            _ = check.tick() => {
-                if let Some(e) = rig.rtde.fault() {
-                    return Err(End::failed_locked(Failure::ChargingLinkLost(e)));
-                }
-                let state = rig.rtde.latest();
-                if state.is_protective_stopped() || state.is_emergency_stopped() {
-                    return Err(End::failed_locked(Failure::ChargingRobotStopped));
-                }
-            }
-        }
     }
 }

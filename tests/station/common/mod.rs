@@ -15,11 +15,14 @@ use axum::http::{HeaderMap, Method, Request, StatusCode, header};
 use futures_util::StreamExt as _;
 use serde_json::{Value, json};
 use teslacharge::api::{ApiOptions, AppState};
+use teslacharge::bay::{ParkedCar, Scenario, estimated_socket};
 use teslacharge::devices::ControllerKind;
 use teslacharge::service::{Service, ServiceOptions};
-use teslacharge::store::{KeyName, Role, Store, WriterConfig};
-use teslacharge::supervisor::station::{FtLink, RobotLink, StationBackend};
-use teslacharge::supervisor::{LoopMetrics, StationConfig, StationId};
+use teslacharge::store::{KeyName, NewSession, Role, SessionId, SessionState, Store, WriterConfig};
+use teslacharge::supervisor::station::{EvseLink, FtLink, RobotLink, StationBackend};
+use teslacharge::supervisor::{
+    ChargeTarget, LoopMetrics, Order, SimScenario, StationConfig, StationId,
+};
 use tokio_tungstenite::tungstenite;
 use tokio_tungstenite::tungstenite::client::IntoClientRequest as _;
 use tower::ServiceExt as _;
@@ -76,6 +79,67 @@ pub struct TestApp {
     _one: StationPermit,
 }
 
+/// Queues a session for the simulated station `sim-1` straight to its supervisor (as the
+/// API would, without HTTP): `scenario` and `car` for the simulated bay, `target` where
+/// the charge ends. Returns its id.
+pub async fn queue_simulated(
+    service: &Service,
+    store: &Store,
+    scenario: Scenario,
+    car: ParkedCar,
+    target: Option<ChargeTarget>,
+) -> SessionId {
+    let station = service.supervisor().station("sim-1").expect("sim-1");
+    let slot = station.reserve().expect("a place in the queue");
+    let session = store
+        .create_session(&NewSession {
+            station_id: "sim-1".to_owned(),
+            vehicle_id: "car-1".to_owned(),
+            owner_key_id: None,
+            socket_pose: json!({}),
+            scenario: None,
+            target: None,
+        })
+        .await
+        .expect("stored");
+    let id = session.id;
+    slot.send(Order {
+        session,
+        socket_estimate: estimated_socket(),
+        sim: Some(SimScenario { scenario, car }),
+        target,
+    });
+    id
+}
+
+/// Waits (at most `bound`) for the session to reach a state `wanted` accepts; a session
+/// that ends otherwise fails the test, saying how it ended.
+pub async fn wait_for_session(
+    store: &Store,
+    id: &SessionId,
+    wanted: impl Fn(SessionState) -> bool,
+    bound: Duration,
+) -> SessionState {
+    tokio::time::timeout(bound, async {
+        loop {
+            let s = store.get_session(id).await.unwrap().unwrap();
+            if wanted(s.state) {
+                return s.state;
+            }
+            assert!(
+                !s.state.is_terminal(),
+                "session ended {:?} ({:?}: {:?}) before the state waited for",
+                s.state,
+                s.failure_reason,
+                s.failure_detail
+            );
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    })
+    .await
+    .expect("the session reaches the state within the bound")
+}
+
 pub fn real_station() -> StationConfig {
     let localhost = IpAddr::V4(Ipv4Addr::LOCALHOST);
     StationConfig {
@@ -92,6 +156,11 @@ pub fn real_station() -> StationConfig {
                 host: localhost,
                 stream_port: 9,
                 command_port: 9,
+            },
+            evse: EvseLink {
+                host: localhost,
+                port: 9,
+                unit: 1,
             },
         },
         ..StationConfig::simulated(StationId::parse("real-1").expect("id"))

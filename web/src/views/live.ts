@@ -1,9 +1,11 @@
 // The station view: health, the session in progress, the controls, and the live plots.
 import type { App, View } from '../app';
 import { ApiError } from '../api';
+import { cpText, evseText, kwText, pctText, whText } from '../charging';
 import { facts, fill, h, stateBadge } from '../dom';
 import { LIVE_WINDOW_S } from '../livemodel';
 import { PlotSet } from '../plots';
+import { CAR_PROFILES, formValues, sessionBody } from '../startform';
 import { stats } from '../stats';
 import { TERMINAL_STATES, type Session } from '../types';
 import { fmt } from '../units';
@@ -12,7 +14,7 @@ function yesNo(v: boolean | undefined): string {
   return v === undefined ? '–' : v ? 'yes' : 'no';
 }
 
-function numberInput(name: string, label: string, value: string, attrs: Record<string, string> = {}) {
+function numberInput(name: string, label: string, value: string, attrs: Record<string, string | boolean> = {}) {
   const id = `start-${name}`;
   return h(
     'div',
@@ -47,6 +49,39 @@ export function liveView(app: App, main: HTMLElement): View {
   const ackBtn = h('button', { type: 'button', id: 'ack', class: 'primary' }, 'Acknowledge: the plug is out, unlock the station');
   ackBtn.addEventListener('click', () => void acknowledge(app, ackBtn));
 
+  // The charge of the session on the card, from the EVSE's polls (about ten a second):
+  // built once, its numbers rewritten in place on the next frame after a poll.
+  const cpEl = h('span', { id: 'charging-cp' }, '–');
+  const powerEl = h('span', { id: 'charging-power' }, '–');
+  const energyEl = h('span', { id: 'charging-energy' }, '–');
+  const socEl = h('span', { id: 'charging-soc' }, '–');
+  const chargingEl = h(
+    'div',
+    { class: 'charging', id: 'charging' },
+    h('h3', {}, 'Charging'),
+    facts([
+      ['Control pilot', cpEl],
+      ['Power', powerEl],
+      ['Energy delivered', energyEl],
+      ['State of charge', socEl],
+    ]),
+  );
+  let chargingShown = -1;
+  function renderCharging(): void {
+    if (chargingShown === app.chargingSeq) return;
+    chargingShown = app.chargingSeq;
+    const c = app.charging !== null && app.charging.session_id === app.session?.id ? app.charging : null;
+    const show = (el: HTMLElement, text: string, value: string | number | null | undefined) => {
+      el.textContent = text;
+      // The raw value too, for a test to read without parsing the text.
+      el.dataset.value = value === null || value === undefined ? '' : String(value);
+    };
+    show(cpEl, cpText(c?.cp_state), c?.cp_state);
+    show(powerEl, kwText(c?.power_w), c?.power_w);
+    show(energyEl, whText(c?.energy_wh), c?.energy_wh);
+    show(socEl, pctText(c?.soc_pct), c?.soc_pct);
+  }
+
   function renderHealth(): void {
     const st = app.status;
     const station = app.station;
@@ -56,6 +91,7 @@ export function liveView(app: App, main: HTMLElement): View {
       ['Safety mode', st?.robot?.safety_mode ?? '–'],
       ['Control script running', yesNo(st?.robot?.program_running)],
       ['FT-150 stream', st?.ft ? `${fmt(st.ft.rate_hz, 0)} Hz, newest ${fmt(st.ft.age_ms, 0)} ms old${st.ft.streaming ? '' : ' (stale)'}` : 'not connected'],
+      ['EVSE', h('span', { id: 'evse', class: st?.evse && !st.evse.connected ? 'bad' : null }, evseText(st?.evse))],
       ['Controller', station ? `${station.controller}, ${fmt(station.control_rate_hz, 0)} Hz` : '–'],
       ['Parameters in use', st?.parameter_set ? `${st.parameter_set.name} (#${st.parameter_set.id})` : 'the paper’s (Tables II and III)'],
       ['Queue', station ? `${st?.queued ?? 0} of ${station.queue_capacity}` : '–'],
@@ -75,6 +111,8 @@ export function liveView(app: App, main: HTMLElement): View {
     const s = app.session;
     const active = s !== null && !TERMINAL_STATES.has(s.state);
     stopBtn.disabled = !active;
+    // Shown from the charging state on, and after it with the last poll's numbers.
+    const charging = s !== null && (s.state === 'charging' || app.charging?.session_id === s.id);
     fill(
       sessionCard,
       h('h2', { id: 'session-title' }, active ? 'Session in progress' : 'Last session'),
@@ -88,6 +126,7 @@ export function liveView(app: App, main: HTMLElement): View {
                 ? ([['Why', h('span', { id: 'session-card-why' }, `${s.failure.reason}: ${s.failure.detail}`)]] as [string, Node][])
                 : []),
             ]),
+            charging ? chargingEl : null,
             active ? stopBtn : null,
           ]
         : h('p', {}, 'No session since this page opened.'),
@@ -97,12 +136,15 @@ export function liveView(app: App, main: HTMLElement): View {
   function update(): void {
     renderHealth();
     renderSession();
+    chargingShown = -1;
+    renderCharging();
   }
   update();
 
   return {
     update,
     frame() {
+      renderCharging();
       const m = app.model;
       if (!m.dirty) return;
       m.dirty = false;
@@ -151,28 +193,41 @@ function buildStartForm(app: App, el: HTMLElement): void {
       numberInput('offset_x_mm', 'Offset x (mm)', '0', { min: '-10', max: '10' }),
       numberInput('offset_y_mm', 'Offset y (mm)', '0', { min: '-10', max: '10' }),
       numberInput('seed', 'Noise seed', '1', { min: '0', step: '1' }),
-      numberInput('charge_s', 'Charging time (s)', '2', { min: '0', max: String(station.limits.max_charge_s) }),
+    ),
+    h(
+      'p',
+      { class: 'help' },
+      `The car behind the socket, and where its charge ends: without a target it charges until it is full, or for at most ${fmt(station.limits.max_charge_s, 0)} s.`,
+    ),
+    h(
+      'div',
+      { class: 'fields' },
+      h(
+        'div',
+        { class: 'field' },
+        h('label', { for: 'start-car' }, 'Car'),
+        h(
+          'select',
+          { id: 'start-car', name: 'car' },
+          CAR_PROFILES.map((p) => h('option', { value: p.name, selected: p.name === 'demo' }, p.label)),
+        ),
+      ),
+      numberInput('soc_pct', 'State of charge on arrival (%)', '50', { min: '0', max: '100' }),
+      numberInput('target_energy_wh', 'Energy target (Wh, empty: until full)', '', { min: '0', max: '200000', required: false }),
     ),
     error,
     submit,
   );
   form.addEventListener('submit', (ev) => {
     ev.preventDefault();
-    const f = new FormData(form);
-    const num = (k: string) => Number(f.get(k));
-    const body = {
-      station_id: station.id,
-      vehicle_id: String(f.get('vehicle_id') ?? ''),
-      socket_pose: bay.socket_pose,
-      scenario: {
-        angle_x_deg: num('angle_x_deg'),
-        angle_y_deg: num('angle_y_deg'),
-        yaw_deg: num('yaw_deg'),
-        offset_mm: [num('offset_x_mm'), num('offset_y_mm')],
-        seed: Math.trunc(num('seed')),
-        charge_s: num('charge_s'),
-      },
-    };
+    let body;
+    try {
+      body = sessionBody(station.id, bay.socket_pose, formValues(new FormData(form)));
+    } catch (e) {
+      error.hidden = false;
+      error.textContent = e instanceof Error ? e.message : String(e);
+      return;
+    }
     submit.disabled = true;
     error.hidden = true;
     void app

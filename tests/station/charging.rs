@@ -1,0 +1,334 @@
+//! Real charging with the simulated station, end to end through the service: the EVSE
+//! over Modbus, the car's battery behind the pilot, and every way a charge ends — the
+//! target, the car full, a stop, the station's maximum, the pilot shorted (E), the EVSE
+//! faulted (F), the meter lost, a car that never asks — each with the contactor open
+//! before the plug leaves. Then the ways a plug-out is reached after an e-stop or a
+//! robot fault while charging (a lock, an acknowledgement, the next car's recovery
+//! plug-out). After every one, the simulator's truth says whether a power pin ever broke
+//! with current flowing: it must never have.
+
+use std::time::Duration;
+
+use serde_json::Value;
+use teslacharge::bay::{CarProfile, ParkedCar, Scenario};
+use teslacharge::service::{Service, ServiceOptions};
+use teslacharge::store::{SessionId, SessionState, Store};
+use teslacharge::supervisor::station::StationLimits;
+use teslacharge::supervisor::{ChargeTarget, StationConfig, StationId};
+use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+use tokio::net::TcpStream;
+use tokio::time::timeout;
+
+/// Every wait is bounded.
+const BOUND: Duration = Duration::from_secs(60);
+
+struct Bay {
+    service: Service,
+    store: Store,
+    _dir: tempfile::TempDir,
+}
+
+async fn start(max_charge_s: f64) -> Bay {
+    let dir = tempfile::tempdir().unwrap();
+    let store = Store::open(dir.path().join("t.db")).await.unwrap();
+    let mut station = StationConfig::simulated(StationId::parse("sim-1").unwrap());
+    station.limits = StationLimits {
+        max_charge_s,
+        ..StationLimits::default()
+    };
+    let service = Service::start(store.clone(), vec![station], ServiceOptions::default())
+        .await
+        .unwrap();
+    Bay {
+        service,
+        store,
+        _dir: dir,
+    }
+}
+
+fn compact_at_20() -> ParkedCar {
+    ParkedCar {
+        profile: CarProfile::COMPACT,
+        soc_pct: 20.0,
+    }
+}
+
+fn demo_at(soc_pct: f64) -> ParkedCar {
+    ParkedCar {
+        profile: CarProfile::DEMO,
+        soc_pct,
+    }
+}
+
+impl Bay {
+    async fn submit(&self, car: ParkedCar, target: Option<ChargeTarget>) -> SessionId {
+        let scenario = Scenario::default();
+        crate::common::queue_simulated(&self.service, &self.store, scenario, car, target).await
+    }
+
+    async fn wait_for(
+        &self,
+        id: &SessionId,
+        wanted: impl Fn(SessionState) -> bool,
+    ) -> SessionState {
+        crate::common::wait_for_session(&self.store, id, wanted, BOUND).await
+    }
+
+    /// One line to the simulated station's control port; its answer.
+    async fn control(&self, line: &str) -> String {
+        let control = timeout(BOUND, async {
+            loop {
+                if let Some(a) = self.service.simulated_addresses().first() {
+                    return a.control;
+                }
+                tokio::time::sleep(Duration::from_millis(20)).await;
+            }
+        })
+        .await
+        .expect("the simulated station starts");
+        let stream = TcpStream::connect(control).await.unwrap();
+        let (rd, mut wr) = stream.into_split();
+        wr.write_all(format!("{line}\n").as_bytes()).await.unwrap();
+        let mut answer = String::new();
+        BufReader::new(rd).read_line(&mut answer).await.unwrap();
+        answer.trim().to_owned()
+    }
+
+    async fn inject(&self, line: &str) {
+        assert_eq!(self.control(line).await, "ok", "{line}");
+    }
+
+    /// What is electrically true at the EVSE.
+    async fn truth(&self) -> Value {
+        serde_json::from_str(&self.control("evse truth").await).unwrap()
+    }
+
+    /// Waits until the car draws power.
+    async fn wait_drawing(&self) {
+        timeout(BOUND, async {
+            loop {
+                let t = self.truth().await;
+                if t["contactor_closed"] == true && t["current_a"].as_f64() > Some(1.0) {
+                    return;
+                }
+                tokio::time::sleep(Duration::from_millis(50)).await;
+            }
+        })
+        .await
+        .expect("the car draws power");
+    }
+
+    /// Runs one session to its end: its end state and its stored result.
+    async fn finish(&self, id: &SessionId) -> (SessionState, Value, Option<String>) {
+        let state = self.wait_for(id, SessionState::is_terminal).await;
+        let s = self.store.get_session(id).await.unwrap().unwrap();
+        (state, s.result.unwrap_or(Value::Null), s.failure_reason)
+    }
+
+    async fn assert_never_under_load(&self, what: &str) {
+        let t = self.truth().await;
+        assert_eq!(t["broke_under_load"], 0, "{what}: {t}");
+        // Held still while charging: it never started out with current flowing.
+        let moved = t["moved_out_under_load_mm"].as_f64().unwrap();
+        assert!(moved < 0.5, "{what}: moved {moved} mm out under load: {t}");
+        assert_eq!(t["contactor_closed"], false, "{what}: {t}");
+    }
+}
+
+/// A completed charge's `charging`, checked against the meter: the result's energy is
+/// the register's difference (whole Wh) of what the meter's total counted.
+fn charged(result: &Value, metered_wh: f64) -> &Value {
+    let c = &result["charging"];
+    let energy = c["energy_wh"].as_f64().expect("energy_wh");
+    assert!(
+        (energy - metered_wh).abs() < 1.0 + 1e-9,
+        "result {energy} Wh, the meter counted {metered_wh:.2} Wh: {c}"
+    );
+    c
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn every_end_of_charging_opens_the_contactor_before_the_plug_leaves() {
+    let _one = crate::common::one_station().await;
+    let bay = start(4.0).await;
+    let mut metered = 0.0;
+    let mut metered_since = async |bay: &Bay| {
+        let total = bay.truth().await["energy_total_wh"].as_f64().unwrap();
+        let delta = total - metered;
+        metered = total;
+        delta
+    };
+
+    // The car full: the demonstration pack from 90 % stops asking at 100 %.
+    let id = bay.submit(demo_at(90.0), None).await;
+    let (state, result, _) = bay.finish(&id).await;
+    assert_eq!(state, SessionState::Completed, "{result}");
+    let c = charged(&result, metered_since(&bay).await);
+    assert_eq!(c["ended"], "car_full", "{c}");
+    assert!(c["soc_end_pct"].as_f64() > Some(99.9), "{c}");
+    bay.assert_never_under_load("car full").await;
+
+    // A state-of-charge target.
+    let id = bay
+        .submit(demo_at(50.0), Some(ChargeTarget::SocPct(70.0)))
+        .await;
+    let (state, result, _) = bay.finish(&id).await;
+    assert_eq!(state, SessionState::Completed, "{result}");
+    let c = charged(&result, metered_since(&bay).await);
+    assert_eq!(c["ended"], "target_reached", "{c}");
+    let soc = c["soc_end_pct"].as_f64().unwrap();
+    assert!((70.0..75.0).contains(&soc), "{c}");
+    bay.assert_never_under_load("state-of-charge target").await;
+
+    // The station's maximum: a compact car at 20 % would charge for hours.
+    let id = bay.submit(compact_at_20(), None).await;
+    let (state, result, _) = bay.finish(&id).await;
+    assert_eq!(state, SessionState::Completed, "{result}");
+    let c = charged(&result, metered_since(&bay).await);
+    assert_eq!(c["ended"], "max_duration", "{c}");
+    let d = c["duration_s"].as_f64().unwrap();
+    assert!((4.0..6.0).contains(&d), "{c}");
+    assert!(c["energy_wh"].as_u64() >= Some(5), "11 kW for 4 s: {c}");
+    bay.assert_never_under_load("maximum duration").await;
+
+    // A stop while drawing: the charge so far is kept with the aborted session.
+    let id = bay.submit(compact_at_20(), None).await;
+    bay.wait_drawing().await;
+    let station = bay.service.supervisor().station("sim-1").unwrap();
+    station.stop(id).await.unwrap();
+    let (state, result, reason) = bay.finish(&id).await;
+    assert_eq!(
+        (state, reason.as_deref()),
+        (SessionState::Aborted, Some("stopped"))
+    );
+    let c = charged(&result, metered_since(&bay).await);
+    assert_eq!(c["ended"], "stopped", "{c}");
+    bay.assert_never_under_load("stop").await;
+
+    // Faults on the EVSE's side, while drawing: each ends the charge with its reason.
+    for (fault, reason) in [
+        ("cp short", "cp_short"),
+        ("evse fault", "evse_fault"),
+        ("meter lost", "meter_lost"),
+    ] {
+        let id = bay.submit(compact_at_20(), None).await;
+        bay.wait_drawing().await;
+        bay.inject(&format!("{fault} on")).await;
+        // The contactor opens with the fault (E, F) or when the station disables (meter).
+        let (state, result, _) = bay.finish(&id).await;
+        bay.inject(&format!("{fault} off")).await;
+        assert_eq!(state, SessionState::Completed, "{fault}: {result}");
+        let c = &result["charging"];
+        assert_eq!(c["ended"], "fault", "{fault}: {c}");
+        assert_eq!(c["fault"]["reason"], reason, "{fault}: {c}");
+        if fault != "meter lost" {
+            charged(&result, metered_since(&bay).await);
+        } else {
+            metered_since(&bay).await;
+        }
+        bay.assert_never_under_load(fault).await;
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_plug_seated_but_not_seen_by_the_evse_fails_the_session_and_comes_out_unloaded() {
+    let _one = crate::common::one_station().await;
+    let bay = start(3600.0).await;
+    // The car's pilot wire broken: the plug seats, the EVSE reads A.
+    bay.inject("cp open on").await;
+    let id = bay.submit(compact_at_20(), None).await;
+    let (state, _, reason) = bay.finish(&id).await;
+    assert_eq!(
+        (state, reason.as_deref()),
+        (SessionState::Failed, Some("plug_not_detected"))
+    );
+    let events = bay.store.session_events(&id).await.unwrap();
+    let states: Vec<_> = events.iter().map(|e| e.to_state).collect();
+    assert!(
+        states.contains(&SessionState::PluggingOut) && states.contains(&SessionState::Retracting),
+        "the plug was taken out: {states:?}"
+    );
+    let t = bay.truth().await;
+    assert_eq!(t["pins"]["power"], false, "the plug is out: {t}");
+    assert_eq!(t["energy_total_wh"], 0.0, "nothing was ever enabled: {t}");
+    bay.assert_never_under_load("plug not detected").await;
+    // The station is not locked: the next car charges.
+    bay.inject("cp open off").await;
+    let next = bay.submit(demo_at(90.0), None).await;
+    let (state, result, _) = bay.finish(&next).await;
+    assert_eq!(state, SessionState::Completed, "{result}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_car_that_never_asks_ends_the_charge_and_the_plug_leaves_unloaded() {
+    let _one = crate::common::one_station().await;
+    let bay = start(3600.0).await;
+    bay.inject("car never-asks on").await;
+    let id = bay.submit(compact_at_20(), None).await;
+    let (state, result, _) = bay.finish(&id).await;
+    assert_eq!(state, SessionState::Completed, "{result}");
+    let c = &result["charging"];
+    assert_eq!(c["ended"], "fault", "{c}");
+    assert_eq!(c["fault"]["reason"], "car_never_asked", "{c}");
+    assert_eq!(c["energy_wh"], 0, "{c}");
+    let history = bay.store.session_events(&id).await.unwrap();
+    let pilot: Vec<_> = history
+        .iter()
+        .filter_map(|e| e.cp_state.as_deref())
+        .collect();
+    assert!(pilot.iter().all(|cp| *cp == "B"), "never C: {pilot:?}");
+    bay.assert_never_under_load("a car that never asks").await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_estop_or_a_robot_fault_while_charging_cuts_the_power_and_the_next_car_unplugs_unloaded()
+{
+    let _one = crate::common::one_station().await;
+    let bay = start(3600.0).await;
+    let station = bay.service.supervisor().station("sim-1").unwrap().clone();
+    for how in ["e-stop", "protective stop"] {
+        let id = bay.submit(compact_at_20(), None).await;
+        bay.wait_drawing().await;
+        if how == "e-stop" {
+            let outcome = station.estop().await.unwrap();
+            assert!(outcome.charging_off_confirmed, "{outcome:?}");
+        } else {
+            bay.inject("protective stop").await;
+        }
+        let (state, _, reason) = bay.finish(&id).await;
+        let expected = if how == "e-stop" {
+            (SessionState::Aborted, Some("emergency_stop"))
+        } else {
+            (SessionState::Failed, Some("robot_stopped"))
+        };
+        assert_eq!((state, reason.as_deref()), expected, "{how}");
+        // The plug is still in, the power is off, the station locked.
+        // The EVSE, polled after the disable, showed charging off before the session
+        // ended: the simulated contactor is open.
+        let t = bay.truth().await;
+        assert_eq!(t["contactor_closed"], false, "{how}: {t}");
+        assert_eq!(t["pins"]["power"], true, "{how}: the plug stays in: {t}");
+        assert!(station.status().locked_by.is_some(), "{how}");
+        station.acknowledge().await.unwrap();
+        if how == "protective stop" {
+            // A controller refuses to unlock a protective stop for 5 s after it.
+            tokio::time::sleep(Duration::from_millis(5500)).await;
+        }
+        // The next car: its preparing takes the plug out of the last one, unloaded.
+        let next = bay.submit(demo_at(90.0), None).await;
+        let (state, result, reason) = bay.finish(&next).await;
+        let detail = bay
+            .store
+            .get_session(&next)
+            .await
+            .unwrap()
+            .unwrap()
+            .failure_detail;
+        assert_eq!(
+            state,
+            SessionState::Completed,
+            "after {how}: {reason:?} {detail:?} {result}"
+        );
+        bay.assert_never_under_load(how).await;
+    }
+}
