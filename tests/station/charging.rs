@@ -332,3 +332,40 @@ async fn an_estop_or_a_robot_fault_while_charging_cuts_the_power_and_the_next_ca
         bay.assert_never_under_load(how).await;
     }
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_shutdown_while_charging_cuts_the_power_before_the_simulated_station_goes() {
+    let _one = crate::common::one_station().await;
+    let bay = start(3600.0).await;
+    let id = bay.submit(compact_at_20(), None).await;
+    bay.wait_drawing().await;
+    // Watch the EVSE's truth on one connection until the simulated station closes it
+    // (the service stops it last): the last answer is what it was left at.
+    let control = bay.service.simulated_addresses()[0].control;
+    let watcher = tokio::spawn(async move {
+        let stream = TcpStream::connect(control).await.unwrap();
+        let (rd, mut wr) = stream.into_split();
+        let mut lines = BufReader::new(rd).lines();
+        let mut last = None;
+        while wr.write_all(b"evse truth\n").await.is_ok() {
+            match lines.next_line().await {
+                Ok(Some(line)) => last = Some(line),
+                _ => break,
+            }
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+        last
+    });
+    let Bay {
+        service, _dir: dir, ..
+    } = bay;
+    service.shutdown().await;
+    let last = timeout(BOUND, watcher).await.unwrap().unwrap();
+    let t: Value = serde_json::from_str(&last.expect("a truth before the station went")).unwrap();
+    assert_eq!(t["contactor_closed"], false, "left charging: {t}");
+    assert_eq!(t["pins"]["power"], true, "the plug stays in: {t}");
+    // The session stays active in the store: the next start marks it interrupted.
+    let store = Store::open(dir.path().join("t.db")).await.unwrap();
+    let s = store.get_session(&id).await.unwrap().unwrap();
+    assert_eq!(s.state, SessionState::Charging);
+}

@@ -23,7 +23,8 @@
 //!   before the arm moved (`preparing`, `approaching`) retracts and ends `aborted`. Stop of
 //!   a queued session ends it `aborted` at once; it is skipped when its turn comes.
 //! * **E-stop** drops the stage (its control loop stops at once), sends speed zero and the
-//!   dashboard's `stop`, and ends the session `aborted` (`emergency_stop`).
+//!   dashboard's `stop`, disables charging, and ends the session `aborted`
+//!   (`emergency_stop`).
 //! * **A fault** in a stage (stale FT, lost link, protective stop, a force or torque over
 //!   the limit, a time budget) has already stopped the arm when the stage returns
 //!   ([`super::plug`]); the session ends `failed` with the fault's reason.
@@ -58,7 +59,8 @@
 //!
 //! # Shutdown
 //!
-//! On [`Control::Shutdown`] the arm is stopped (speed zero) and the task ends; a session
+//! On [`Control::Shutdown`] the arm is stopped (speed zero), charging is disabled (seen
+//! off, 2 s at most) and the task ends; a session
 //! in progress stays active in the store, so the next start marks it `interrupted` and
 //! locks the station (the plug may be in the car).
 
