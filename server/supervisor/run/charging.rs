@@ -165,17 +165,13 @@ fn cp_sentence(cp: CpState, pwm: bool) -> &'static str {
     }
 }
 
-const fn cp_letter(cp: CpState) -> &'static str {
-    cp.letter()
-}
-
 impl StationTask {
     /// A control pilot change, in the session's history and on the live stream.
     async fn record_cp(&self, id: SessionId, poll: &EvsePoll) {
         let (cp, pwm) = (poll.status.state.cp, poll.status.state.pwm);
         if let Err(e) = self
             .store
-            .record_cp_change(&id, cp_letter(cp), cp_sentence(cp, pwm))
+            .record_cp_change(&id, cp.letter(), cp_sentence(cp, pwm))
             .await
         {
             tracing::warn!(session = %id, "cannot store a CP change: {e}");
@@ -432,13 +428,9 @@ impl StationTask {
                     let cp = poll.status.state.cp;
                     let detail = format!(
                         "CP {}: the contactor is open and {how}: the plug may leave.",
-                        cp_letter(cp)
+                        cp.letter()
                     );
-                    if let Err(e) = self
-                        .store
-                        .record_cp_change(&id, cp_letter(cp), &detail)
-                        .await
-                    {
+                    if let Err(e) = self.store.record_cp_change(&id, cp.letter(), &detail).await {
                         tracing::warn!(session = %id, "cannot store a CP change: {e}");
                     }
                 }

@@ -130,13 +130,6 @@ impl StationTask {
             })
             .await?
             .ok_or_else(never_stopped)?;
-        let charged = charged.map(|c| match c {
-            charging::Charged::Report(mut report) => {
-                report.soc_end_pct = this.sim.as_ref().and_then(|s| s.charging_truth().soc_pct);
-                charging::Charged::Report(report)
-            }
-            other => other,
-        });
         let final_wh = last_poll.meter.map(|m| m.energy_wh);
 
         // Plugging out.
@@ -171,9 +164,11 @@ impl StationTask {
                 return Err(End::failed(Failure::PlugNotDetected(cp)));
             }
             Some(charging::Charged::Report(mut report)) => {
+                // The register and the car as the contactor opened (nothing flowed since).
                 if let (Some(wh), Some(start)) = (final_wh, report.start_wh) {
                     report.energy_wh = wh.saturating_sub(start);
                 }
+                report.soc_end_pct = this.sim.as_ref().and_then(|s| s.charging_truth().soc_pct);
                 Some(report)
             }
             None => None,
