@@ -52,6 +52,7 @@ async fn bench(rows: u32) -> Result<(), Box<dyn std::error::Error>> {
             socket_pose: json!({}),
             scenario: None,
             target: None,
+            id_tag: None,
         })
         .await?;
 

@@ -20,7 +20,7 @@
 //! | [`sim`] | UR10 + FT-150 + Type 2 socket physics, seeded and deterministic; `sim::model`, the uncertain parameters with their ranges and sources; `sim::evse`, the EVSE's control and proximity pilots (IEC 61851-1), the car's battery and the meter | yes |
 //! | [`evaluation`] | the control core closed around [`sim`]: one simulated charge (`sim run`), batches (`sim batch`), the identification against the paper (`sim identify`) | yes |
 //! | [`drivers`] | the devices' wire protocols, each a pure codec under a thin I/O layer: `drivers::ur::rtde` (an actor owns the RTDE socket and hands out a cloneable handle), `drivers::ur::script` (the URScript control script, rendered from the register layout), `drivers::ur::primary` (uploading it), `drivers::ur::dashboard` (dashboard client), `drivers::ft` (the FT-150's serial stream and the URCap's TCP stream, one handle type), `drivers::evse` (the EVSE over Modbus TCP: the ESP32-EVSE register map, an actor polling it behind `EvseHandle`); `drivers::link` (one `LinkError` for every connection's failures) | codecs and script yes, I/O no |
-//! | [`ocpp`] | the station as an OCPP 1.6J charge point (in the making): `ocpp::frame` (OCPP-J's RPC framing: CALL, CALLRESULT, CALLERROR, unique ids, one outstanding CALL and its timeout), `ocpp::messages` (the 1.6J messages as serde types), `ocpp::status` (the connector's status from the station's), `ocpp::keys` (the configuration keys) | yes |
+//! | [`ocpp`] | the station as an OCPP 1.6J charge point: `ocpp::frame` (OCPP-J's RPC framing: CALL, CALLRESULT, CALLERROR, unique ids, one outstanding CALL and its timeout), `ocpp::messages` (the 1.6J messages as serde types), `ocpp::status` (the connector's status from the station's), `ocpp::keys` (the configuration keys), `ocpp::chargepoint` (one task per station with a network: the WebSocket link, the boot, the outbox of transaction messages stored before they are sent, the central system's requests as the station's orders) | frame, messages, status and keys yes; the charge point no |
 //! | [`supervisor`] | the only owner of the robot, sensor and EVSE handles: one task per station runs sessions through their states (`supervisor::run`), each motion a control loop at the robot's rate over the real drivers (`supervisor::plug`), the charge through the EVSE with nothing unplugged under load (`supervisor::run::charging`); the API holds a `StationHandle` (orders, controls, status, live stream) | no (tokio) |
 //! | [`config`] | the service's configuration: TOML file, `TESLACHARGE_` environment overrides and `serve` flags, parsed into the supervisor's `StationConfig`s, the API's settings and the telemetry writer's before anything starts | yes (takes text and a map of variables; `load` reads the one file) |
 //! | [`store`] | the SQLite file (sqlx, WAL): sessions with the state machine's table and their event history (the control pilot's changes while charging among them), a charge's EVSE polls, station locks, API keys (hashed), parameter sets (as `control` configs), and the batching telemetry writer that the control loop feeds with `try_send` | no (sqlx) |
@@ -44,13 +44,13 @@
 //! sim         -> bay, devices, frames
 //! evaluation  -> bay, control, devices, sim, stats, frames
 //! drivers     -> devices, frames
-//! ocpp        -> devices, store
+//! ocpp        -> bay, devices, store, supervisor
 //! simstation  -> bay, devices, drivers, sim, frames
 //! store       -> control, devices, frames
 //! supervisor  -> bay, control, devices, drivers, stats, store, frames
 //! config      -> devices, drivers, sim, store, supervisor
 //! api         -> bay, calibration, config, control, devices, frames, store, supervisor
-//! service     -> api, bay, devices, drivers, frames, sim, simstation, store, supervisor
+//! service     -> api, bay, devices, drivers, frames, ocpp, sim, simstation, store, supervisor
 //! ```
 //!
 //! A simulated station reaches the supervisor as a real one does, behind an interface

@@ -9,13 +9,14 @@
 //! exists before the stations, so their first cycle has somewhere to go.
 //!
 //! Shutdown ([`Service::shutdown`]) is the reverse, arm first: every station brings its
-//! arm to a safe stop, live streams close, then the writer commits what it holds and the
-//! store closes.
+//! arm to a safe stop, live streams close, each OCPP charge point stores what its station
+//! said last, then the writer commits what it holds and the store closes.
 //!
 //! This is also where the simulated station meets the supervisor: [`SimStations`] adapts
 //! `simstation` to the supervisor's [`Simulator`] interface, so the supervisor reaches a
 //! simulated station as it reaches a real one and names no simulator.
 
+use std::collections::BTreeMap;
 use std::future::Future;
 use std::sync::Arc;
 use std::time::Duration;
@@ -30,12 +31,14 @@ use crate::bay::{ParkedCar, Scenario};
 use crate::devices::{ControllerKind, FtTransport};
 use crate::drivers::ur::UrEndpoints;
 use crate::frames::{Base, Charger, Pose, Socket};
+use crate::ocpp::{self, ChargePointHandle};
 use crate::sim::model::SocketModel;
 use crate::simstation::station::{Addresses, SimStation, SimStationConfig};
 use crate::store::{
     KeyName, Role, StationLock, Store, StoreError, TelemetryCounters, TelemetryWriter,
     WriterConfig, WriterStats,
 };
+use crate::supervisor::network;
 use crate::supervisor::simulated::{
     BoxFuture, ChargingTruth, ModelFile, SimDevices, SimulatedBay, SimulatedError, Simulator,
 };
@@ -83,6 +86,7 @@ pub struct Service {
     interrupted: Vec<StationLock>,
     operator_key: Option<String>,
     simulated: SimStations,
+    charge_points: Vec<ChargePointHandle>,
 }
 
 impl Service {
@@ -121,14 +125,33 @@ impl Service {
         let telemetry = telemetry_tx.counters();
         let metrics = options.metrics;
         let simulated = SimStations::default();
+        // A station with a charging network gets a port to it; its charge point starts
+        // once the station's handle exists (it orders sessions through it).
+        let mut ports = BTreeMap::new();
+        let mut networks = Vec::new();
+        for station in stations.iter().filter(|s| s.network.is_some()) {
+            let (port, events) = network::channel();
+            ports.insert(station.id.clone(), port);
+            networks.push((station.id.clone(), events));
+        }
         let supervisor = Supervisor::start(
             store.clone(),
             stations,
             telemetry_tx,
             metrics.clone(),
             Arc::new(simulated.clone()),
+            ports,
         )
         .await?;
+        let charge_points = networks
+            .into_iter()
+            .filter_map(|(id, events)| {
+                let handle = supervisor.station(id.as_str())?.clone();
+                let config = handle.config().network.clone()?;
+                tracing::info!(station = %id, url = %config.endpoint(), "OCPP charge point starting");
+                Some(ocpp::spawn(config, handle, store.clone(), events))
+            })
+            .collect();
         let state = AppState::new(
             store.clone(),
             supervisor.clone(),
@@ -147,6 +170,7 @@ impl Service {
             interrupted,
             operator_key,
             simulated,
+            charge_points,
         })
     }
 
@@ -237,8 +261,19 @@ impl Service {
             state,
             router,
             writer,
+            charge_points,
             ..
         } = self;
+        // After the stations: a charge point stores what its station said last (the
+        // transaction messages of a charge cut short) before the store closes.
+        for cp in charge_points {
+            if tokio::time::timeout(SHUTDOWN_BOUND, cp.shutdown())
+                .await
+                .is_err()
+            {
+                tracing::warn!("an OCPP charge point did not stop within {SHUTDOWN_BOUND:?}");
+            }
+        }
         // The writer ends once every sender is gone: the station tasks hold them, and the
         // router and state hold the supervisor.
         drop((supervisor, state, router));

@@ -18,20 +18,7 @@ use crate::supervisor::station::{
 };
 use crate::supervisor::{StationHandle, StationStatus};
 
-/// Unix milliseconds as RFC 3339 (UTC, millisecond precision when not whole seconds).
-#[must_use]
-pub fn rfc3339(ms: i64) -> String {
-    let nanos = i128::from(ms) * 1_000_000;
-    time::OffsetDateTime::from_unix_timestamp_nanos(nanos)
-        .ok()
-        .and_then(|t| {
-            t.format(&time::format_description::well_known::Rfc3339)
-                .ok()
-        })
-        // Out of the calendar's range: a stored time that wrong is shown as the epoch
-        // rather than failing the whole response.
-        .unwrap_or_else(|| "1970-01-01T00:00:00Z".to_owned())
-}
+pub use crate::store::rfc3339;
 
 /// A pose in the robot's base frame: the origin (m) and roll, pitch, yaw (rad).
 ///
@@ -162,6 +149,12 @@ pub struct CreateSession {
     /// `max_charge_s`.
     #[serde(default)]
     pub target: Option<TargetIn>,
+    /// Who charges, for the station's charging network (an OCPP id tag: 1 to 20
+    /// characters); left out: the station's default tag. A station without a network
+    /// stores it and asks no one.
+    #[serde(default)]
+    #[schema(example = "APP-USER-42", min_length = 1, max_length = 20)]
+    pub id_tag: Option<String>,
 }
 
 /// One entry of a session's state history.
@@ -253,6 +246,9 @@ pub struct Session {
     /// Where charging ends (`{"energy_wh": N}` or `{"soc_pct": N}`), as asked.
     #[schema(value_type = Option<Object>)]
     pub target: Option<serde_json::Value>,
+    /// Who charges (an OCPP id tag), as asked for over REST or by the charging network's
+    /// RemoteStartTransaction; `null`: the station's default.
+    pub id_tag: Option<String>,
     /// The state history, oldest first. Present on a single session; left out of lists.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub history: Option<Vec<SessionEventDto>>,
@@ -283,6 +279,7 @@ impl Session {
             socket_pose: row.socket_pose.clone(),
             scenario: row.scenario.clone(),
             target: row.target.clone(),
+            id_tag: row.id_tag.clone(),
             history: history.map(|h| h.iter().map(SessionEventDto::from).collect()),
             result: row.result.clone(),
             failure: row.failure_reason.as_ref().map(|reason| FailureDto {
@@ -495,6 +492,9 @@ pub struct StationStatusDto {
     pub queued: usize,
     /// The interrupted session that locks the station (`POST …/ack` unlocks it).
     pub locked_by: Option<String>,
+    /// Whether it takes new sessions: `false` while its charging network (OCPP's
+    /// ChangeAvailability) has made it inoperative.
+    pub in_service: bool,
 }
 
 impl From<&StationStatus> for StationStatusDto {
@@ -512,6 +512,7 @@ impl From<&StationStatus> for StationStatusDto {
             current: s.current.as_ref().map(Into::into),
             queued: s.queued,
             locked_by: s.locked_by.map(|id| id.to_string()),
+            in_service: s.in_service,
         }
     }
 }

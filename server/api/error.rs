@@ -68,6 +68,8 @@ pub enum ProblemType {
     StationLocked,
     /// 409: the session is not active (already finished).
     SessionNotActive,
+    /// 409: the station's charging network took it out of service.
+    StationOutOfService,
     /// 413: the body is larger than the limit.
     PayloadTooLarge,
     /// 415: the body is not `application/json`.
@@ -85,7 +87,7 @@ pub enum ProblemType {
 
 impl ProblemType {
     /// Every type, for the docs and the problem pages.
-    pub const ALL: [Self; 20] = [
+    pub const ALL: [Self; 21] = [
         Self::MalformedJson,
         Self::InvalidBody,
         Self::InvalidQuery,
@@ -100,6 +102,7 @@ impl ProblemType {
         Self::QueueFull,
         Self::StationLocked,
         Self::SessionNotActive,
+        Self::StationOutOfService,
         Self::PayloadTooLarge,
         Self::UnsupportedMediaType,
         Self::StationUnavailable,
@@ -126,6 +129,7 @@ impl ProblemType {
             Self::QueueFull => "queue-full",
             Self::StationLocked => "station-locked",
             Self::SessionNotActive => "session-not-active",
+            Self::StationOutOfService => "station-out-of-service",
             Self::PayloadTooLarge => "payload-too-large",
             Self::UnsupportedMediaType => "unsupported-media-type",
             Self::StationUnavailable => "station-unavailable",
@@ -154,7 +158,10 @@ impl ProblemType {
             Self::Forbidden => StatusCode::FORBIDDEN,
             Self::NotFound => StatusCode::NOT_FOUND,
             Self::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
-            Self::QueueFull | Self::StationLocked | Self::SessionNotActive => StatusCode::CONFLICT,
+            Self::QueueFull
+            | Self::StationLocked
+            | Self::SessionNotActive
+            | Self::StationOutOfService => StatusCode::CONFLICT,
             Self::PayloadTooLarge => StatusCode::PAYLOAD_TOO_LARGE,
             Self::UnsupportedMediaType => StatusCode::UNSUPPORTED_MEDIA_TYPE,
             Self::StationUnavailable | Self::NotReady | Self::Timeout => {
@@ -182,6 +189,7 @@ impl ProblemType {
             Self::QueueFull => "The station's queue is full",
             Self::StationLocked => "The station is locked",
             Self::SessionNotActive => "The session is not active",
+            Self::StationOutOfService => "The station is out of service",
             Self::PayloadTooLarge => "The body is too large",
             Self::UnsupportedMediaType => "The body must be application/json",
             Self::StationUnavailable => "The station is shutting down",
@@ -238,6 +246,10 @@ impl ProblemType {
                  `POST /api/v1/stations/{id}/ack`. `session_id` names the session."
             }
             Self::SessionNotActive => "The session has already ended; there is nothing to stop.",
+            Self::StationOutOfService => {
+                "The station's charging network (its OCPP central system) made it inoperative \
+                 (ChangeAvailability). Nothing was stored; the network puts it back in service."
+            }
             Self::PayloadTooLarge => "The body exceeds the service's limit (see `detail`).",
             Self::UnsupportedMediaType => "Send the body with `Content-Type: application/json`.",
             Self::StationUnavailable => "The station's task has ended: the service is stopping.",
@@ -478,6 +490,7 @@ impl ApiError {
                 SupervisorError::QueueFull { .. } => ProblemType::QueueFull,
                 SupervisorError::Locked { .. } => ProblemType::StationLocked,
                 SupervisorError::NotActive(_) => ProblemType::SessionNotActive,
+                SupervisorError::OutOfService(_) => ProblemType::StationOutOfService,
                 SupervisorError::Gone(_) => ProblemType::StationUnavailable,
                 SupervisorError::Store(e) => store_problem_type(e),
             },
@@ -572,7 +585,9 @@ impl ApiError {
                 ..Problem::new(t, self.to_string())
             },
             Self::Supervisor(
-                SupervisorError::QueueFull { station, .. } | SupervisorError::Gone(station),
+                SupervisorError::QueueFull { station, .. }
+                | SupervisorError::Gone(station)
+                | SupervisorError::OutOfService(station),
             ) => Problem {
                 station_id: Some(station.to_string()),
                 ..Problem::new(t, self.to_string())

@@ -20,6 +20,7 @@ use crate::bay::{CarProfile, ParkedCar, Phases, Scenario};
 use crate::frames::{Base, Pose, Socket};
 use crate::store::telemetry::{telemetry_csv, telemetry_json};
 use crate::store::{NewSession, SessionFilter, SessionId, SessionRow, SessionState};
+use crate::supervisor::network::{MAX_ID_TAG_CHARS, id_tag_ok};
 use crate::supervisor::station::StationConfig;
 use crate::supervisor::{ChargeTarget, Order, SimScenario};
 
@@ -308,6 +309,17 @@ pub async fn create(
             id: body.station_id.clone(),
         })?;
     vehicle_id(&body.vehicle_id)?;
+    if let Some(tag) = &body.id_tag
+        && !id_tag_ok(tag)
+    {
+        return Err(invalid(
+            "id_tag",
+            format!(
+                "must be 1 to {MAX_ID_TAG_CHARS} printable characters, not blank, got {}",
+                tag.chars().count()
+            ),
+        ));
+    }
     let socket_estimate = socket_estimate(&body.socket_pose)?;
     let config = station.config();
     let scenario = match (&body.scenario, config.is_simulated()) {
@@ -340,6 +352,7 @@ pub async fn create(
             .map(serde_json::to_value)
             .transpose()
             .map_err(|e| ApiError::Internal(format!("target to JSON: {e}")))?,
+        id_tag: body.id_tag.clone(),
     };
     // If storing fails the slot is dropped, which gives the place back.
     let row = state.store().create_session(&new).await?;

@@ -190,5 +190,5 @@ async fn execute(command: KeysCommand) -> Result<(), Failure> {
 /// Unix milliseconds as `YYYY-MM-DDTHH:MM:SSZ` (UTC): the API's RFC 3339 at whole
 /// seconds, so the table's columns line up.
 fn utc(ms: i64) -> String {
-    teslacharge::api::dto::rfc3339(ms - ms.rem_euclid(1000))
+    teslacharge::store::rfc3339(ms - ms.rem_euclid(1000))
 }

@@ -41,16 +41,24 @@ pub struct ServiceArgs {
     /// The SQLite file (created if missing).
     #[arg(long, value_name = "PATH")]
     pub db: Option<PathBuf>,
+    /// Connect the simulated station (`--sim`) to this OCPP 1.6J central system as
+    /// charge point `sim-1` (OCPP-J appends the id: `ws://HOST:PORT/PATH/sim-1`).
+    #[arg(long, value_name = "URL", requires = "sim")]
+    pub ocpp_url: Option<String>,
 }
 
 fn config(args: &ServiceArgs) -> Result<ServiceConfig, ConfigError> {
     let env = Env::from_process()?;
     let config = ServiceConfig::load(args.config.as_deref(), &env)?
         .with_flags(args.listen, args.db.clone())?;
-    if args.sim {
-        config.with_sim_station()
+    let config = if args.sim {
+        config.with_sim_station()?
     } else {
-        Ok(config)
+        config
+    };
+    match &args.ocpp_url {
+        Some(url) => config.with_sim_ocpp(url),
+        None => Ok(config),
     }
 }
 
@@ -93,6 +101,9 @@ struct Ready {
     docs: String,
     db: PathBuf,
     stations: Vec<String>,
+    /// Each station with a charging network: the central system's URL it connects to.
+    #[serde(skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    ocpp: std::collections::BTreeMap<String, String>,
     /// Only when this start created it: shown once, never again.
     #[serde(skip_serializing_if = "Option::is_none")]
     operator_key: Option<String>,
@@ -129,6 +140,11 @@ async fn serve(config: ServiceConfig) -> anyhow::Result<()> {
             .supervisor()
             .stations()
             .map(|s| s.id().to_string())
+            .collect(),
+        ocpp: config
+            .stations
+            .iter()
+            .filter_map(|s| Some((s.id.to_string(), s.network.as_ref()?.endpoint())))
             .collect(),
         operator_key: service.operator_key().map(str::to_owned),
     };

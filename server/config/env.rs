@@ -63,21 +63,24 @@ pub(super) fn apply_env(raw: &mut RawConfig, env: &Env) -> Result<(), ConfigErro
             _ => {
                 // The id sits between a fixed start and end, so an id that itself holds
                 // `__` still reads right.
-                let Some(spelt) = key
-                    .strip_prefix("STATIONS__")
-                    .and_then(|k| k.strip_suffix("__ROBOT__HOST"))
-                else {
+                let station = key.strip_prefix("STATIONS__");
+                if let Some(spelt) = station.and_then(|k| k.strip_suffix("__ROBOT__HOST")) {
+                    let host = parse_host(value).map_err(err)?;
+                    override_robot_host(raw, spelt, host).map_err(err)?;
+                } else if let Some(spelt) = station.and_then(|k| k.strip_suffix("__OCPP__PASSWORD"))
+                {
+                    let password = parse_password(value).map_err(err)?;
+                    override_ocpp_password(raw, spelt, password).map_err(err)?;
+                } else {
                     let known: Vec<String> = ENV_KEYS
                         .iter()
                         .map(|k| format!("{ENV_PREFIX}{k}"))
                         .collect();
                     return Err(err(format!(
-                        "not a setting: the variables are {}, and {ENV_PREFIX}STATIONS__<ID>__ROBOT__HOST",
+                        "not a setting: the variables are {}, {ENV_PREFIX}STATIONS__<ID>__ROBOT__HOST and {ENV_PREFIX}STATIONS__<ID>__OCPP__PASSWORD",
                         known.join(", ")
                     )));
-                };
-                let host = parse_host(value).map_err(err)?;
-                override_robot_host(raw, spelt, host).map_err(err)?;
+                }
             }
         }
     }
@@ -89,31 +92,7 @@ pub(super) fn override_robot_host(
     spelt: &str,
     host: IpAddr,
 ) -> Result<(), String> {
-    let mut matching = raw
-        .stations
-        .iter_mut()
-        .map(Spanned::get_mut)
-        .filter(|s| env_spelling(s.id()) == spelt);
-    let Some(station) = matching.next() else {
-        let ids: Vec<String> = raw
-            .stations
-            .iter()
-            .map(|s| format!("{} ({})", s.get_ref().id(), env_spelling(s.get_ref().id())))
-            .collect();
-        let ids = if ids.is_empty() {
-            "none".to_owned()
-        } else {
-            ids.join(", ")
-        };
-        return Err(format!("no station's id is spelt {spelt} (ids: {ids})"));
-    };
-    if let Some(other) = matching.next() {
-        return Err(format!(
-            "{spelt} is ambiguous: stations {:?} and {:?} are both spelt so",
-            station.id().as_str(),
-            other.id().as_str()
-        ));
-    }
+    let station = spelt_station(raw, spelt)?;
     match &mut station.robot {
         Some(robot) => {
             robot.get_mut().host = Host(host);
@@ -122,6 +101,56 @@ pub(super) fn override_robot_host(
         None => Err(format!(
             "station {:?} has no [stations.robot] to override",
             station.id().as_str()
+        )),
+    }
+}
+
+pub(super) fn override_ocpp_password(
+    raw: &mut RawConfig,
+    spelt: &str,
+    password: String,
+) -> Result<(), String> {
+    let station = spelt_station(raw, spelt)?;
+    match &mut station.ocpp {
+        Some(ocpp) => {
+            ocpp.password = Some(Password(password));
+            Ok(())
+        }
+        None => Err(format!(
+            "station {:?} has no [stations.ocpp] to give a password to",
+            station.id().as_str()
+        )),
+    }
+}
+
+/// The one station whose id is spelt `spelt` in a variable's name.
+fn spelt_station<'a>(raw: &'a mut RawConfig, spelt: &str) -> Result<&'a mut RawStation, String> {
+    let matching: Vec<usize> = raw
+        .stations
+        .iter()
+        .enumerate()
+        .filter(|(_, s)| env_spelling(s.get_ref().id()) == spelt)
+        .map(|(i, _)| i)
+        .collect();
+    match matching[..] {
+        [one] => Ok(raw.stations[one].get_mut()),
+        [] => {
+            let ids: Vec<String> = raw
+                .stations
+                .iter()
+                .map(|s| format!("{} ({})", s.get_ref().id(), env_spelling(s.get_ref().id())))
+                .collect();
+            let ids = if ids.is_empty() {
+                "none".to_owned()
+            } else {
+                ids.join(", ")
+            };
+            Err(format!("no station's id is spelt {spelt} (ids: {ids})"))
+        }
+        [a, b, ..] => Err(format!(
+            "{spelt} is ambiguous: stations {:?} and {:?} are both spelt so",
+            raw.stations[a].get_ref().id().as_str(),
+            raw.stations[b].get_ref().id().as_str()
         )),
     }
 }

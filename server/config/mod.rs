@@ -65,6 +65,11 @@
 //! [[stations]]                   # the simulated station, in-process on loopback
 //! id = "sim-2"
 //! simulated = { controller = "e_series", ft = "serial" }
+//! [stations.ocpp]                # any station: its OCPP 1.6J central system; none: no OCPP
+//! url = "ws://192.168.1.2:8180/steve/websocket/CentralSystemService"  # required; ws://
+//! charge_point_id = "sim-2"      # default: the station's id (OCPP-J appends it to the URL)
+//! password = "0123456789abcdef"  # default none; basic auth (OCPP security profile 1)
+//! default_id_tag = "TESLACHARGE" # default "TESLACHARGE"; the tag of a session that names none
 //! ```
 //!
 //! A station is either real (`[stations.robot]`, `[stations.ft]` and `[stations.evse]`) or simulated
@@ -99,6 +104,10 @@
 //!   API's own origin and needs none).
 //! * **Relative paths** (`db`, `simulated.model`) are relative to the working directory,
 //!   as `--db` and `--model` are, not to the file.
+//! * **OCPP over `ws://` only**, for now: a `wss://` URL (TLS, security profile 2) is
+//!   refused rather than connected without the TLS it asks for. Until it is built in, a
+//!   station reaches a TLS central system through a TLS-terminating proxy on its own
+//!   network.
 //!
 //! # The environment
 //!
@@ -115,10 +124,11 @@
 //! | `TESLACHARGE_TELEMETRY__BATCH_INTERVAL_MS` | `telemetry.batch_interval_ms` |
 //! | `TESLACHARGE_TELEMETRY__CAPACITY` | `telemetry.capacity` |
 //! | `TESLACHARGE_STATIONS__<ID>__ROBOT__HOST` | `stations[…].robot.host` of the station whose id, in capitals with `-` as `_`, is `<ID>` (`bay-1`: `BAY_1`) |
+//! | `TESLACHARGE_STATIONS__<ID>__OCPP__PASSWORD` | `stations[…].ocpp.password` of that station (a secret: better out of the file) |
 //!
 //! Only these: they are what differs between two deployments of one file (where to
 //! listen, where the data lives, which browser origins, and at one site the robot's
-//! address), while a station's hardware (controller, ports, sensor) is a property of the
+//! address and the central system's password), while a station's hardware (controller, ports, sensor) is a property of the
 //! cell and belongs in the file. Any other `TESLACHARGE_` variable is an error, like an
 //! unknown key in the file, so a misspelt override is not silently ignored; so is a
 //! station variable that matches no station, or two (`bay-1` and `bay_1`). An empty value
@@ -159,6 +169,7 @@ use crate::devices::{ControllerKind, FtTransport};
 use crate::drivers::ft::urcap;
 use crate::sim::model::SocketModel;
 use crate::store::WriterConfig;
+use crate::supervisor::network::{self, NetworkConfig};
 use crate::supervisor::simulated::ModelFile;
 use crate::supervisor::station::{
     EvseLink, FtLink, RobotLink, StationBackend, StationConfig, StationId, StationLimits,
@@ -185,6 +196,8 @@ pub const DEFAULT_DB: &str = "teslacharge.db";
 
 /// A station's queue when the file does not say (as [`StationConfig::simulated`]'s).
 pub const DEFAULT_QUEUE_CAPACITY: usize = 4;
+/// The id tag of a session that names none, sent to the station's OCPP central system.
+pub const DEFAULT_ID_TAG: &str = "TESLACHARGE";
 
 /// The station `serve --sim` adds.
 pub const SIM_STATION_ID: &str = "sim-1";
@@ -472,6 +485,37 @@ impl ServiceConfig {
             }
             self.db = db;
         }
+        Ok(self)
+    }
+
+    /// Connects the simulated station `sim-1` to the OCPP central system at `url` as
+    /// charge point `sim-1`, as `serve --sim --ocpp-url URL` does.
+    ///
+    /// # Errors
+    /// [`ConfigError::Flag`] for a URL that is not one, or with no `sim-1` station.
+    pub fn with_sim_ocpp(mut self, url: &str) -> Result<Self, ConfigError> {
+        let flag_error = |message: String| ConfigError::Flag {
+            flag: "--ocpp-url",
+            message,
+        };
+        let url = parse_ocpp_url(url).map_err(flag_error)?;
+        let station = self
+            .stations
+            .iter_mut()
+            .find(|s| s.id.as_str() == SIM_STATION_ID)
+            .ok_or_else(|| {
+                flag_error(
+                    "connects the simulated station --sim adds: give --sim too (a configured \
+                     station takes [stations.ocpp] instead)"
+                        .to_owned(),
+                )
+            })?;
+        station.network = Some(NetworkConfig {
+            url,
+            charge_point_id: SIM_STATION_ID.to_owned(),
+            password: None,
+            default_id_tag: DEFAULT_ID_TAG.to_owned(),
+        });
         Ok(self)
     }
 

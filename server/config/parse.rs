@@ -230,6 +230,38 @@ string_leaf!(ModelPath(PathBuf) = parse_db);
 string_leaf!(Host(IpAddr) = parse_host);
 string_leaf!(DevicePath(PathBuf) = parse_device);
 string_leaf!(IdField(StationId) = parse_station_id);
+string_leaf!(OcppUrl(String) = parse_ocpp_url);
+string_leaf!(ChargePointId(String) = parse_cp_id);
+string_leaf!(IdTagField(String) = parse_id_tag);
+string_leaf!(Password(String) = parse_password);
+
+pub(super) fn parse_ocpp_url(s: &str) -> Result<String, String> {
+    network::parse_url(s).map_err(|e| e.to_string())
+}
+
+fn parse_cp_id(s: &str) -> Result<String, String> {
+    network::parse_charge_point_id(s).map_err(|e| e.to_string())
+}
+
+fn parse_id_tag(s: &str) -> Result<String, String> {
+    if network::id_tag_ok(s) {
+        Ok(s.to_owned())
+    } else {
+        Err(format!(
+            "must be 1 to {} printable characters (an OCPP id tag), got {s:?}",
+            network::MAX_ID_TAG_CHARS
+        ))
+    }
+}
+
+pub(super) fn parse_password(s: &str) -> Result<String, String> {
+    // OCPP 1.6 security: a basic-auth password of 16 to 40 bytes; anything printable here.
+    if s.is_empty() || s.len() > 256 || s.chars().any(char::is_control) {
+        Err("must be 1 to 256 bytes, no control characters".to_owned())
+    } else {
+        Ok(s.to_owned())
+    }
+}
 
 impl<'de> Deserialize<'de> for CorsOrigin {
     fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {

@@ -42,6 +42,7 @@ pub(super) struct RawStation {
     pub(super) simulated: Option<Spanned<RawSim>>,
     #[serde(default)]
     pub(super) limits: RawLimits,
+    pub(super) ocpp: Option<RawOcpp>,
 }
 
 impl RawStation {
@@ -96,4 +97,13 @@ pub(super) struct RawLimits {
     pub(super) move_timeout_s: Option<MoveTimeout>,
     pub(super) max_charge_s: Option<ChargeLimit>,
     pub(super) plug_in_retries: Option<Retries>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawOcpp {
+    pub(super) url: OcppUrl,
+    pub(super) charge_point_id: Option<ChargePointId>,
+    pub(super) password: Option<Password>,
+    pub(super) default_id_tag: Option<IdTagField>,
 }

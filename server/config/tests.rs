@@ -133,6 +133,7 @@ fn the_module_docs_example_parses_to_what_it_says() {
                 },
                 queue_capacity: 4,
                 limits: StationLimits::default(),
+                network: None,
             },
             StationConfig {
                 id: id("bay-2"),
@@ -157,6 +158,7 @@ fn the_module_docs_example_parses_to_what_it_says() {
                 },
                 queue_capacity: 4,
                 limits: StationLimits::default(),
+                network: None,
             },
             StationConfig {
                 id: id("sim-2"),
@@ -167,6 +169,12 @@ fn the_module_docs_example_parses_to_what_it_says() {
                 },
                 queue_capacity: 4,
                 limits: StationLimits::default(),
+                network: Some(NetworkConfig {
+                    url: "ws://192.168.1.2:8180/steve/websocket/CentralSystemService".to_owned(),
+                    charge_point_id: "sim-2".to_owned(),
+                    password: Some("0123456789abcdef".to_owned()),
+                    default_id_tag: "TESLACHARGE".to_owned(),
+                }),
             },
         ]
     );
@@ -1167,6 +1175,121 @@ fn sim_adds_sim_1_unless_the_file_has_one() {
         .unwrap()
         .with_sim_station();
     assert!(twice.is_err());
+}
+
+#[test]
+fn a_stations_ocpp_section_names_its_central_system() {
+    let text = "[[stations]]\nid = \"bay-1\"\nsimulated = {}\n[stations.ocpp]\n\
+                url = \"ws://csms.example:8180/steve/websocket/CentralSystemService/\"\n\
+                password = \"0123456789abcdef\"\n";
+    let cfg = parse(text).unwrap();
+    let network = cfg.stations[0].network.clone().expect("a network");
+    assert_eq!(
+        network.endpoint(),
+        "ws://csms.example:8180/steve/websocket/CentralSystemService/bay-1",
+        "the id is appended once, whatever the URL ends with"
+    );
+    assert_eq!(
+        network.charge_point_id, "bay-1",
+        "the station's id by default"
+    );
+    assert_eq!(network.password.as_deref(), Some("0123456789abcdef"));
+    assert_eq!(network.default_id_tag, DEFAULT_ID_TAG);
+    // No section: no network.
+    assert!(
+        parse("[[stations]]\nid = \"s\"\nsimulated = {}\n")
+            .unwrap()
+            .stations[0]
+            .network
+            .is_none()
+    );
+
+    let with = |keys: &str| {
+        format!("[[stations]]\nid = \"bay-1\"\nsimulated = {{}}\n[stations.ocpp]\n{keys}")
+    };
+    let (key, line, _, msg) = invalid(&with("url = \"http://csms\"\n"));
+    assert_eq!((key.as_str(), line), ("stations[0].ocpp.url", 5));
+    assert!(msg.contains("expected ws://HOST"), "{msg}");
+    let (key, _, _, msg) = invalid(&with("url = \"wss://csms/ocpp\"\n"));
+    assert_eq!(key, "stations[0].ocpp.url");
+    assert!(msg.contains("not supported yet"), "{msg}");
+    let (key, line, _, msg) = invalid(&with("url = \"ws://csms\"\ncharge_point_id = \"bay/1\"\n"));
+    assert_eq!(
+        (key.as_str(), line),
+        ("stations[0].ocpp.charge_point_id", 6)
+    );
+    assert!(msg.contains("charge_point_id"), "{msg}");
+    let (key, _, _, msg) = invalid(&with(
+        "url = \"ws://csms\"\ndefault_id_tag = \"123456789012345678901\"\n",
+    ));
+    assert_eq!(key, "stations[0].ocpp.default_id_tag");
+    assert!(msg.contains("1 to 20"), "{msg}");
+    let (key, _, _, msg) = invalid(&with("url = \"ws://csms\"\nheartbeat = 10\n"));
+    assert_eq!(key, "stations[0].ocpp.heartbeat");
+    assert!(msg.contains("unknown field"), "{msg}");
+}
+
+#[test]
+fn ocpp_url_connects_the_simulated_station() {
+    let cfg = ServiceConfig::default()
+        .with_sim_station()
+        .unwrap()
+        .with_sim_ocpp("ws://127.0.0.1:9000/ocpp")
+        .unwrap();
+    let network = cfg.stations[0].network.clone().unwrap();
+    assert_eq!(network.endpoint(), "ws://127.0.0.1:9000/ocpp/sim-1");
+    let e = ServiceConfig::default()
+        .with_sim_ocpp("ws://127.0.0.1:9000/ocpp")
+        .unwrap_err();
+    assert!(
+        matches!(
+            e,
+            ConfigError::Flag {
+                flag: "--ocpp-url",
+                ..
+            }
+        ),
+        "{e:?}"
+    );
+    let e = ServiceConfig::default()
+        .with_sim_station()
+        .unwrap()
+        .with_sim_ocpp("127.0.0.1:9000")
+        .unwrap_err();
+    assert!(
+        e.to_string()
+            .starts_with("--ocpp-url: url \"127.0.0.1:9000\""),
+        "{e}"
+    );
+}
+
+#[test]
+fn the_ocpp_password_may_come_from_the_environment() {
+    let text =
+        "[[stations]]\nid = \"bay-1\"\nsimulated = {}\n[stations.ocpp]\nurl = \"ws://csms\"\n";
+    let cfg = parse_env(
+        text,
+        &[(
+            "TESLACHARGE_STATIONS__BAY_1__OCPP__PASSWORD",
+            "from-env-secret",
+        )],
+    )
+    .unwrap();
+    assert_eq!(
+        cfg.stations[0]
+            .network
+            .as_ref()
+            .unwrap()
+            .password
+            .as_deref(),
+        Some("from-env-secret")
+    );
+    let (var, msg) = env_error(
+        "[[stations]]\nid = \"bay-1\"\nsimulated = {}\n",
+        &[("TESLACHARGE_STATIONS__BAY_1__OCPP__PASSWORD", "x")],
+    );
+    assert_eq!(var, "TESLACHARGE_STATIONS__BAY_1__OCPP__PASSWORD");
+    assert!(msg.contains("no [stations.ocpp]"), "{msg}");
 }
 
 // ----------------------------------------------------------------------------------------

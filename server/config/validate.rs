@@ -251,11 +251,22 @@ impl Source<'_> {
                 .plug_in_retries
                 .map_or(defaults.plug_in_retries, |v| v.0),
         };
+        let id = raw.id.into_inner().0;
         Ok(StationConfig {
-            id: raw.id.into_inner().0,
             backend,
             queue_capacity: raw.queue_capacity.map_or(DEFAULT_QUEUE_CAPACITY, |q| q.0),
             limits,
+            network: raw.ocpp.map(|o| NetworkConfig {
+                url: o.url.0,
+                charge_point_id: o
+                    .charge_point_id
+                    .map_or_else(|| id.as_str().to_owned(), |c| c.0),
+                password: o.password.map(|p| p.0),
+                default_id_tag: o
+                    .default_id_tag
+                    .map_or_else(|| DEFAULT_ID_TAG.to_owned(), |t| t.0),
+            }),
+            id,
         })
     }
 

@@ -9,7 +9,7 @@
 //! validates every message the station sends, and every answer it gives, against the
 //! official schemas.
 //!
-//! Pure: values in, JSON out; a time is a Unix millisecond count the caller gives.
+//! Pure: values in, JSON out; a time is the RFC 3339 text the caller gives.
 
 use serde::de::Error as _;
 use serde::{Deserialize, Deserializer, Serialize};
@@ -69,19 +69,6 @@ impl<'de, const N: usize> Deserialize<'de> for CiString<N> {
 
 /// An id tag (`IdToken`, CiString20).
 pub type IdTag = CiString<20>;
-
-/// A Unix millisecond time as OCPP writes it (RFC 3339, UTC, milliseconds).
-#[must_use]
-pub fn timestamp(unix_ms: i64) -> String {
-    let nanos = i128::from(unix_ms) * 1_000_000;
-    time::OffsetDateTime::from_unix_timestamp_nanos(nanos)
-        .ok()
-        .and_then(|t| {
-            t.format(&time::format_description::well_known::Rfc3339)
-                .ok()
-        })
-        .unwrap_or_else(|| "1970-01-01T00:00:00Z".to_owned())
-}
 
 // ---------------------------------------------------------------------------------------
 // Sent by the charge point.
@@ -400,10 +387,10 @@ pub struct MeterValue {
 }
 
 /// What the station's meter (and a simulated car) read at one time.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Reading {
-    /// When (Unix ms).
-    pub at_ms: i64,
+    /// When (RFC 3339).
+    pub timestamp: String,
     /// The meter's register (Wh).
     pub register_wh: u32,
     /// Active power (W).
@@ -459,7 +446,7 @@ impl Reading {
             ));
         }
         MeterValue {
-            timestamp: timestamp(self.at_ms),
+            timestamp: self.timestamp.clone(),
             sampled_value: values,
         }
     }
@@ -832,7 +819,7 @@ mod tests {
             error_code: ChargePointErrorCode::EvCommunicationError,
             info: Some(CiString::truncated(&"x".repeat(80))),
             status: ChargePointStatus::SuspendedEv,
-            timestamp: Some(timestamp(1_700_000_000_123)),
+            timestamp: Some("2023-11-14T22:13:20.123Z".to_owned()),
         };
         let v = serde_json::to_value(&status).unwrap();
         assert_eq!(v["errorCode"], "EVCommunicationError");
@@ -840,7 +827,7 @@ mod tests {
         assert_eq!(v["info"].as_str().unwrap().len(), 50);
         assert_eq!(v["timestamp"], "2023-11-14T22:13:20.123Z");
         let reading = Reading {
-            at_ms: 0,
+            timestamp: "1970-01-01T00:00:00Z".to_owned(),
             register_wh: 1234,
             power_w: Some(11_040.4),
             current_a: Some([16.0, 16.0, 15.99]),
@@ -861,7 +848,7 @@ mod tests {
         let stop = StopTransaction {
             id_tag: None,
             meter_stop: 1240,
-            timestamp: timestamp(0),
+            timestamp: "1970-01-01T00:00:00Z".to_owned(),
             transaction_id: 7,
             reason: Some(StopReason::EvDisconnected),
             transaction_data: None,

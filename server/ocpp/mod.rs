@@ -1,5 +1,5 @@
-//! The station as an OCPP 1.6J charge point, in the making (issue: the station in the
-//! charging network). So far, the pure parts every message rides on:
+//! The station as an OCPP 1.6J charge point in its charging network: the pure parts
+//! every message rides on, and the task that holds the link.
 //!
 //! * [`frame`] — OCPP-J's RPC framing: CALL, CALLRESULT and CALLERROR read and written,
 //!   unique ids, and the rule of one outstanding CALL at a time with its timeout. Pure.
@@ -7,11 +7,15 @@
 //!   whose JSON is the official schemas'. Pure.
 //! * [`status`] — the connector's status from the station's state. Pure.
 //! * [`keys`] — the configuration keys the charge point honours. Pure.
-//!
-//! The charge point itself (the link to the central system, the outbox of transaction
-//! messages, the mapping onto the station's sessions) comes next.
+//! * [`chargepoint`] — the charge point itself: one task per station with a network,
+//!   the WebSocket link, the outbox of transaction messages (stored in SQLite before
+//!   they are sent), the station's events turned into OCPP and the central system's
+//!   requests turned into the station's orders. Not pure (tokio, the store).
 
+pub mod chargepoint;
 pub mod frame;
 pub mod keys;
 pub mod messages;
 pub mod status;
+
+pub use chargepoint::{BootInfo, ChargePointHandle, spawn};

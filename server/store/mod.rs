@@ -31,11 +31,13 @@
 //!
 //! The submodules: [`session`] (the session state machine's table and the sessions,
 //! events and stations), [`keys`] (API keys), [`params`] (parameter sets),
-//! [`telemetry`] (the batching writer and the read-back, CSV included) and [`charging`]
-//! (a charge's EVSE polls).
+//! [`telemetry`] (the batching writer and the read-back, CSV included), [`charging`]
+//! (a charge's EVSE polls) and [`ocpp`] (the OCPP charge point's outbox of transaction
+//! messages and its transactions).
 
 pub mod charging;
 pub mod keys;
+pub mod ocpp;
 pub mod params;
 pub mod session;
 pub mod telemetry;
@@ -148,6 +150,7 @@ pub const MIGRATIONS: &[(i64, &str, &str)] = &[
         "charging",
         include_str!("../../migrations/0003_charging.sql"),
     ),
+    (4, "ocpp", include_str!("../../migrations/0004_ocpp.sql")),
 ];
 
 /// Migrations (all of [`MIGRATIONS`]; its first few in a test of an older schema) as
@@ -248,11 +251,29 @@ impl Store {
     }
 }
 
-/// Now as Unix milliseconds (0 before 1970: a clock that wrong is not worth a panic).
-pub(crate) fn now_ms() -> i64 {
+/// Now as Unix milliseconds (0 before 1970: a clock that wrong is not worth a panic):
+/// the store's times, and the wall-clock times OCPP carries.
+#[must_use]
+pub fn now_ms() -> i64 {
     SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .map_or(0, |d| i64::try_from(d.as_millis()).unwrap_or(i64::MAX))
+}
+
+/// Unix milliseconds as RFC 3339 (UTC, millisecond precision when not whole seconds):
+/// how the API and OCPP write the store's times.
+#[must_use]
+pub fn rfc3339(ms: i64) -> String {
+    let nanos = i128::from(ms) * 1_000_000;
+    time::OffsetDateTime::from_unix_timestamp_nanos(nanos)
+        .ok()
+        .and_then(|t| {
+            t.format(&time::format_description::well_known::Rfc3339)
+                .ok()
+        })
+        // Out of the calendar's range: a stored time that wrong is shown as the epoch
+        // rather than failing the whole response.
+        .unwrap_or_else(|| "1970-01-01T00:00:00Z".to_owned())
 }
 
 /// Fills `buf` from the operating system's random source.

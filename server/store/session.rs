@@ -202,7 +202,7 @@ impl SessionId {
         Ok(Self(bytes))
     }
 
-    fn from_db(s: &str) -> Result<Self, StoreError> {
+    pub(super) fn from_db(s: &str) -> Result<Self, StoreError> {
         Self::parse(s).map_err(|_| corrupt("session id", format!("{s:?}")))
     }
 }
@@ -240,6 +240,8 @@ pub struct NewSession {
     /// What to charge to (`{"energy_wh": N}` or `{"soc_pct": N}`); `None`: until the car
     /// is full or the station's maximum.
     pub target: Option<serde_json::Value>,
+    /// Who charges (an OCPP id tag, 1–20 characters); `None`: the station's default.
+    pub id_tag: Option<String>,
 }
 
 /// A session as stored.
@@ -259,6 +261,8 @@ pub struct SessionRow {
     pub scenario: Option<serde_json::Value>,
     /// What to charge to.
     pub target: Option<serde_json::Value>,
+    /// Who charges (an OCPP id tag); `None`: the station's default.
+    pub id_tag: Option<String>,
     /// The socket pose.
     pub socket_pose: serde_json::Value,
     /// The measures, once completed.
@@ -389,6 +393,7 @@ fn session_from_row(row: &SqliteRow) -> Result<SessionRow, StoreError> {
         state: parse_state("sessions.state", &state)?,
         scenario: parse_json("sessions.scenario", row.try_get("scenario")?)?,
         target: parse_json("sessions.target", row.try_get("target")?)?,
+        id_tag: row.try_get("id_tag")?,
         socket_pose: parse_json("sessions.socket_pose", row.try_get("socket_pose")?)?
             .unwrap_or(serde_json::Value::Null),
         result: parse_json("sessions.result", row.try_get("result")?)?,
@@ -513,8 +518,8 @@ impl Store {
         }
         sqlx::query(
             "INSERT INTO sessions (id, station_id, vehicle_id, owner_key_id, state, scenario, \
-             target, socket_pose, created_at_ms, updated_at_ms) \
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+             target, id_tag, socket_pose, created_at_ms, updated_at_ms) \
+             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
         )
         .bind(id.to_string())
         .bind(&new.station_id)
@@ -523,6 +528,7 @@ impl Store {
         .bind(SessionState::Queued.as_str())
         .bind(scenario)
         .bind(target)
+        .bind(&new.id_tag)
         .bind(socket_pose)
         .bind(now)
         .bind(now)
@@ -546,6 +552,7 @@ impl Store {
             state: SessionState::Queued,
             scenario: new.scenario.clone(),
             target: new.target.clone(),
+            id_tag: new.id_tag.clone(),
             socket_pose: new.socket_pose.clone(),
             result: None,
             failure_reason: None,

@@ -20,6 +20,7 @@ async fn station_and_session(store: &Store) -> SessionRow {
             socket_pose: json!({"position_m": [0.8, 0.1, 0.5], "rpy_rad": [0.0, 0.0, 0.0]}),
             scenario: Some(json!({"angle_x_deg": 2.0})),
             target: None,
+            id_tag: None,
         })
         .await
         .expect("create session")
@@ -260,6 +261,7 @@ async fn unknown_session_and_station_are_typed_errors() {
         socket_pose: json!({}),
         scenario: None,
         target: None,
+        id_tag: None,
     };
     assert!(matches!(
         store.create_session(&new).await,
@@ -287,6 +289,7 @@ async fn listing_filters_by_state_and_owner_and_pages() {
                 socket_pose: json!({}),
                 scenario: None,
                 target: None,
+                id_tag: None,
             })
             .await
             .expect("create");
@@ -379,6 +382,7 @@ async fn restart_marks_active_sessions_interrupted_and_locks_their_stations() {
             socket_pose: json!({}),
             scenario: None,
             target: None,
+            id_tag: None,
         })
         .await
         .expect("create")
@@ -956,4 +960,87 @@ async fn telemetry_stored_under_the_first_schema_reads_back_after_the_migrations
         .expect("insert after migration");
     let rows = store.telemetry(&id).await.expect("read back");
     assert_eq!(rows[1], sample(id, 0.6).sample);
+}
+
+#[tokio::test]
+async fn the_ocpp_outbox_keeps_a_transactions_messages_in_order_and_stops_it_once() {
+    use super::ocpp::OutboxAction;
+    let (store, _dir) = temp_store().await;
+    let session = station_and_session(&store).await;
+    let id = session.id;
+    store
+        .ocpp_start_transaction("sim-1", &id, "TAG-1", 120, &json!({"meterStart": 120}))
+        .await
+        .unwrap();
+    store
+        .ocpp_meter_values("sim-1", &id, 125, &json!({"n": 1}))
+        .await
+        .unwrap();
+    assert!(
+        store
+            .ocpp_stop_transaction("sim-1", &id, &json!({"meterStop": 130}))
+            .await
+            .unwrap()
+    );
+    // A second stop (the session's end after the charge's end) stores nothing.
+    assert!(
+        !store
+            .ocpp_stop_transaction("sim-1", &id, &json!({"meterStop": 999}))
+            .await
+            .unwrap()
+    );
+    let outbox = store.ocpp_outbox("sim-1").await.unwrap();
+    let actions: Vec<OutboxAction> = outbox.iter().map(|m| m.action).collect();
+    assert_eq!(
+        actions,
+        [
+            OutboxAction::StartTransaction,
+            OutboxAction::MeterValues,
+            OutboxAction::StopTransaction
+        ]
+    );
+    assert!(outbox.windows(2).all(|w| w[0].seq < w[1].seq));
+    assert_eq!(outbox[2].payload, json!({"meterStop": 130}));
+    let tx = store.ocpp_transaction(&id).await.unwrap().unwrap();
+    assert_eq!((tx.meter_start_wh, tx.last_register_wh), (120, 125));
+    assert!(tx.stopped && tx.transaction_id.is_none());
+    assert!(
+        store
+            .ocpp_open_transactions("sim-1")
+            .await
+            .unwrap()
+            .is_empty()
+    );
+
+    // The central system's id, and the sent messages leave the outbox.
+    store.ocpp_set_transaction_id(&id, 77).await.unwrap();
+    assert_eq!(store.ocpp_session_of("sim-1", 77).await.unwrap(), Some(id));
+    assert_eq!(store.ocpp_session_of("sim-1", 78).await.unwrap(), None);
+    assert_eq!(store.ocpp_attempt_failed(outbox[0].seq).await.unwrap(), 1);
+    assert_eq!(store.ocpp_attempt_failed(outbox[0].seq).await.unwrap(), 2);
+    store.ocpp_sent(outbox[0].seq).await.unwrap();
+    let left = store.ocpp_outbox("sim-1").await.unwrap();
+    assert_eq!(left.len(), 2);
+    assert_eq!(left[0].action, OutboxAction::MeterValues);
+}
+
+#[tokio::test]
+async fn an_ocpp_transaction_left_open_is_found_after_a_restart() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("t.db");
+    let id = {
+        let store = Store::open(&path).await.unwrap();
+        let session = station_and_session(&store).await;
+        store
+            .ocpp_start_transaction("sim-1", &session.id, "TAG-1", 10, &json!({}))
+            .await
+            .unwrap();
+        store.close().await;
+        session.id
+    };
+    let store = Store::open(&path).await.unwrap();
+    let open = store.ocpp_open_transactions("sim-1").await.unwrap();
+    assert_eq!(open.len(), 1);
+    assert_eq!(open[0].session_id, id);
+    assert_eq!(store.ocpp_outbox("sim-1").await.unwrap().len(), 1);
 }

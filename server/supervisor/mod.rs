@@ -7,8 +7,11 @@
 //! * [`plug`] — one plug-in or plug-out phase: the control loop at the robot's rate over
 //!   the real drivers, with the control core in the loop.
 //! * [`metrics`] — what the control loops measure.
+//! * [`network`] — the station's port to its charging network (OCPP's central system):
+//!   the authorization of each charge and the charge's events.
 
 pub mod metrics;
+pub mod network;
 pub mod plug;
 pub mod rig;
 pub mod run;
@@ -34,9 +37,10 @@ pub struct Supervisor {
 }
 
 impl Supervisor {
-    /// Registers each station in the store and starts its task. The tasks connect their
-    /// drivers in the background (a station whose robot is unreachable is reported
-    /// unhealthy, not fatal) and take orders once connected.
+    /// Registers each station in the store and starts its task; a station with a port in
+    /// `networks` asks its network before each charge and tells it how it goes. The
+    /// tasks connect their drivers in the background (a station whose robot is
+    /// unreachable is reported unhealthy, not fatal) and take orders once connected.
     ///
     /// # Errors
     /// The store fails.
@@ -46,11 +50,13 @@ impl Supervisor {
         telemetry: TelemetryTx,
         metrics: LoopMetrics,
         simulator: Arc<dyn Simulator>,
+        mut networks: BTreeMap<StationId, network::NetworkPort>,
     ) -> Result<Self, SupervisorError> {
         let mut handles = BTreeMap::new();
         for config in stations {
             store.ensure_station(config.id.as_str()).await?;
             let lock = store.station_lock(config.id.as_str()).await?;
+            let network = networks.remove(&config.id);
             let handle = run::spawn(
                 config,
                 lock,
@@ -58,6 +64,7 @@ impl Supervisor {
                 telemetry.clone(),
                 metrics.clone(),
                 Arc::clone(&simulator),
+                network,
             );
             handles.insert(handle.id().clone(), handle);
         }

@@ -27,6 +27,7 @@ use crate::frames::{Base, Pose, Socket};
 use crate::store::{
     ChargingSample, SessionId, SessionRow, SessionState, StoreError, TelemetrySample,
 };
+use crate::supervisor::network::NetworkConfig;
 use crate::supervisor::simulated::ModelFile;
 
 /// How many live messages a slow receiver may fall behind before it skips ahead: 2 s
@@ -186,6 +187,8 @@ pub struct StationConfig {
     pub queue_capacity: usize,
     /// Limits.
     pub limits: StationLimits,
+    /// Its charging network (an OCPP central system); `None`: none, every car may charge.
+    pub network: Option<NetworkConfig>,
 }
 
 impl StationConfig {
@@ -202,6 +205,7 @@ impl StationConfig {
             },
             queue_capacity: 4,
             limits: StationLimits::default(),
+            network: None,
         }
     }
 
@@ -324,6 +328,9 @@ pub enum SupervisorError {
         /// The interrupted session.
         session: SessionId,
     },
+    /// The station was taken out of service (OCPP's ChangeAvailability `Inoperative`).
+    #[error("station {0} is out of service: its charging network made it inoperative")]
+    OutOfService(StationId),
     /// The session is not active on this station.
     #[error("session {0} is not active")]
     NotActive(SessionId),
@@ -411,6 +418,8 @@ pub struct StationStatus {
     pub queued: usize,
     /// The interrupted session that locks the station.
     pub locked_by: Option<SessionId>,
+    /// In service: it takes new sessions (set by [`StationHandle::set_in_service`]).
+    pub in_service: bool,
 }
 
 /// One control cycle, live: the sample in its one shape, beside its session's id
@@ -470,6 +479,9 @@ pub struct StationHandle {
     pub(crate) controls: mpsc::Sender<Control>,
     pub(crate) status: watch::Receiver<StationStatus>,
     pub(crate) live: broadcast::Sender<LiveMessage>,
+    /// The status's sender, shared with the station task: the handle sets `in_service`
+    /// (which the task never changes), so the change reaches every watcher at once.
+    pub(crate) status_tx: std::sync::Arc<watch::Sender<StationStatus>>,
 }
 
 impl StationHandle {
@@ -518,12 +530,32 @@ impl StationHandle {
         self.live.receiver_count()
     }
 
+    /// Whether the station takes new sessions.
+    #[must_use]
+    pub fn in_service(&self) -> bool {
+        self.status.borrow().in_service
+    }
+
+    /// Takes the station out of service (new sessions are refused; the one in progress
+    /// and those already queued run) or back in. Not stored: a restart puts every
+    /// station back in service, and its network says again if it should not be.
+    pub fn set_in_service(&self, in_service: bool) {
+        self.status_tx.send_if_modified(|s| {
+            let changed = s.in_service != in_service;
+            s.in_service = in_service;
+            changed
+        });
+    }
+
     /// Takes a place in the queue, or says why there is none.
     ///
     /// # Errors
-    /// [`SupervisorError::Locked`], [`SupervisorError::QueueFull`],
-    /// [`SupervisorError::Gone`].
+    /// [`SupervisorError::Locked`], [`SupervisorError::OutOfService`],
+    /// [`SupervisorError::QueueFull`], [`SupervisorError::Gone`].
     pub fn reserve(&self) -> Result<QueueSlot, SupervisorError> {
+        if !self.in_service() {
+            return Err(SupervisorError::OutOfService(self.id().clone()));
+        }
         if let Some(session) = self.status.borrow().locked_by {
             return Err(SupervisorError::Locked {
                 station: self.id().clone(),

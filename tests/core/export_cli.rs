@@ -26,6 +26,7 @@ fn prepare(db: &std::path::Path) -> String {
                 socket_pose: serde_json::json!({}),
                 scenario: None,
                 target: None,
+                id_tag: None,
             })
             .await
             .expect("session");

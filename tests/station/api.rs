@@ -620,6 +620,7 @@ async fn a_locked_station_refuses_before_storing() {
                 socket_pose: json!({}),
                 scenario: None,
                 target: None,
+                id_tag: None,
             })
             .await
             .expect("session");

@@ -1,7 +1,8 @@
 //! The integration tests paced to the wall clock: the drivers against the simulated
 //! devices over loopback, the simulated station, the supervisor, the API in-process and
 //! over HTTP, `serve` as a process, the dashboard in headless Chromium, and third-party
-//! clients (pymodbus, ur_rtde) against the simulated station.
+//! clients (pymodbus, ur_rtde, the Python `ocpp` central system) against the simulated
+//! station.
 //!
 //! A simulated station's physics runs in real time, and the machine may have only two
 //! cores: a test that runs one (or a process that does) holds [`common::one_station`]
@@ -16,6 +17,7 @@ mod charging;
 mod dashboard;
 mod evse_driver;
 mod ft_driver;
+mod ocpp;
 mod rtde;
 mod serve_cli;
 mod simstation;

@@ -11,8 +11,7 @@
 //! Cargo's target directory first (PyPI is one of the registries this project may use),
 //! so `cargo test --locked` stays the one test command.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::path::Path;
 use std::time::Duration;
 
 use teslacharge::bay::{CarProfile, ParkedCar, Scenario};
@@ -23,55 +22,10 @@ use teslacharge::store::{SessionState, Store};
 use teslacharge::supervisor::{StationConfig, StationId};
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
 
-/// A Python with the interop requirements, installing them if needed — once per test
-/// binary, so tests running in parallel do not build the same virtual environment twice.
-fn python_with_requirements() -> PathBuf {
-    static PYTHON: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
-    PYTHON.get_or_init(find_or_install_python).clone()
-}
-
-fn find_or_install_python() -> PathBuf {
-    let has_them = |python: &Path| {
-        Command::new(python)
-            .args(["-c", "import pymodbus, serial, rtde_receive"])
-            .status()
-            .is_ok_and(|s| s.success())
-    };
-    let system = PathBuf::from("python3");
-    if has_them(&system) {
-        return system;
-    }
-    let venv = Path::new(env!("CARGO_TARGET_TMPDIR")).join("interop-venv");
-    let python = venv.join("bin").join("python3");
-    if !has_them(&python) {
-        let made = Command::new("python3")
-            .args(["-m", "venv"])
-            .arg(&venv)
-            .status()
-            .expect("python3 runs");
-        assert!(
-            made.success(),
-            "cannot create a virtual environment at {venv:?}"
-        );
-        let requirements =
-            Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/interop/requirements.txt");
-        let installed = Command::new(&python)
-            .args(["-m", "pip", "install", "--quiet", "-r"])
-            .arg(&requirements)
-            .status()
-            .expect("pip runs");
-        assert!(
-            installed.success(),
-            "pip install -r {requirements:?} failed"
-        );
-    }
-    python
-}
-
 /// Runs `tests/interop/<script>` with `arg` (60 s at most) and returns the JSON line it
 /// prints; fails the test with the client's own words if it fails.
 async fn run_client(script: &str, arg: &std::ffi::OsStr) -> serde_json::Value {
-    let python = python_with_requirements();
+    let python = crate::common::python_with_requirements();
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("tests/interop")
         .join(script);

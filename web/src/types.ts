@@ -67,6 +67,8 @@ export interface StationStatus {
   current: { session_id: string; state: SessionState } | null;
   queued: number;
   locked_by: string | null;
+  /** `false` while the station's OCPP central system has made it inoperative (absent from an older service). */
+  in_service?: boolean;
 }
 
 export interface Station {

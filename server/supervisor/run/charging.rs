@@ -21,7 +21,7 @@
 use std::time::Duration;
 
 use serde::Serialize;
-use tokio::sync::mpsc;
+use tokio::sync::{mpsc, oneshot};
 use tokio::time::Instant;
 
 use super::super::station::{ChargeTarget, Control, LiveCharging};
@@ -29,11 +29,14 @@ use super::*;
 use crate::devices::CpState;
 use crate::drivers::evse::{EvseError, EvsePoll};
 use crate::store::{ChargingSample, SessionId};
+use crate::supervisor::network::{Authorization, ChargeEnd, MeterSnapshot};
 
 /// The EVSE must see the seated plug's car within this.
 pub(super) const CP_SEEN_WITHIN: Duration = Duration::from_secs(3);
 /// A car seen must ask for power within this of being offered it.
 pub(super) const CAR_ASKS_WITHIN: Duration = Duration::from_secs(10);
+/// The charging network must answer whether a car may charge within this.
+pub(super) const AUTHORIZED_WITHIN: Duration = Duration::from_secs(60);
 /// The current asked of the EVSE (A per phase).
 pub(super) const CHARGE_CURRENT_A: f64 = 32.0;
 /// Below this current on every phase (A), nothing flows: the plug may leave.
@@ -83,9 +86,23 @@ pub(super) struct ChargeReport {
     pub(super) ended: ChargeEnded,
     pub(super) fault: Option<ChargeFault>,
     pub(super) target: Option<ChargeTarget>,
+    /// The network was told the charge started (so it must be told it ended).
+    pub(super) told_network: bool,
 }
 
 impl ChargeReport {
+    /// How it ended, for the network.
+    pub(super) fn network_end(&self) -> ChargeEnd {
+        match (self.ended, &self.fault) {
+            (ChargeEnded::TargetReached, _) => ChargeEnd::TargetReached,
+            (ChargeEnded::CarFull, _) => ChargeEnd::CarFull,
+            (ChargeEnded::Stopped, _) => ChargeEnd::Stopped,
+            (ChargeEnded::MaxDuration, _) => ChargeEnd::MaxDuration,
+            (ChargeEnded::Fault, Some(f)) if f.reason == "plug_lost" => ChargeEnd::PlugLost,
+            (ChargeEnded::Fault, _) => ChargeEnd::Fault,
+        }
+    }
+
     /// The result's `charging` object.
     pub(super) fn json(&self) -> serde_json::Value {
         serde_json::json!({
@@ -110,6 +127,8 @@ pub(super) enum Charged {
     Report(ChargeReport),
     /// The EVSE never saw the car: the CP state it read instead.
     NotDetected(CpState),
+    /// The charging network refused the car (its status), or did not answer.
+    NotAuthorized(String),
 }
 
 fn fault(reason: &'static str, detail: impl Into<String>) -> ChargeFault {
@@ -198,6 +217,20 @@ impl StationTask {
             current_a: poll.meter.map(|m| m.current_a),
             soc_pct: self.sim.as_ref().and_then(|s| s.charging_truth().soc_pct),
         };
+        if let Some(network) = &self.network {
+            network.tell(NetworkEvent::Meter {
+                session: id,
+                snapshot: MeterSnapshot {
+                    at_ms: now_ms(),
+                    register_wh: poll.meter.map(|m| m.energy_wh),
+                    power_w: sample.power_w,
+                    current_a: sample.current_a,
+                    soc_pct: sample.soc_pct,
+                    cp: sample.cp_state,
+                    pwm: sample.pwm,
+                },
+            });
+        }
         if let Err(e) = self.store.record_charging_sample(&id, &sample).await {
             tracing::warn!(session = %id, "cannot store a charging sample: {e}");
         }
@@ -217,6 +250,7 @@ impl StationTask {
         controls: &mut mpsc::Receiver<Control>,
         rig: &Rig,
         target: Option<ChargeTarget>,
+        id_tag: Option<String>,
     ) -> Result<Charged, End> {
         let started = Instant::now();
         let soc_start_pct = self.sim.as_ref().and_then(|s| s.charging_truth().soc_pct);
@@ -229,17 +263,18 @@ impl StationTask {
             ended: ChargeEnded::Stopped,
             fault: None,
             target,
+            told_network: false,
         };
         let id = ctx.id;
         // Every step raced against the controls: an e-stop is served at once, a stop
         // ends the charge (`stopped`).
         let ran = self
             .race(ctx, controls, true, async |_seq: &mut i32| {
-                self.run_charge(id, rig, target, &mut report).await
+                self.run_charge(id, rig, target, id_tag, &mut report).await
             })
             .await?;
-        if let Some(Some(cp)) = ran {
-            return Ok(Charged::NotDetected(cp));
+        if let Some(Some(not_charged)) = ran {
+            return Ok(not_charged);
         }
         if ran.is_none() {
             report.ended = ChargeEnded::Stopped;
@@ -258,15 +293,16 @@ impl StationTask {
         Ok(Charged::Report(report))
     }
 
-    /// The charge's steps, filling `report`: the car seen (or `Some(cp)`: never seen, the
-    /// state read instead), enabled, watched to its end.
+    /// The charge's steps, filling `report`: the car seen (or `Some`: never seen, or not
+    /// authorized), authorized, enabled, watched to its end.
     async fn run_charge(
         &self,
         id: SessionId,
         rig: &Rig,
         target: Option<ChargeTarget>,
+        id_tag: Option<String>,
         report: &mut ChargeReport,
-    ) -> Result<Option<CpState>, End> {
+    ) -> Result<Option<Charged>, End> {
         let started = Instant::now();
         let end = |report: &mut ChargeReport, f: ChargeFault| {
             report.ended = ChargeEnded::Fault;
@@ -278,7 +314,7 @@ impl StationTask {
             match rig.evse.next_poll(CP_SEEN_WITHIN).await {
                 Ok(p) if p.status.state.cp != CpState::A => break p,
                 Ok(p) if started.elapsed() >= CP_SEEN_WITHIN => {
-                    return Ok(Some(p.status.state.cp));
+                    return Ok(Some(Charged::NotDetected(p.status.state.cp)));
                 }
                 Ok(_) => {}
                 Err(e) => return end(report, link_fault(&e)),
@@ -292,7 +328,34 @@ impl StationTask {
             return end(report, f);
         }
         let start_wh = start_wh.unwrap_or(0);
-        // 2. Enabled: the EVSE offers, the car asks, energy flows, until something ends it.
+        // 2. Authorized: energy only once the network (if there is one) accepts the car.
+        if let Some(network) = &self.network {
+            let (reply, answer) = oneshot::channel();
+            network.tell(NetworkEvent::Authorize {
+                session: id,
+                id_tag,
+                reply,
+            });
+            let refused = match tokio::time::timeout(AUTHORIZED_WITHIN, answer).await {
+                Ok(Ok(Authorization::Accepted)) => None,
+                Ok(Ok(Authorization::Refused(status))) => Some(status),
+                Ok(Err(_)) => Some("no answer (the network's link ended)".to_owned()),
+                Err(_) => Some(format!(
+                    "no answer within {} s",
+                    AUTHORIZED_WITHIN.as_secs()
+                )),
+            };
+            if let Some(status) = refused {
+                return Ok(Some(Charged::NotAuthorized(status)));
+            }
+            network.tell(NetworkEvent::ChargeStarted {
+                session: id,
+                meter_start_wh: start_wh,
+                at_ms: now_ms(),
+            });
+            report.told_network = true;
+        }
+        // 3. Enabled: the EVSE offers, the car asks, energy flows, until something ends it.
         if let Err(e) = rig.evse.enable(CHARGE_CURRENT_A).await {
             return end(
                 report,

@@ -109,6 +109,8 @@ pub(super) enum Failure {
     Evse(crate::drivers::evse::EvseError),
     /// The plug seated but the EVSE never saw the car on its control pilot.
     PlugNotDetected(crate::devices::CpState),
+    /// The charging network did not accept the car (its status, or why no answer came).
+    NotAuthorized(String),
     /// A stage ended in a way the task does not expect (a bug, not a device's fault).
     Internal(&'static str),
 }
@@ -133,6 +135,7 @@ impl Failure {
             Self::LoadNotOff(_) => "load_not_off",
             Self::Evse(_) => "evse_unavailable",
             Self::PlugNotDetected(_) => "plug_not_detected",
+            Self::NotAuthorized(_) => "not_authorized",
             Self::Internal(_) => "internal_error",
         }
     }
@@ -199,6 +202,10 @@ impl fmt::Display for Failure {
             Self::PlugNotDetected(cp) => write!(
                 f,
                 "The plug seated but the EVSE never saw the car (its control pilot read {cp:?}); the plug was taken out with nothing enabled."
+            ),
+            Self::NotAuthorized(status) => write!(
+                f,
+                "The charging network did not authorize the car ({status}); the plug was taken out with nothing enabled."
             ),
             Self::Internal(what) => f.write_str(what),
         }

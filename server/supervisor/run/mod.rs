@@ -82,6 +82,7 @@ mod session;
 
 use failure::Failure;
 
+use super::network::{NetworkEvent, NetworkPort};
 use super::simulated::{SimulatedBay, Simulator};
 use super::station::{
     Control, CurrentSession, EstopOutcome, LIVE_CAPACITY, LiveMessage, LiveSample, Order,
@@ -97,7 +98,7 @@ use crate::drivers::evse::EvseConfig;
 use crate::drivers::ur::UrEndpoints;
 use crate::frames::{Base, Charger, Pose, Socket};
 use crate::store::{
-    Ending, SessionId, SessionSample, SessionState, Store, TelemetrySample, TelemetryTx,
+    Ending, SessionId, SessionSample, SessionState, Store, TelemetrySample, TelemetryTx, now_ms,
 };
 use report::result_json;
 
@@ -127,6 +128,7 @@ pub(crate) fn spawn(
     telemetry: TelemetryTx,
     metrics: LoopMetrics,
     simulator: Arc<dyn Simulator>,
+    network: Option<NetworkPort>,
 ) -> StationHandle {
     let config = Arc::new(config);
     let (orders_tx, orders) = mpsc::channel(config.queue_capacity.max(1));
@@ -147,13 +149,16 @@ pub(crate) fn spawn(
         current: None,
         queued: 0,
         locked_by: lock,
+        in_service: true,
     });
+    let status_tx = Arc::new(status_tx);
     let handle = StationHandle {
         config: config.clone(),
         orders: orders_tx,
         controls: controls_tx,
         status,
         live: live.clone(),
+        status_tx: Arc::clone(&status_tx),
     };
     let task = StationTask {
         label: LoopMetrics::label(config.id.as_str()),
@@ -161,12 +166,13 @@ pub(crate) fn spawn(
         store,
         telemetry,
         metrics,
-        status: Arc::new(status_tx),
+        status: status_tx,
         live,
         rig: None,
         simulator,
         sim: None,
         last_estimate: None,
+        network,
     };
     // The station runs on a thread of its own with its own single-threaded runtime: its
     // control loop, its drivers' actors and (for a simulated station) the simulator's
@@ -274,6 +280,9 @@ struct StationTask {
     /// The socket estimate of the last session that moved the arm: where the plug may
     /// still be, after a session that ended early.
     last_estimate: Option<Pose<Base, Socket>>,
+    /// The charging network, when the station has one: it authorizes each charge and is
+    /// told how it goes.
+    network: Option<NetworkPort>,
 }
 
 impl StationTask {
@@ -617,8 +626,27 @@ impl StationTask {
             Err(End::Estopped) => None,
             Err(End::Shutdown(reply)) => Some(reply),
         };
+        if shutdown.is_none() {
+            self.tell_session_ended(id).await;
+        }
         self.status.send_modify(|s| s.current = None);
         shutdown
+    }
+
+    /// The network learns how a session ended, as stored (every way it can end, an
+    /// e-stop included, goes through the store first).
+    async fn tell_session_ended(&self, id: SessionId) {
+        let Some(network) = &self.network else { return };
+        match self.store.get_session(&id).await {
+            Ok(Some(row)) => network.tell(NetworkEvent::SessionEnded {
+                session: id,
+                state: row.state,
+                reason: row.failure_reason,
+                at_ms: now_ms(),
+            }),
+            Ok(None) => {}
+            Err(e) => tracing::error!(session = %id, "cannot read the session's end: {e}"),
+        }
     }
 
     async fn lock(&self, id: &SessionId) {

@@ -120,7 +120,16 @@ impl StationTask {
         let charged = if ctx.stop_requested {
             None
         } else {
-            Some(this.charge(ctx, controls, rig, order.target).await?)
+            Some(
+                this.charge(
+                    ctx,
+                    controls,
+                    rig,
+                    order.target,
+                    order.session.id_tag.clone(),
+                )
+                .await?,
+            )
         };
         // Nothing leaves under load: the contactor open and no current, or no plug-out.
         let id = ctx.id;
@@ -131,6 +140,16 @@ impl StationTask {
             .await?
             .ok_or_else(never_stopped)?;
         let final_wh = last_poll.meter.map(|m| m.energy_wh);
+        if let (Some(network), Some(charging::Charged::Report(report))) = (&this.network, &charged)
+            && report.told_network
+        {
+            network.tell(NetworkEvent::ChargeEnded {
+                session: id,
+                meter_stop_wh: final_wh,
+                at_ms: now_ms(),
+                end: report.network_end(),
+            });
+        }
 
         // Plugging out.
         self.enter(ctx, SessionState::PluggingOut).await?;
@@ -162,6 +181,9 @@ impl StationTask {
         let charging = match charged {
             Some(charging::Charged::NotDetected(cp)) => {
                 return Err(End::failed(Failure::PlugNotDetected(cp)));
+            }
+            Some(charging::Charged::NotAuthorized(status)) => {
+                return Err(End::failed(Failure::NotAuthorized(status)));
             }
             Some(charging::Charged::Report(mut report)) => {
                 // The register and the car as the contactor opened (nothing flowed since).

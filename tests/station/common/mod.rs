@@ -6,7 +6,8 @@
 pub mod serve;
 
 use std::net::{IpAddr, Ipv4Addr};
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::process::Command;
 use std::time::Duration;
 
 use axum::Router;
@@ -89,6 +90,19 @@ pub async fn queue_simulated(
     car: ParkedCar,
     target: Option<ChargeTarget>,
 ) -> SessionId {
+    queue_simulated_as(service, store, scenario, car, target, None).await
+}
+
+/// As [`queue_simulated`], the session carrying `id_tag` (who charges, for the
+/// station's charging network) as a REST request's `id_tag` would.
+pub async fn queue_simulated_as(
+    service: &Service,
+    store: &Store,
+    scenario: Scenario,
+    car: ParkedCar,
+    target: Option<ChargeTarget>,
+    id_tag: Option<&str>,
+) -> SessionId {
     let station = service.supervisor().station("sim-1").expect("sim-1");
     let slot = station.reserve().expect("a place in the queue");
     let session = store
@@ -99,6 +113,7 @@ pub async fn queue_simulated(
             socket_pose: json!({}),
             scenario: None,
             target: None,
+            id_tag: id_tag.map(str::to_owned),
         })
         .await
         .expect("stored");
@@ -421,4 +436,53 @@ pub fn assert_plug_in_plateau_as_simulated(fz_n: f64) {
         (fz_n - simulated).abs() <= 0.05 * 75.6,
         "plug-in plateau {fz_n:.1} N, the simulator's {simulated:.1} N (more than 3.8 N apart)"
     );
+}
+
+/// A Python with the interop requirements, installing them if needed — once per test
+/// binary, so tests running in parallel do not build the same virtual environment twice.
+pub fn python_with_requirements() -> PathBuf {
+    static PYTHON: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    PYTHON.get_or_init(find_or_install_python).clone()
+}
+
+fn find_or_install_python() -> PathBuf {
+    let has_them = |python: &Path| {
+        Command::new(python)
+            .args([
+                "-c",
+                "import pymodbus, serial, rtde_receive, ocpp, websockets",
+            ])
+            .stderr(std::process::Stdio::null())
+            .status()
+            .is_ok_and(|s| s.success())
+    };
+    let system = PathBuf::from("python3");
+    if has_them(&system) {
+        return system;
+    }
+    let venv = Path::new(env!("CARGO_TARGET_TMPDIR")).join("interop-venv");
+    let python = venv.join("bin").join("python3");
+    if !has_them(&python) {
+        let made = Command::new("python3")
+            .args(["-m", "venv"])
+            .arg(&venv)
+            .status()
+            .expect("python3 runs");
+        assert!(
+            made.success(),
+            "cannot create a virtual environment at {venv:?}"
+        );
+        let requirements =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/interop/requirements.txt");
+        let installed = Command::new(&python)
+            .args(["-m", "pip", "install", "--quiet", "-r"])
+            .arg(&requirements)
+            .status()
+            .expect("pip runs");
+        assert!(
+            installed.success(),
+            "pip install -r {requirements:?} failed"
+        );
+    }
+    python
 }

@@ -95,6 +95,7 @@ export function liveView(app: App, main: HTMLElement): View {
       ['Controller', station ? `${station.controller}, ${fmt(station.control_rate_hz, 0)} Hz` : '–'],
       ['Parameters in use', st?.parameter_set ? `${st.parameter_set.name} (#${st.parameter_set.id})` : 'the paper’s (Tables II and III)'],
       ['Queue', station ? `${st?.queued ?? 0} of ${station.queue_capacity}` : '–'],
+      ['In service', h('span', { id: 'in-service', class: st?.in_service === false ? 'bad' : null }, st?.in_service === false ? 'no — its charging network made it inoperative' : st ? 'yes' : '–')],
     ];
     const lock = st?.locked_by
       ? h(
