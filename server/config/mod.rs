@@ -66,10 +66,11 @@
 //! id = "sim-2"
 //! simulated = { controller = "e_series", ft = "serial" }
 //! [stations.ocpp]                # any station: its OCPP 1.6J central system; none: no OCPP
-//! url = "ws://192.168.1.2:8180/steve/websocket/CentralSystemService"  # required; ws://
+//! url = "ws://192.168.1.2:8180/steve/websocket/CentralSystemService"  # required; ws:// or wss://
 //! charge_point_id = "sim-2"      # default: the station's id (OCPP-J appends it to the URL)
 //! password = "0123456789abcdef"  # default none; basic auth (OCPP security profile 1)
 //! default_id_tag = "TESLACHARGE" # default "TESLACHARGE"; the tag of a session that names none
+//! # ca_file = "csms-ca.pem"      # wss:// only: the CA the central system's certificate chains to
 //! ```
 //!
 //! A station is either real (`[stations.robot]`, `[stations.ft]` and `[stations.evse]`) or simulated
@@ -104,10 +105,10 @@
 //!   API's own origin and needs none).
 //! * **Relative paths** (`db`, `simulated.model`) are relative to the working directory,
 //!   as `--db` and `--model` are, not to the file.
-//! * **OCPP over `ws://` only**, for now: a `wss://` URL (TLS, security profile 2) is
-//!   refused rather than connected without the TLS it asks for. Until it is built in, a
-//!   station reaches a TLS central system through a TLS-terminating proxy on its own
-//!   network.
+//! * **An OCPP CA file is read when the configuration loads**, like a model file, so a
+//!   missing or unreadable one stops `serve` at its line rather than failing every
+//!   connection later; it is allowed only with a `wss://` URL, where it replaces the
+//!   built-in (Mozilla) roots.
 //!
 //! # The environment
 //!
@@ -169,7 +170,7 @@ use crate::devices::{ControllerKind, FtTransport};
 use crate::drivers::ft::urcap;
 use crate::sim::model::SocketModel;
 use crate::store::WriterConfig;
-use crate::supervisor::network::{self, NetworkConfig};
+use crate::supervisor::network::{self, NetworkConfig, TrustedCa};
 use crate::supervisor::simulated::ModelFile;
 use crate::supervisor::station::{
     EvseLink, FtLink, RobotLink, StationBackend, StationConfig, StationId, StationLimits,
@@ -515,6 +516,7 @@ impl ServiceConfig {
             charge_point_id: SIM_STATION_ID.to_owned(),
             password: None,
             default_id_tag: DEFAULT_ID_TAG.to_owned(),
+            trusted_ca: None,
         });
         Ok(self)
     }

@@ -227,6 +227,7 @@ macro_rules! string_leaf {
 string_leaf!(Listen(SocketAddr) = parse_listen);
 string_leaf!(DbPath(PathBuf) = parse_db);
 string_leaf!(ModelPath(PathBuf) = parse_db);
+string_leaf!(CaPath(PathBuf) = parse_db);
 string_leaf!(Host(IpAddr) = parse_host);
 string_leaf!(DevicePath(PathBuf) = parse_device);
 string_leaf!(IdField(StationId) = parse_station_id);

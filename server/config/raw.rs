@@ -106,4 +106,5 @@ pub(super) struct RawOcpp {
     pub(super) charge_point_id: Option<ChargePointId>,
     pub(super) password: Option<Password>,
     pub(super) default_id_tag: Option<IdTagField>,
+    pub(super) ca_file: Option<Spanned<CaPath>>,
 }

@@ -174,6 +174,7 @@ fn the_module_docs_example_parses_to_what_it_says() {
                     charge_point_id: "sim-2".to_owned(),
                     password: Some("0123456789abcdef".to_owned()),
                     default_id_tag: "TESLACHARGE".to_owned(),
+                    trusted_ca: None,
                 }),
             },
         ]
@@ -1210,9 +1211,30 @@ fn a_stations_ocpp_section_names_its_central_system() {
     let (key, line, _, msg) = invalid(&with("url = \"http://csms\"\n"));
     assert_eq!((key.as_str(), line), ("stations[0].ocpp.url", 5));
     assert!(msg.contains("expected ws://HOST"), "{msg}");
-    let (key, _, _, msg) = invalid(&with("url = \"wss://csms/ocpp\"\n"));
-    assert_eq!(key, "stations[0].ocpp.url");
-    assert!(msg.contains("not supported yet"), "{msg}");
+    // TLS: a CA file only with wss://, read and checked at load.
+    let (key, line, _, msg) = invalid(&with("url = \"ws://csms/ocpp\"\nca_file = \"ca.pem\"\n"));
+    assert_eq!((key.as_str(), line), ("stations[0].ocpp.ca_file", 6));
+    assert!(msg.contains("is for a wss:// url"), "{msg}");
+    let (key, _, _, msg) = invalid(&with(
+        "url = \"wss://csms/ocpp\"\nca_file = \"/no/such/ca.pem\"\n",
+    ));
+    assert_eq!(key, "stations[0].ocpp.ca_file");
+    assert!(msg.contains("cannot read /no/such/ca.pem"), "{msg}");
+    let not_pem = tempfile::NamedTempFile::new().unwrap();
+    std::fs::write(not_pem.path(), "hello\n").unwrap();
+    let (_, _, _, msg) = invalid(&with(&format!(
+        "url = \"wss://csms/ocpp\"\nca_file = {:?}\n",
+        not_pem.path()
+    )));
+    assert!(msg.contains("holds no certificate"), "{msg}");
+    let ca = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/ocpp-tls/ca.pem");
+    let cfg = parse(&with(&format!(
+        "url = \"wss://csms/ocpp\"\nca_file = {ca:?}\n"
+    )))
+    .unwrap();
+    let network = cfg.stations[0].network.clone().unwrap();
+    assert!(network.is_tls());
+    assert_eq!(network.trusted_ca.unwrap().path, PathBuf::from(ca));
     let (key, line, _, msg) = invalid(&with("url = \"ws://csms\"\ncharge_point_id = \"bay/1\"\n"));
     assert_eq!(
         (key.as_str(), line),

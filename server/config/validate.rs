@@ -144,6 +144,59 @@ impl Source<'_> {
         })
     }
 
+    /// A station's `[stations.ocpp]`; its CA file read and checked now.
+    fn network(
+        &self,
+        i: usize,
+        id: &StationId,
+        raw: RawOcpp,
+    ) -> Result<NetworkConfig, ConfigError> {
+        let key = |k: &str| format!("stations[{i}].ocpp.{k}");
+        let url = raw.url.0;
+        let trusted_ca = match raw.ca_file {
+            None => None,
+            Some(path) if !url.starts_with("wss://") => {
+                return Err(self.error(
+                    path.span(),
+                    key("ca_file"),
+                    format!("is for a wss:// url; {url:?} is not one"),
+                ));
+            }
+            Some(path) => {
+                let file = &path.get_ref().0;
+                let pem = std::fs::read(file).map_err(|e| {
+                    self.error(
+                        path.span(),
+                        key("ca_file"),
+                        format!("cannot read {}: {e}", file.display()),
+                    )
+                })?;
+                network::check_pem(&pem).map_err(|e| {
+                    self.error(
+                        path.span(),
+                        key("ca_file"),
+                        format!("{}: {e}", file.display()),
+                    )
+                })?;
+                Some(TrustedCa {
+                    path: file.clone(),
+                    pem: pem.into(),
+                })
+            }
+        };
+        Ok(NetworkConfig {
+            url,
+            charge_point_id: raw
+                .charge_point_id
+                .map_or_else(|| id.as_str().to_owned(), |c| c.0),
+            password: raw.password.map(|p| p.0),
+            default_id_tag: raw
+                .default_id_tag
+                .map_or_else(|| DEFAULT_ID_TAG.to_owned(), |t| t.0),
+            trusted_ca,
+        })
+    }
+
     pub(super) fn station(
         &self,
         i: usize,
@@ -256,16 +309,7 @@ impl Source<'_> {
             backend,
             queue_capacity: raw.queue_capacity.map_or(DEFAULT_QUEUE_CAPACITY, |q| q.0),
             limits,
-            network: raw.ocpp.map(|o| NetworkConfig {
-                url: o.url.0,
-                charge_point_id: o
-                    .charge_point_id
-                    .map_or_else(|| id.as_str().to_owned(), |c| c.0),
-                password: o.password.map(|p| p.0),
-                default_id_tag: o
-                    .default_id_tag
-                    .map_or_else(|| DEFAULT_ID_TAG.to_owned(), |t| t.0),
-            }),
+            network: raw.ocpp.map(|o| self.network(i, &id, o)).transpose()?,
             id,
         })
     }

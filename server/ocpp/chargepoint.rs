@@ -5,8 +5,9 @@
 //! # What it owns
 //!
 //! * **The link**: `ws://URL/<charge_point_id>` with the `ocpp1.6` subprotocol and basic
-//!   auth (security profile 1). Lost, it is reconnected with backoff (1 s doubling to
-//!   60 s) and booted again.
+//!   auth (security profile 1), or `wss://` with TLS (profile 2: the central system's
+//!   certificate checked against a configured CA or Mozilla's roots). Lost, it is
+//!   reconnected with backoff (1 s doubling to 60 s) and booted again.
 //! * **The order of what is sent**: one CALL at a time ([`Outstanding`]); the outbox of
 //!   transaction messages first, in their order, then the rest (Authorize, status,
 //!   heartbeat) in theirs. So a `StartTransaction` always precedes the `Charging` status
@@ -35,6 +36,7 @@
 //! * The connector's status follows [`super::status`].
 
 use std::collections::{HashMap, HashSet, VecDeque};
+use std::sync::Arc;
 use std::time::Duration;
 
 use base64::Engine as _;
@@ -48,7 +50,7 @@ use tokio::time::{Instant, sleep_until};
 use tokio_tungstenite::tungstenite::client::IntoClientRequest as _;
 use tokio_tungstenite::tungstenite::http::HeaderValue;
 use tokio_tungstenite::tungstenite::protocol::Message;
-use tokio_tungstenite::{MaybeTlsStream, WebSocketStream};
+use tokio_tungstenite::{Connector, MaybeTlsStream, WebSocketStream};
 
 use super::frame::{Answer, ErrorCode, Frame, IdSource, Outstanding};
 use super::keys::Configuration;
@@ -173,6 +175,38 @@ enum LinkError {
     Timeout(String, Duration),
     #[error("{0} did not accept the ocpp1.6 subprotocol (it answered {1:?})")]
     Subprotocol(String, Option<String>),
+    #[error("the trusted CA file {0}: {1}")]
+    Ca(String, String),
+}
+
+/// TLS for `wss://`: rustls on ring, trusting the configured CA's certificates or, when
+/// there is none, Mozilla's roots (as a browser would).
+fn tls(config: &NetworkConfig) -> Result<Connector, LinkError> {
+    use rustls::pki_types::CertificateDer;
+    use rustls::pki_types::pem::PemObject as _;
+    let mut roots = rustls::RootCertStore::empty();
+    match &config.trusted_ca {
+        Some(ca) => {
+            let bad = |e: String| LinkError::Ca(ca.path.display().to_string(), e);
+            for cert in CertificateDer::pem_slice_iter(&ca.pem) {
+                roots
+                    .add(cert.map_err(|e| bad(e.to_string()))?)
+                    .map_err(|e| bad(e.to_string()))?;
+            }
+        }
+        None => roots.extend(webpki_roots::TLS_SERVER_ROOTS.iter().cloned()),
+    }
+    // ring, not aws-lc-rs: a fraction of the build (aws-lc is a C library of its own).
+    // rustls deprecates ring's provider for lacking post-quantum key exchange, which a
+    // central system's OCPP 1.6 security profile (TLS 1.2 or 1.3) does not ask for.
+    #[allow(deprecated)]
+    let provider = Arc::new(rustls::crypto::ring::default_provider());
+    let tls = rustls::ClientConfig::builder_with_provider(provider)
+        .with_safe_default_protocol_versions()
+        .map_err(|e| LinkError::Url(config.endpoint(), e.to_string()))?
+        .with_root_certificates(roots)
+        .with_no_client_auth();
+    Ok(Connector::Rustls(Arc::new(tls)))
 }
 
 async fn connect(config: &NetworkConfig) -> Result<Ws, LinkError> {
@@ -193,11 +227,18 @@ async fn connect(config: &NetworkConfig) -> Result<Ws, LinkError> {
             .map_err(|e| LinkError::Url(url.clone(), e.to_string()))?;
         headers.insert("Authorization", value);
     }
-    let (ws, response) =
-        tokio::time::timeout(CONNECT_TIMEOUT, tokio_tungstenite::connect_async(request))
-            .await
-            .map_err(|_| LinkError::Timeout(url.clone(), CONNECT_TIMEOUT))?
-            .map_err(|e| LinkError::Connect(url.clone(), e.to_string()))?;
+    let connector = if config.is_tls() {
+        Some(tls(config)?)
+    } else {
+        None
+    };
+    // Nagle off: OCPP's messages are small and each waits for its answer.
+    let connecting =
+        tokio_tungstenite::connect_async_tls_with_config(request, None, true, connector);
+    let (ws, response) = tokio::time::timeout(CONNECT_TIMEOUT, connecting)
+        .await
+        .map_err(|_| LinkError::Timeout(url.clone(), CONNECT_TIMEOUT))?
+        .map_err(|e| LinkError::Connect(url.clone(), e.to_string()))?;
     let agreed = response
         .headers()
         .get("Sec-WebSocket-Protocol")

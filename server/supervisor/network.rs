@@ -16,15 +16,27 @@ use crate::store::{SessionId, SessionState};
 /// Where a station's charging network is reached: an OCPP 1.6J central system.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct NetworkConfig {
-    /// The central system's WebSocket URL without the charge point's id (`ws://…`);
-    /// OCPP-J appends `/<charge_point_id>`.
+    /// The central system's WebSocket URL without the charge point's id (`ws://…`, or
+    /// `wss://…` for TLS); OCPP-J appends `/<charge_point_id>`.
     pub url: String,
     /// The station's name in the network (1–48 characters, no `/`).
     pub charge_point_id: String,
-    /// The basic-auth password (OCPP security profile 1).
+    /// The basic-auth password (OCPP security profile 1; 2 over `wss://`).
     pub password: Option<String>,
     /// The id tag of a session that names none (a REST session without `id_tag`).
     pub default_id_tag: String,
+    /// Over `wss://`: the certificates the central system's must chain to (a private
+    /// CA); `None`: the public web's (Mozilla's) roots.
+    pub trusted_ca: Option<TrustedCa>,
+}
+
+/// A PEM file of CA certificates, read when the configuration loads.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct TrustedCa {
+    /// Where it was read from (for messages).
+    pub path: std::path::PathBuf,
+    /// Its content.
+    pub pem: std::sync::Arc<[u8]>,
 }
 
 /// The longest id tag OCPP 1.6 carries (`CiString20`).
@@ -36,14 +48,9 @@ pub const MAX_CHARGE_POINT_ID_CHARS: usize = 48;
 /// A network setting that cannot be one.
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
 pub enum BadNetworkConfig {
-    /// Not a `ws://` URL with a host.
-    #[error("url {0:?}: expected ws://HOST[:PORT]/PATH")]
+    /// Not a `ws://` or `wss://` URL with a host.
+    #[error("url {0:?}: expected ws://HOST[:PORT]/PATH or wss://HOST[:PORT]/PATH")]
     Url(String),
-    /// A `wss://` URL: TLS (OCPP security profile 2) is not built in yet.
-    #[error(
-        "url {0:?}: wss:// (TLS, OCPP security profile 2) is not supported yet; use ws:// on a trusted network or a TLS-terminating proxy on the station"
-    )]
-    Tls(String),
     /// A charge point id OCPP cannot carry in a URL.
     #[error(
         "charge_point_id {0:?}: expected 1 to 48 characters of A-Z, a-z, 0-9, '_', '-', '.', ':'"
@@ -75,6 +82,7 @@ impl NetworkConfig {
             charge_point_id,
             password,
             default_id_tag: default_id_tag.to_owned(),
+            trusted_ca: None,
         })
     }
 
@@ -83,19 +91,22 @@ impl NetworkConfig {
     pub fn endpoint(&self) -> String {
         format!("{}/{}", self.url, self.charge_point_id)
     }
+
+    /// Whether the link is TLS (`wss://`).
+    #[must_use]
+    pub fn is_tls(&self) -> bool {
+        self.url.starts_with("wss://")
+    }
 }
 
 /// A central system's URL, without a trailing `/`.
 ///
 /// # Errors
-/// [`BadNetworkConfig::Url`] for anything but `ws://HOST…`; [`BadNetworkConfig::Tls`] for
-/// `wss://`, which this build does not speak yet.
+/// [`BadNetworkConfig::Url`] for anything but `ws://HOST…` or `wss://HOST…`.
 pub fn parse_url(url: &str) -> Result<String, BadNetworkConfig> {
-    if url.starts_with("wss://") {
-        return Err(BadNetworkConfig::Tls(url.to_owned()));
-    }
     let rest = url
         .strip_prefix("ws://")
+        .or_else(|| url.strip_prefix("wss://"))
         .ok_or_else(|| BadNetworkConfig::Url(url.to_owned()))?;
     let host = rest.split('/').next().unwrap_or_default();
     if host.is_empty() || url.chars().any(|c| c.is_whitespace() || c.is_control()) {
@@ -119,6 +130,24 @@ pub fn parse_charge_point_id(id: &str) -> Result<String, BadNetworkConfig> {
     } else {
         Err(BadNetworkConfig::ChargePointId(id.to_owned()))
     }
+}
+
+/// Checks that `pem` holds at least one certificate and nothing that does not read.
+///
+/// # Errors
+/// A sentence saying what is wrong.
+pub fn check_pem(pem: &[u8]) -> Result<usize, String> {
+    use rustls::pki_types::CertificateDer;
+    use rustls::pki_types::pem::PemObject as _;
+    let mut n = 0;
+    for cert in CertificateDer::pem_slice_iter(pem) {
+        cert.map_err(|e| format!("not a PEM certificate file: {e}"))?;
+        n += 1;
+    }
+    if n == 0 {
+        return Err("holds no certificate (expected PEM: -----BEGIN CERTIFICATE-----)".to_owned());
+    }
+    Ok(n)
 }
 
 /// Whether `tag` is an id tag OCPP 1.6 can carry: 1 to 20 printable characters.

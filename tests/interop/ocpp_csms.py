@@ -16,6 +16,7 @@ Whatever the charge point does wrong is reported as an event, never as an exit c
 
 Usage: python3 ocpp_csms.py [--boot-status S] [--boot-interval N]
            [--heartbeat-interval N] [--reject-tag TAG ...] [--port P] [--verbose]
+           [--tls-cert PEM --tls-key PEM]   (wss://: OCPP security profile 2)
 """
 
 import argparse
@@ -26,6 +27,7 @@ import json
 import logging
 import os
 import signal
+import ssl
 import sys
 import threading
 import time
@@ -349,7 +351,15 @@ async def main():
     parser.add_argument("--reject-tag", nargs="*", action="extend", default=[])
     parser.add_argument("--port", type=int, default=0)
     parser.add_argument("--verbose", action="store_true", help="log every frame to stderr")
+    parser.add_argument("--tls-cert", help="serve wss:// with this PEM certificate chain")
+    parser.add_argument("--tls-key", help="the PEM private key of --tls-cert")
     args = parser.parse_args()
+    tls = None
+    if args.tls_cert:
+        # Security profile 2: TLS on the server side only, the charge point's basic
+        # auth inside it.
+        tls = ssl.SSLContext(ssl.PROTOCOL_TLS_SERVER)
+        tls.load_cert_chain(args.tls_cert, args.tls_key)
     # Errors are already reported as events; the package's tracebacks would
     # only bury the interesting part of stderr.
     logging.basicConfig(stream=sys.stderr, level=logging.INFO if args.verbose else logging.WARNING)
@@ -363,8 +373,9 @@ async def main():
 
     server = await websockets.serve(
         lambda ws: serve_connection(ws, state), "127.0.0.1", args.port,
-        subprotocols=[SUBPROTOCOL], process_request=check_request)
-    emit("listening", port=server.sockets[0].getsockname()[1])
+        subprotocols=[SUBPROTOCOL], process_request=check_request, ssl=tls)
+    emit("listening", port=server.sockets[0].getsockname()[1],
+         scheme="wss" if tls else "ws")
 
     queue, tasks = asyncio.Queue(), set()
     threading.Thread(target=read_stdin, args=(loop, queue), daemon=True).start()

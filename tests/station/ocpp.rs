@@ -16,7 +16,7 @@ use serde_json::{Value, json};
 use teslacharge::bay::{CarProfile, ParkedCar, Scenario};
 use teslacharge::service::{Service, ServiceOptions};
 use teslacharge::store::{SessionId, SessionState, Store};
-use teslacharge::supervisor::network::NetworkConfig;
+use teslacharge::supervisor::network::{NetworkConfig, TrustedCa};
 use teslacharge::supervisor::{StationConfig, StationId};
 use tokio::io::{AsyncBufReadExt as _, AsyncWriteExt as _, BufReader};
 use tokio::process::{Child, ChildStdin, Command};
@@ -33,7 +33,13 @@ struct Csms {
     events: mpsc::UnboundedReceiver<Value>,
     /// Every event so far, in order.
     seen: Vec<Value>,
+    /// Whether a wait has taken `seen[i]`.
+    taken: Vec<bool>,
+    /// Where the last wait that read new events began in `seen`.
+    window: usize,
     port: u16,
+    /// `ws` or `wss`.
+    scheme: String,
 }
 
 impl Csms {
@@ -67,26 +73,42 @@ impl Csms {
             stdin,
             events,
             seen: Vec::new(),
+            taken: Vec::new(),
+            window: 0,
             port: 0,
+            scheme: String::new(),
         };
         let listening = csms
             .wait_for("listening", |e| e["event"] == "listening")
             .await;
         csms.port = u16::try_from(listening["port"].as_u64().expect("a port")).expect("a port");
+        csms.scheme = listening["scheme"].as_str().unwrap_or("ws").to_owned();
         csms
     }
 
     fn url(&self) -> String {
-        format!("ws://127.0.0.1:{}/ocpp", self.port)
+        format!("{}://127.0.0.1:{}/ocpp", self.scheme, self.port)
     }
 
-    /// The next event `wanted` accepts (earlier ones are kept in `seen`).
+    /// The next event `wanted` accepts. The central system prints the answer to its own
+    /// CALL and the station's next CALL from two tasks, so their order on its stdout is
+    /// not always the order on the wire: an event the previous wait passed over while it
+    /// looked for its own (and no wait took) counts too; older ones do not.
     async fn wait_for(&mut self, what: &str, wanted: impl Fn(&Value) -> bool) -> Value {
+        let passed_over =
+            (self.window..self.seen.len()).find(|&i| !self.taken[i] && wanted(&self.seen[i]));
+        if let Some(i) = passed_over {
+            self.taken[i] = true;
+            return self.seen[i].clone();
+        }
+        self.window = self.seen.len();
         let found = timeout(BOUND, async {
             loop {
                 let event = self.events.recv().await.expect("the central system runs");
                 self.seen.push(event.clone());
-                if wanted(&event) {
+                let take = wanted(&event);
+                self.taken.push(take);
+                if take {
                     return event;
                 }
             }
@@ -183,9 +205,13 @@ fn network(url: &str) -> NetworkConfig {
 }
 
 async fn start_station(url: &str, dir: tempfile::TempDir) -> Station {
+    start_station_with(network(url), dir).await
+}
+
+async fn start_station_with(network: NetworkConfig, dir: tempfile::TempDir) -> Station {
     let store = Store::open(dir.path().join("t.db")).await.unwrap();
     let mut station = StationConfig::simulated(StationId::parse("sim-1").unwrap());
-    station.network = Some(network(url));
+    station.network = Some(network);
     let service = Service::start(store.clone(), vec![station], ServiceOptions::default())
         .await
         .unwrap();
@@ -207,8 +233,12 @@ async fn online(args: &[&str]) -> (Csms, Station) {
 /// The end of a test: no message failed the central system's checks; both stop.
 async fn finish(csms: Csms, station: Station) {
     csms.assert_no_protocol_errors();
-    station.service.shutdown().await;
+    finish_station(station).await;
     csms.quit().await;
+}
+
+async fn finish_station(station: Station) {
+    station.service.shutdown().await;
 }
 
 impl Station {
@@ -748,5 +778,60 @@ async fn serve_sim_ocpp_url_runs_a_remote_start_from_the_central_system() {
     csms.status("Available").await;
     csms.assert_no_protocol_errors();
     drop(serve);
+    csms.quit().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_wss_central_system_is_reached_over_tls_trusting_its_ca_and_no_other() {
+    let _one = crate::common::one_station().await;
+    let tls = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/ocpp-tls");
+    let (cert, key) = (tls.join("server.pem"), tls.join("server.key"));
+    let mut csms = Csms::start(&[
+        "--tls-cert",
+        cert.to_str().unwrap(),
+        "--tls-key",
+        key.to_str().unwrap(),
+    ])
+    .await;
+    assert!(csms.url().starts_with("wss://127.0.0.1:"), "{}", csms.url());
+
+    // Trusting the test CA: the link is up, basic auth inside TLS (security profile 2).
+    let ca = std::fs::read(tls.join("ca.pem")).unwrap();
+    let mut trusting = network(&csms.url());
+    trusting.trusted_ca = Some(TrustedCa {
+        path: tls.join("ca.pem"),
+        pem: ca.into(),
+    });
+    let station = start_station_with(trusting, tempfile::tempdir().unwrap()).await;
+    let connected = csms
+        .wait_for("a connection", |e| e["event"] == "connected")
+        .await;
+    assert_eq!(connected["auth"], "sim-1:s3cret-password", "{connected}");
+    csms.call_from_station("BootNotification").await;
+    csms.status("Available").await;
+    finish_station(station).await;
+    csms.wait_for("the link closed", |e| e["event"] == "disconnected")
+        .await;
+
+    // Trusting only the public roots, the same central system's certificate is refused:
+    // no connection, whatever the station retries.
+    let station = start_station_with(network(&csms.url()), tempfile::tempdir().unwrap()).await;
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    let connections = csms
+        .seen
+        .iter()
+        .filter(|e| e["event"] == "connected")
+        .count();
+    while let Ok(event) = csms.events.try_recv() {
+        assert_ne!(
+            event["event"], "connected",
+            "connected without trusting the CA: {event}"
+        );
+        csms.seen.push(event);
+        csms.taken.push(false);
+    }
+    assert_eq!(connections, 1);
+    csms.assert_no_protocol_errors();
+    finish_station(station).await;
     csms.quit().await;
 }
