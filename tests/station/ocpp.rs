@@ -835,3 +835,46 @@ async fn a_wss_central_system_is_reached_over_tls_trusting_its_ca_and_no_other()
     finish_station(station).await;
     csms.quit().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_link_lost_mid_charge_reconnects_boots_again_and_the_transaction_goes_on() {
+    let _one = crate::common::one_station().await;
+    let (mut csms, station) = online(&[]).await;
+    csms.configure("MeterValueSampleInterval", "1").await;
+    let id = station.queue(long_charge(), Some("TAG-L")).await;
+    let start = csms.call_from_station("StartTransaction").await;
+    let transaction_id = start["answer"]["transactionId"].as_i64().unwrap();
+    csms.call_from_station("MeterValues").await;
+
+    // The central system drops the link: the station is back within seconds, boots
+    // again, and its transaction goes on under the same id.
+    csms.command(json!({"close": true})).await;
+    csms.wait_for("the link closed", |e| e["event"] == "disconnected")
+        .await;
+    csms.wait_for("a reconnection", |e| e["event"] == "connected")
+        .await;
+    csms.call_from_station("BootNotification").await;
+    let metered = csms.call_from_station("MeterValues").await;
+    assert_eq!(
+        metered["payload"]["transactionId"], transaction_id,
+        "{metered}"
+    );
+    let stopped = csms
+        .call(
+            "RemoteStopTransaction",
+            json!({"transactionId": transaction_id}),
+        )
+        .await;
+    assert_eq!(stopped["payload"]["status"], "Accepted", "{stopped}");
+    let stop = csms.call_from_station("StopTransaction").await;
+    assert_eq!(stop["payload"]["transactionId"], transaction_id, "{stop}");
+    assert_eq!(
+        station.wait_for(&id, SessionState::is_terminal).await,
+        SessionState::Aborted
+    );
+    assert_eq!(csms.calls("StartTransaction").len(), 1);
+    let meter_start = start["payload"]["meterStart"].as_i64().unwrap();
+    let meter_stop = stop["payload"]["meterStop"].as_i64().unwrap();
+    assert_eq!(meter_stop - meter_start, station.energy_wh(&id).await);
+    finish(csms, station).await;
+}
