@@ -32,7 +32,8 @@
 //!   target, the car full, a REST or dashboard stop, the station's maximum), `Remote`
 //!   (RemoteStopTransaction), `UnlockCommand`, `SoftReset`/`HardReset`,
 //!   `EVDisconnected` (the pilot lost the car), `EmergencyStop`, `Other` (a fault on the
-//!   EVSE's side or the robot's), `PowerLoss` (found open after a restart).
+//!   EVSE's side or the robot's), `Reboot` (the service stopped mid-charge), `PowerLoss`
+//!   (found open at start: the process was killed).
 //! * The connector's status follows [`super::status`].
 
 use std::collections::{HashMap, HashSet, VecDeque};
@@ -55,12 +56,12 @@ use tokio_tungstenite::{Connector, MaybeTlsStream, WebSocketStream};
 use super::frame::{Answer, ErrorCode, Frame, IdSource, Outstanding};
 use super::keys::Configuration;
 use super::messages::{
-    AuthorizationStatus, AvailabilityStatus, AvailabilityType, BootNotification,
-    BootNotificationConf, ChargePointErrorCode, ChargePointStatus, CiString, ConfigurationStatus,
-    DataTransferStatus, IdTag, Incoming, MessageTrigger, MeterValues, Reading, ReadingContext,
-    RegistrationStatus, RemoteStartStopStatus, ResetType, StartTransaction, StartTransactionConf,
-    StatusConf, StatusNotification, StopReason, StopTransaction, TriggerMessageStatus,
-    UnlockStatus,
+    AuthorizationStatus, Authorize, AuthorizeConf, AvailabilityStatus, AvailabilityType,
+    BootNotification, BootNotificationConf, ChargePointErrorCode, ChargePointStatus, CiString,
+    ConfigurationStatus, DataTransferStatus, IdTag, Incoming, MessageTrigger, MeterValues, Reading,
+    ReadingContext, RegistrationStatus, RemoteStartStopStatus, ResetType, StartTransaction,
+    StartTransactionConf, StatusConf, StatusNotification, StopReason, StopTransaction,
+    TriggerMessageStatus, UnlockStatus,
 };
 use super::status::{ChargePhase, ConnectorStatus, StationView, connector_status};
 use crate::bay::estimated_socket;
@@ -958,7 +959,7 @@ impl ChargePoint {
                 }
                 Queued::Authorize { session, id_tag } => (
                     "Authorize",
-                    json!({ "idTag": id_tag }),
+                    to_value(&Authorize { id_tag }),
                     Sent::Authorize(session),
                 ),
             };
@@ -1115,12 +1116,10 @@ impl ChargePoint {
                 }
             }
             Sent::Authorize(session) => {
-                let status = result.ok().and_then(|v| {
-                    v.get("idTagInfo").and_then(|i| {
-                        serde_json::from_value::<super::messages::IdTagInfo>(i.clone()).ok()
-                    })
-                });
-                match status {
+                let conf = result
+                    .ok()
+                    .and_then(|v| serde_json::from_value::<AuthorizeConf>(v).ok());
+                match conf.map(|c| c.id_tag_info) {
                     Some(info) => {
                         if let Some(reply) = self.authorizing.remove(&session) {
                             let answer = if info.status == AuthorizationStatus::Accepted {
