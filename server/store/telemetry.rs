@@ -7,7 +7,9 @@
 //! ([`TelemetryWriter::spawn`]) collects samples and writes each batch in one
 //! transaction, every `batch_interval` or as soon as `max_batch_rows` are waiting,
 //! whichever comes first; one transaction per batch is what makes SQLite keep up (a
-//! transaction per row pays a WAL append and sync each; see `benches/telemetry_store.rs`).
+//! transaction per row pays a WAL append and sync each), and several rows per INSERT
+//! statement what keeps sqlx's round trips off the critical path (see
+//! `benches/telemetry_store.rs`).
 //!
 //! # What a crash can lose
 //!
@@ -304,11 +306,27 @@ async fn flush(store: &Store, batch: &mut Vec<SessionSample>, counters: &Counter
     batch.clear();
 }
 
-const INSERT: &str = "INSERT INTO telemetry (session_id, t_s, state, fx_n, fy_n, fz_n, \
+/// The columns of a telemetry row, in the order every insert binds them.
+const COLUMNS: &str = "session_id, t_s, state, fx_n, fy_n, fz_n, \
     tx_nm, ty_nm, tz_nm, theta_x_rad, theta_y_rad, yaw_rad, depth_m, \
     vx_m_s, vy_m_s, vz_m_s, wx_rad_s, wy_rad_s, wz_rad_s, \
-    true_theta_x_rad, true_theta_y_rad, true_yaw_rad) \
-    VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)";
+    true_theta_x_rad, true_theta_y_rad, true_yaw_rad";
+/// Values per row.
+const ROW_VALUES: usize = 22;
+/// Rows per INSERT statement. Each statement is one round trip to sqlx's SQLite worker
+/// thread, which is what a row-at-a-time insert spent its time on (0.28x a Python
+/// `executemany`, `benches/telemetry_store.rs`); 45 rows keep a statement under SQLite's
+/// historical limit of 999 parameters.
+const ROWS_PER_STATEMENT: usize = 45;
+
+/// `INSERT INTO telemetry (…) VALUES (?, …), …` for `rows` rows.
+fn insert_sql(rows: usize) -> String {
+    let one = format!("({})", vec!["?"; ROW_VALUES].join(", "));
+    format!(
+        "INSERT INTO telemetry ({COLUMNS}) VALUES {}",
+        vec![one; rows].join(", ")
+    )
+}
 
 /// SQLite has no NaN: it becomes NULL (and is read back as NaN).
 fn real(x: f64) -> Option<f64> {
@@ -322,24 +340,37 @@ impl Store {
     /// # Errors
     /// The database fails (nothing of the batch is written).
     pub async fn insert_telemetry(&self, samples: &[SessionSample]) -> Result<(), StoreError> {
+        static FULL: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+        let full = FULL.get_or_init(|| insert_sql(ROWS_PER_STATEMENT));
         let mut tx = self.pool().begin_with("BEGIN IMMEDIATE").await?;
-        for sample in samples {
-            let r = &sample.sample;
-            let mut query = sqlx::query(INSERT)
-                .bind(sample.session_id.to_string())
-                .bind(r.t_s)
-                .bind(r.phase.as_str());
-            for x in r.force_n.iter().chain(&r.torque_nm) {
-                query = query.bind(real(*x));
-            }
-            for x in [r.theta_x_rad, r.theta_y_rad, r.yaw_rad, r.depth_m] {
-                query = query.bind(real(x));
-            }
-            for x in r.twist_linear_m_s.iter().chain(&r.twist_angular_rad_s) {
-                query = query.bind(real(*x));
-            }
-            for x in [r.true_theta_x_rad, r.true_theta_y_rad, r.true_yaw_rad] {
-                query = query.bind(real(x));
+        for chunk in samples.chunks(ROWS_PER_STATEMENT) {
+            // A short last chunk gets its own statement (sqlx caches it like the full one).
+            let short;
+            let sql = if chunk.len() == ROWS_PER_STATEMENT {
+                full.as_str()
+            } else {
+                short = insert_sql(chunk.len());
+                short.as_str()
+            };
+            let mut query = sqlx::query(sql);
+            for sample in chunk {
+                let r = &sample.sample;
+                query = query
+                    .bind(sample.session_id.to_string())
+                    .bind(r.t_s)
+                    .bind(r.phase.as_str());
+                for x in r.force_n.iter().chain(&r.torque_nm) {
+                    query = query.bind(real(*x));
+                }
+                for x in [r.theta_x_rad, r.theta_y_rad, r.yaw_rad, r.depth_m] {
+                    query = query.bind(real(x));
+                }
+                for x in r.twist_linear_m_s.iter().chain(&r.twist_angular_rad_s) {
+                    query = query.bind(real(*x));
+                }
+                for x in [r.true_theta_x_rad, r.true_theta_y_rad, r.true_yaw_rad] {
+                    query = query.bind(real(x));
+                }
             }
             query.execute(&mut *tx).await?;
         }

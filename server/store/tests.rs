@@ -1044,3 +1044,30 @@ async fn an_ocpp_transaction_left_open_is_found_after_a_restart() {
     assert_eq!(open[0].session_id, id);
     assert_eq!(store.ocpp_outbox("sim-1").await.unwrap().len(), 1);
 }
+
+#[tokio::test]
+async fn a_batch_longer_than_one_insert_statement_is_stored_whole_and_in_order() {
+    let (store, _dir) = temp_store().await;
+    let id = session_in(&store, SessionState::PluggingIn).await;
+    // 45 rows per statement: two full statements and a short one.
+    let batch: Vec<SessionSample> = (0..100_u32)
+        .map(|i| {
+            let mut s = sample(id, f64::from(i) * 0.002);
+            s.sample.force_n[2] = -1.0 - f64::from(i);
+            s
+        })
+        .collect();
+    store.insert_telemetry(&batch).await.expect("insert");
+    let back = store.telemetry(&id).await.expect("read");
+    assert_eq!(back.len(), 100);
+    for (i, s) in back.iter().enumerate() {
+        let i = u32::try_from(i).unwrap();
+        assert_eq!(s.t_s.to_bits(), (f64::from(i) * 0.002).to_bits(), "row {i}");
+        assert_eq!(
+            s.force_n[2].to_bits(),
+            (-1.0 - f64::from(i)).to_bits(),
+            "row {i}"
+        );
+        assert_eq!(*s, batch[usize::try_from(i).unwrap()].sample, "row {i}");
+    }
+}
