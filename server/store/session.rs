@@ -175,8 +175,16 @@ impl FromStr for SessionState {
 /// A session's id: 128 random bits, written as 32 lowercase hex digits, so ids reveal
 /// neither how many sessions exist nor which ids other apps hold. `Copy`, so the
 /// control loop can stamp every telemetry sample without allocating.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+#[derive(Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub struct SessionId([u8; 16]);
+
+/// The id as its text, the way it appears in the API and the logs: a `?session` in a log
+/// line or a `{:?}` of a struct that holds one shows the hex, not 16 bytes.
+impl fmt::Debug for SessionId {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        fmt::Display::fmt(self, f)
+    }
+}
 
 impl SessionId {
     pub(super) fn random() -> Result<Self, StoreError> {

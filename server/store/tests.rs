@@ -1071,3 +1071,13 @@ async fn a_batch_longer_than_one_insert_statement_is_stored_whole_and_in_order()
         assert_eq!(*s, batch[usize::try_from(i).unwrap()].sample, "row {i}");
     }
 }
+
+#[test]
+fn a_session_id_reads_as_its_hex_in_debug_too() {
+    let id = SessionId::parse("3f2a9c0d5b7e41a6b8c9d0e1f2a3b4c5").unwrap();
+    assert_eq!(format!("{id:?}"), "3f2a9c0d5b7e41a6b8c9d0e1f2a3b4c5");
+    assert_eq!(
+        format!("{:?}", Some(id)),
+        "Some(3f2a9c0d5b7e41a6b8c9d0e1f2a3b4c5)"
+    );
+}
