@@ -1,5 +1,7 @@
 //! `/api/v1/sessions`: create, list, read, stop, telemetry.
 
+use std::num::NonZeroU32;
+
 use axum::Json as AxumJson;
 use axum::extract::{Path, State};
 use axum::http::{HeaderValue, StatusCode, header};
@@ -18,7 +20,7 @@ use super::error::{ApiError, Problem};
 use super::extract::{Json, Query};
 use crate::bay::{CarProfile, ParkedCar, Phases, Scenario};
 use crate::frames::{Base, Pose, Socket};
-use crate::store::telemetry::{telemetry_csv, telemetry_json};
+use crate::store::telemetry::{TelemetryWindow, WindowError, telemetry_csv, telemetry_json};
 use crate::store::{NewSession, SessionFilter, SessionId, SessionRow, SessionState};
 use crate::supervisor::network::{MAX_ID_TAG_CHARS, id_tag_ok};
 use crate::supervisor::station::StationConfig;
@@ -539,12 +541,48 @@ pub enum TelemetryFormat {
 pub struct TelemetryQuery {
     /// `json` (default) or `csv`.
     pub format: Option<TelemetryFormat>,
+    /// Only samples with `t_s` at or after this (s, the samples' own clock).
+    pub from_s: Option<f64>,
+    /// Only samples with `t_s` at or before this (s).
+    pub to_s: Option<f64>,
+    /// Of the samples in the range, the first and then one in `every` (1 to 10000;
+    /// default 1, every sample): a long session at a plot's resolution. Peaks between
+    /// the samples kept are not kept; the session's result has the peak force.
+    #[param(minimum = 1, maximum = 10000)]
+    pub every: Option<u32>,
 }
 
-/// A session's telemetry: every control cycle of plug-in and plug-out.
+/// The largest `every` of a telemetry query: 20 s of a 500 Hz loop to one sample.
+pub const MAX_TELEMETRY_EVERY: u32 = 10_000;
+
+impl TelemetryQuery {
+    /// The window asked for, or a 422 naming the parameter.
+    fn window(&self) -> Result<TelemetryWindow, ApiError> {
+        let every = self.every.unwrap_or(1);
+        let every = NonZeroU32::new(every)
+            .filter(|n| n.get() <= MAX_TELEMETRY_EVERY)
+            .ok_or_else(|| {
+                invalid(
+                    "every",
+                    format!("must be 1 to {MAX_TELEMETRY_EVERY}, got {every}"),
+                )
+            })?;
+        TelemetryWindow::new(self.from_s, self.to_s, every).map_err(|e| {
+            let field = match e {
+                WindowError::NotFinite(field) => field,
+                WindowError::Reversed { .. } => "from_s",
+            };
+            invalid(field, e.to_string())
+        })
+    }
+}
+
+/// A session's telemetry: every control cycle of plug-in and plug-out, or those of a
+/// time range, or one in `every` of them.
 ///
-/// CSV: `t_s,phase,fx_n,fy_n,fz_n,tx_nm,ty_nm,tz_nm,theta_x_deg,theta_y_deg,yaw_deg,depth_mm,vx_m_s,vy_m_s,vz_m_s,wx_rad_s,wy_rad_s,wz_rad_s`
+/// CSV: `t_s,phase,fx_n,fy_n,fz_n,tx_nm,ty_nm,tz_nm,theta_x_deg,theta_y_deg,yaw_deg,depth_mm,vx_m_s,vy_m_s,vz_m_s,wx_rad_s,wy_rad_s,wz_rad_s,true_theta_x_deg,true_theta_y_deg,true_yaw_deg`
 /// (as `teslacharge export`), as an attachment `session-ID.csv`. JSON: SI throughout.
+/// Values are stored to 0.01 N, 0.001 N·m, 1 µrad, 1 µm and 1 µs.
 #[utoipa::path(
     get, path = "/api/v1/sessions/{id}/telemetry", tag = "sessions",
     params(("id" = String, Path, description = "The session id"), TelemetryQuery),
@@ -553,8 +591,9 @@ pub struct TelemetryQuery {
             (crate::store::TelemetryJson = "application/json"),
             (String = "text/csv"),
         )),
-        (status = 400, description = "`format` is not csv or json", body = Problem, content_type = "application/problem+json"),
+        (status = 400, description = "A query parameter does not parse (`format` not csv or json, a bound not a number)", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "No such session (or another app's)", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "`from_s` after `to_s`, a bound not finite, or `every` out of range", body = Problem, content_type = "application/problem+json"),
     ),
     security(("bearer" = []))
 )]
@@ -564,8 +603,9 @@ pub async fn telemetry(
     Path(id): Path<String>,
     Query(query): Query<TelemetryQuery>,
 ) -> Result<Response, ApiError> {
+    let window = query.window()?;
     let row = visible_session(&state, &auth, &id).await?;
-    let rows = state.store().telemetry(&row.id).await?;
+    let rows = state.store().telemetry_window(&row.id, &window).await?;
     Ok(match query.format.unwrap_or_default() {
         TelemetryFormat::Csv => {
             let disposition =

@@ -31,11 +31,13 @@
 //!
 //! The submodules: [`session`] (the session state machine's table and the sessions,
 //! events and stations), [`keys`] (API keys), [`params`] (parameter sets),
-//! [`telemetry`] (the batching writer and the read-back, CSV included), [`charging`]
+//! [`telemetry`] (the batching writer and the read-back, CSV included) over [`chunk`]
+//! (how samples lie on disk), [`charging`]
 //! (a charge's EVSE polls) and [`ocpp`] (the OCPP charge point's outbox of transaction
 //! messages and its transactions).
 
 pub mod charging;
+pub mod chunk;
 pub mod keys;
 pub mod ocpp;
 pub mod params;
@@ -60,8 +62,8 @@ pub use session::{
     NewSession, SessionEvent, SessionFilter, SessionId, SessionRow, SessionState, StationLock,
 };
 pub use telemetry::{
-    SessionSample, TelemetryCounters, TelemetryJson, TelemetrySample, TelemetryTx, TelemetryWriter,
-    WriterConfig, WriterStats,
+    SessionSample, TelemetryCounters, TelemetryJson, TelemetrySample, TelemetryTx, TelemetryWindow,
+    TelemetryWriter, WindowError, WriterConfig, WriterStats,
 };
 
 /// The store's one error type.
@@ -151,6 +153,11 @@ pub const MIGRATIONS: &[(i64, &str, &str)] = &[
         include_str!("../../migrations/0003_charging.sql"),
     ),
     (4, "ocpp", include_str!("../../migrations/0004_ocpp.sql")),
+    (
+        5,
+        "telemetry chunks",
+        include_str!("../../migrations/0005_telemetry_chunks.sql"),
+    ),
 ];
 
 /// Migrations (all of [`MIGRATIONS`]; its first few in a test of an older schema) as
@@ -227,7 +234,9 @@ impl Store {
             .await?
             .run(&pool)
             .await?;
-        Ok(Self { pool })
+        let store = Self { pool };
+        store.convert_telemetry_rows_v1().await?;
+        Ok(store)
     }
 
     /// Closes the pool, waiting for connections in use to be returned (checkpoints the

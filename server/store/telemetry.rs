@@ -7,9 +7,15 @@
 //! ([`TelemetryWriter::spawn`]) collects samples and writes each batch in one
 //! transaction, every `batch_interval` or as soon as `max_batch_rows` are waiting,
 //! whichever comes first; one transaction per batch is what makes SQLite keep up (a
-//! transaction per row pays a WAL append and sync each), and several rows per INSERT
-//! statement what keeps sqlx's round trips off the critical path (see
-//! `benches/telemetry_store.rs`).
+//! transaction per row pays a WAL append and sync each).
+//!
+//! On disk a session's samples are chunks of up to 500 ([`super::chunk`] has the
+//! encoding and why): each commit appends to the session's last chunk, re-encoding it,
+//! until it is full, so a sample costs about 30 bytes instead of a row's 270, and a
+//! batch costs a statement or two instead of one per row (see
+//! `benches/telemetry_store.rs`). Values are kept to a fixed resolution, finer than the
+//! sensor's and the arm's: forces to 0.01 N, torques to 0.001 N·m, angles to 1 µrad,
+//! lengths to 1 µm, times to 1 µs.
 //!
 //! # What a crash can lose
 //!
@@ -25,10 +31,11 @@
 //! and the writer carries on: losing telemetry must not stop a charge.
 //!
 //! Values are SI as everywhere inside (`depth_m`, angles in rad); the CSV converts to
-//! the units its header names (degrees, mm). A NaN is stored as NULL (SQLite has no NaN)
-//! and read back as NaN.
+//! the units its header names (degrees, mm). A NaN (a value the sensor did not give) is
+//! kept and read back as NaN.
 
 use std::fmt::Write as _;
+use std::num::NonZeroU32;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
@@ -39,6 +46,7 @@ use tokio::sync::mpsc;
 use tokio::task::JoinHandle;
 use utoipa::ToSchema;
 
+use super::chunk::{self, MAX_CHUNK_SAMPLES};
 use super::session::{SessionId, SessionState};
 use super::{Store, StoreError};
 
@@ -306,73 +314,185 @@ async fn flush(store: &Store, batch: &mut Vec<SessionSample>, counters: &Counter
     batch.clear();
 }
 
-/// The columns of a telemetry row, in the order every insert binds them.
-const COLUMNS: &str = "session_id, t_s, state, fx_n, fy_n, fz_n, \
-    tx_nm, ty_nm, tz_nm, theta_x_rad, theta_y_rad, yaw_rad, depth_m, \
-    vx_m_s, vy_m_s, vz_m_s, wx_rad_s, wy_rad_s, wz_rad_s, \
-    true_theta_x_rad, true_theta_y_rad, true_yaw_rad";
-/// Values per row.
-const ROW_VALUES: usize = 22;
-/// Rows per INSERT statement. Each statement is one round trip to sqlx's SQLite worker
-/// thread, which is what a row-at-a-time insert spent its time on (0.28x a Python
-/// `executemany`, `benches/telemetry_store.rs`); 45 rows keep a statement under SQLite's
-/// historical limit of 999 parameters.
-const ROWS_PER_STATEMENT: usize = 45;
-
-/// `INSERT INTO telemetry (…) VALUES (?, …), …` for `rows` rows.
-fn insert_sql(rows: usize) -> String {
-    let one = format!("({})", vec!["?"; ROW_VALUES].join(", "));
-    format!(
-        "INSERT INTO telemetry ({COLUMNS}) VALUES {}",
-        vec![one; rows].join(", ")
-    )
+/// Which of a session's samples to read: a time range (inclusive, in the samples' own
+/// `t_s`) and one sample in `every` of those in it. Only valid windows exist: the bounds
+/// are finite and in order.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TelemetryWindow {
+    from_s: Option<f64>,
+    to_s: Option<f64>,
+    every: NonZeroU32,
 }
 
-/// SQLite has no NaN: it becomes NULL (and is read back as NaN).
-fn real(x: f64) -> Option<f64> {
-    (!x.is_nan()).then_some(x)
+/// Why a window was refused: which bound, and why.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum WindowError {
+    /// A bound is NaN or infinite.
+    #[error("{0} must be a finite number of seconds")]
+    NotFinite(&'static str),
+    /// `from_s` is after `to_s`.
+    #[error("from_s ({from_s}) is after to_s ({to_s})")]
+    Reversed {
+        /// The start asked for.
+        from_s: String,
+        /// The end asked for.
+        to_s: String,
+    },
+}
+
+impl TelemetryWindow {
+    /// Every sample.
+    pub const ALL: Self = Self {
+        from_s: None,
+        to_s: None,
+        every: NonZeroU32::MIN,
+    };
+
+    /// The samples with `from_s <= t_s <= to_s` (an absent bound does not limit), and of
+    /// those the first and then one in `every`.
+    ///
+    /// # Errors
+    /// A bound is not finite, or `from_s > to_s`.
+    pub fn new(
+        from_s: Option<f64>,
+        to_s: Option<f64>,
+        every: NonZeroU32,
+    ) -> Result<Self, WindowError> {
+        if from_s.is_some_and(|t| !t.is_finite()) {
+            return Err(WindowError::NotFinite("from_s"));
+        }
+        if to_s.is_some_and(|t| !t.is_finite()) {
+            return Err(WindowError::NotFinite("to_s"));
+        }
+        if let (Some(from), Some(to)) = (from_s, to_s)
+            && from > to
+        {
+            return Err(WindowError::Reversed {
+                from_s: from.to_string(),
+                to_s: to.to_string(),
+            });
+        }
+        Ok(Self {
+            from_s,
+            to_s,
+            every,
+        })
+    }
+
+    fn contains(&self, t_s: f64) -> bool {
+        self.from_s.is_none_or(|from| t_s >= from) && self.to_s.is_none_or(|to| t_s <= to)
+    }
+}
+
+/// The chunk rows of a session in `seq` order, as `(seq, samples, data)`.
+type ChunkRow = (i64, i64, Vec<u8>);
+
+/// Appends `samples` to the telemetry of the session whose id is `session_id` (its text,
+/// as stored), inside `tx`: into its last chunk while it has room (re-encoding it), then
+/// into new chunks of [`MAX_CHUNK_SAMPLES`].
+async fn append_chunks(
+    tx: &mut sqlx::SqliteConnection,
+    session_id: &str,
+    samples: &[TelemetrySample],
+) -> Result<(), StoreError> {
+    if samples.is_empty() {
+        return Ok(());
+    }
+    let last: Option<ChunkRow> = sqlx::query_as(
+        "SELECT seq, samples, data FROM telemetry_chunks WHERE session_id = ? \
+         ORDER BY seq DESC LIMIT 1",
+    )
+    .bind(session_id)
+    .fetch_optional(&mut *tx)
+    .await?;
+    let (mut seq, mut open) = match last {
+        None => (0, Vec::new()),
+        Some((seq, n, data)) if usize::try_from(n).is_ok_and(|n| n < MAX_CHUNK_SAMPLES) => {
+            match chunk::decode(&data) {
+                Ok(open) => (seq, open),
+                Err(error) => {
+                    // Keep what is there for an operator to look at; write after it.
+                    tracing::warn!(session_id, seq, %error, "telemetry chunk unreadable; starting a new one");
+                    (seq + 1, Vec::new())
+                }
+            }
+        }
+        Some((seq, _, _)) => (seq + 1, Vec::new()),
+    };
+    let mut rest = samples;
+    loop {
+        let take = (MAX_CHUNK_SAMPLES - open.len()).min(rest.len());
+        open.extend_from_slice(&rest[..take]);
+        rest = &rest[take..];
+        let (min_t_s, max_t_s) = chunk::time_span(&open).unwrap_or((f64::MIN, f64::MAX));
+        sqlx::query(
+            "INSERT INTO telemetry_chunks (session_id, seq, min_t_s, max_t_s, samples, data) \
+             VALUES (?, ?, ?, ?, ?, ?) ON CONFLICT (session_id, seq) DO UPDATE SET \
+             min_t_s = excluded.min_t_s, max_t_s = excluded.max_t_s, \
+             samples = excluded.samples, data = excluded.data",
+        )
+        .bind(session_id)
+        .bind(seq)
+        .bind(min_t_s)
+        .bind(max_t_s)
+        .bind(i64::try_from(open.len()).unwrap_or(i64::MAX))
+        .bind(chunk::encode(&open))
+        .execute(&mut *tx)
+        .await?;
+        if rest.is_empty() {
+            return Ok(());
+        }
+        seq += 1;
+        open.clear();
+    }
+}
+
+/// A row of the first schema's `telemetry` table (one row per sample) as a sample.
+fn sample_from_row_v1(row: &sqlx::sqlite::SqliteRow) -> Result<TelemetrySample, StoreError> {
+    let get = |column: &str| -> Result<f64, StoreError> {
+        Ok(row.try_get::<Option<f64>, _>(column)?.unwrap_or(f64::NAN))
+    };
+    let state: String = row.try_get("state")?;
+    Ok(TelemetrySample {
+        t_s: row.try_get("t_s")?,
+        phase: state
+            .parse()
+            .map_err(|e: super::session::UnknownState| StoreError::Corrupt {
+                what: "telemetry.state",
+                detail: e.to_string(),
+            })?,
+        force_n: [get("fx_n")?, get("fy_n")?, get("fz_n")?],
+        torque_nm: [get("tx_nm")?, get("ty_nm")?, get("tz_nm")?],
+        theta_x_rad: get("theta_x_rad")?,
+        theta_y_rad: get("theta_y_rad")?,
+        yaw_rad: get("yaw_rad")?,
+        true_theta_x_rad: get("true_theta_x_rad")?,
+        true_theta_y_rad: get("true_theta_y_rad")?,
+        true_yaw_rad: get("true_yaw_rad")?,
+        depth_m: get("depth_m")?,
+        twist_linear_m_s: [get("vx_m_s")?, get("vy_m_s")?, get("vz_m_s")?],
+        twist_angular_rad_s: [get("wx_rad_s")?, get("wy_rad_s")?, get("wz_rad_s")?],
+    })
 }
 
 impl Store {
-    /// Writes `samples` in one transaction (the writer's batch; also the slow path the
-    /// bench compares against when called with one sample at a time).
+    /// Writes `samples` in one transaction (the writer's batch), appending each session's
+    /// to its chunks in the order given.
     ///
     /// # Errors
     /// The database fails (nothing of the batch is written).
     pub async fn insert_telemetry(&self, samples: &[SessionSample]) -> Result<(), StoreError> {
-        static FULL: std::sync::OnceLock<String> = std::sync::OnceLock::new();
-        let full = FULL.get_or_init(|| insert_sql(ROWS_PER_STATEMENT));
-        let mut tx = self.pool().begin_with("BEGIN IMMEDIATE").await?;
-        for chunk in samples.chunks(ROWS_PER_STATEMENT) {
-            // A short last chunk gets its own statement (sqlx caches it like the full one).
-            let short;
-            let sql = if chunk.len() == ROWS_PER_STATEMENT {
-                full.as_str()
-            } else {
-                short = insert_sql(chunk.len());
-                short.as_str()
-            };
-            let mut query = sqlx::query(sql);
-            for sample in chunk {
-                let r = &sample.sample;
-                query = query
-                    .bind(sample.session_id.to_string())
-                    .bind(r.t_s)
-                    .bind(r.phase.as_str());
-                for x in r.force_n.iter().chain(&r.torque_nm) {
-                    query = query.bind(real(*x));
-                }
-                for x in [r.theta_x_rad, r.theta_y_rad, r.yaw_rad, r.depth_m] {
-                    query = query.bind(real(x));
-                }
-                for x in r.twist_linear_m_s.iter().chain(&r.twist_angular_rad_s) {
-                    query = query.bind(real(*x));
-                }
-                for x in [r.true_theta_x_rad, r.true_theta_y_rad, r.true_yaw_rad] {
-                    query = query.bind(real(x));
-                }
+        // Each session's samples, in order; a batch holds one or two sessions.
+        let mut sessions: Vec<(SessionId, Vec<TelemetrySample>)> = Vec::new();
+        for s in samples {
+            match sessions.iter_mut().find(|(id, _)| *id == s.session_id) {
+                Some((_, own)) => own.push(s.sample),
+                None => sessions.push((s.session_id, vec![s.sample])),
             }
-            query.execute(&mut *tx).await?;
+        }
+        let mut tx = self.pool().begin_with("BEGIN IMMEDIATE").await?;
+        for (id, own) in &sessions {
+            append_chunks(&mut tx, &id.to_string(), own).await?;
         }
         tx.commit().await?;
         Ok(())
@@ -381,43 +501,102 @@ impl Store {
     /// A session's telemetry in time order.
     ///
     /// # Errors
-    /// The database fails or a stored state is corrupt.
+    /// The database fails or a stored chunk is corrupt.
     pub async fn telemetry(
         &self,
         session_id: &SessionId,
     ) -> Result<Vec<TelemetrySample>, StoreError> {
-        let rows = sqlx::query("SELECT * FROM telemetry WHERE session_id = ? ORDER BY t_s, rowid")
-            .bind(session_id.to_string())
-            .fetch_all(self.pool())
+        self.telemetry_window(session_id, &TelemetryWindow::ALL)
+            .await
+    }
+
+    /// The samples of a session in `window`, in time order. Reads only the chunks that
+    /// overlap the window.
+    ///
+    /// # Errors
+    /// The database fails or a stored chunk is corrupt.
+    pub async fn telemetry_window(
+        &self,
+        session_id: &SessionId,
+        window: &TelemetryWindow,
+    ) -> Result<Vec<TelemetrySample>, StoreError> {
+        let chunks: Vec<(i64, Vec<u8>)> = sqlx::query_as(
+            "SELECT seq, data FROM telemetry_chunks WHERE session_id = ? \
+             AND (? IS NULL OR max_t_s >= ?) AND (? IS NULL OR min_t_s <= ?) ORDER BY seq",
+        )
+        .bind(session_id.to_string())
+        .bind(window.from_s)
+        .bind(window.from_s)
+        .bind(window.to_s)
+        .bind(window.to_s)
+        .fetch_all(self.pool())
+        .await?;
+        let mut samples = Vec::new();
+        for (seq, data) in &chunks {
+            let decoded = chunk::decode(data).map_err(|e| StoreError::Corrupt {
+                what: "telemetry_chunks.data",
+                detail: format!("session {session_id}, chunk {seq}: {e}"),
+            })?;
+            samples.extend(decoded.into_iter().filter(|s| window.contains(s.t_s)));
+        }
+        let every = usize::try_from(window.every.get()).unwrap_or(usize::MAX);
+        if every > 1 {
+            samples = samples.into_iter().step_by(every).collect();
+        }
+        Ok(samples)
+    }
+
+    /// Converts the rows of the first telemetry schema (one row per sample, renamed
+    /// `telemetry_rows_v1` by migration 5) into chunks, one session per transaction, and
+    /// drops the old table; then vacuums, so the file gives the space back. A conversion
+    /// cut short (a crash, a kill) resumes on the next open: a session's rows are deleted
+    /// in the transaction that writes its chunks.
+    pub(super) async fn convert_telemetry_rows_v1(&self) -> Result<(), StoreError> {
+        let exists: Option<String> = sqlx::query_scalar(
+            "SELECT name FROM sqlite_master WHERE type = 'table' AND name = 'telemetry_rows_v1'",
+        )
+        .fetch_optional(self.pool())
+        .await?;
+        if exists.is_none() {
+            return Ok(());
+        }
+        let sessions: Vec<String> =
+            sqlx::query_scalar("SELECT DISTINCT session_id FROM telemetry_rows_v1")
+                .fetch_all(self.pool())
+                .await?;
+        let mut converted = 0_usize;
+        for session_id in &sessions {
+            let mut tx = self.pool().begin_with("BEGIN IMMEDIATE").await?;
+            let rows = sqlx::query(
+                "SELECT * FROM telemetry_rows_v1 WHERE session_id = ? ORDER BY t_s, rowid",
+            )
+            .bind(session_id)
+            .fetch_all(&mut *tx)
             .await?;
-        rows.iter()
-            .map(|row| {
-                let get = |column: &str| -> Result<f64, StoreError> {
-                    Ok(row.try_get::<Option<f64>, _>(column)?.unwrap_or(f64::NAN))
-                };
-                let state: String = row.try_get("state")?;
-                Ok(TelemetrySample {
-                    t_s: row.try_get("t_s")?,
-                    phase: state.parse().map_err(|e: super::session::UnknownState| {
-                        StoreError::Corrupt {
-                            what: "telemetry.state",
-                            detail: e.to_string(),
-                        }
-                    })?,
-                    force_n: [get("fx_n")?, get("fy_n")?, get("fz_n")?],
-                    torque_nm: [get("tx_nm")?, get("ty_nm")?, get("tz_nm")?],
-                    theta_x_rad: get("theta_x_rad")?,
-                    theta_y_rad: get("theta_y_rad")?,
-                    yaw_rad: get("yaw_rad")?,
-                    true_theta_x_rad: get("true_theta_x_rad")?,
-                    true_theta_y_rad: get("true_theta_y_rad")?,
-                    true_yaw_rad: get("true_yaw_rad")?,
-                    depth_m: get("depth_m")?,
-                    twist_linear_m_s: [get("vx_m_s")?, get("vy_m_s")?, get("vz_m_s")?],
-                    twist_angular_rad_s: [get("wx_rad_s")?, get("wy_rad_s")?, get("wz_rad_s")?],
-                })
-            })
-            .collect()
+            let samples = rows
+                .iter()
+                .map(sample_from_row_v1)
+                .collect::<Result<Vec<_>, _>>()?;
+            append_chunks(&mut tx, session_id, &samples).await?;
+            sqlx::query("DELETE FROM telemetry_rows_v1 WHERE session_id = ?")
+                .bind(session_id)
+                .execute(&mut *tx)
+                .await?;
+            tx.commit().await?;
+            converted += samples.len();
+        }
+        sqlx::query("DROP TABLE telemetry_rows_v1")
+            .execute(self.pool())
+            .await?;
+        if converted > 0 {
+            tracing::info!(
+                samples = converted,
+                sessions = sessions.len(),
+                "telemetry converted to chunks; vacuuming the file"
+            );
+            sqlx::query("VACUUM").execute(self.pool()).await?;
+        }
+        Ok(())
     }
 }
 

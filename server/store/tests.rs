@@ -41,6 +41,13 @@ async fn session_in(store: &Store, state: SessionState) -> SessionId {
     session.id
 }
 
+/// The `i`th control period at 500 Hz, as the store reads it back (a whole number of
+/// microseconds, correctly rounded).
+fn tick(i: u32) -> f64 {
+    f64::from(i) * 2.0 / 1000.0
+}
+
+/// A sample whose values lie on the store's quanta, so it reads back exactly.
 fn sample(session_id: SessionId, t_s: f64) -> SessionSample {
     SessionSample {
         session_id,
@@ -49,12 +56,13 @@ fn sample(session_id: SessionId, t_s: f64) -> SessionSample {
             phase: SessionState::PluggingIn,
             force_n: [0.5, -0.25, -30.0],
             torque_nm: [0.01, 0.02, 0.03],
-            theta_x_rad: 0.5_f64.to_radians(),
-            theta_y_rad: -0.25_f64.to_radians(),
+            // About 0.5°, -0.25°, 0.4°, -0.2° and 0.1°, to the microradian.
+            theta_x_rad: 0.008_727,
+            theta_y_rad: -0.004_363,
             yaw_rad: 0.0,
-            true_theta_x_rad: 0.4_f64.to_radians(),
-            true_theta_y_rad: -0.2_f64.to_radians(),
-            true_yaw_rad: 0.1_f64.to_radians(),
+            true_theta_x_rad: 0.006_981,
+            true_theta_y_rad: -0.003_491,
+            true_yaw_rad: 0.001_745,
             depth_m: 0.0125,
             twist_linear_m_s: [0.0, 0.0, 0.005],
             twist_angular_rad_s: [0.0, 0.0, 0.001],
@@ -618,7 +626,7 @@ async fn writer_batches_samples_into_few_transactions() {
         },
     );
     for i in 0..1000_u32 {
-        assert!(tx.try_send(sample(id, f64::from(i) * 0.002)));
+        assert!(tx.try_send(sample(id, tick(i))));
     }
     let counters = tx.counters();
     drop(tx);
@@ -633,7 +641,7 @@ async fn writer_batches_samples_into_few_transactions() {
     let rows = store.telemetry(&id).await.expect("read back");
     assert_eq!(rows.len(), 1000);
     assert!(rows.windows(2).all(|w| w[0].t_s < w[1].t_s));
-    assert_eq!(rows[10], sample(id, 10.0 * 0.002).sample);
+    assert_eq!(rows[10], sample(id, tick(10)).sample);
 }
 
 #[tokio::test]
@@ -722,8 +730,26 @@ async fn csv_has_the_header_and_converted_units() {
         .collect();
     assert_eq!(lines[1].split(',').nth(1), Some("plugging_in"));
     let expected = [
-        0.002, 0.5, -0.25, -30.0, 0.01, 0.02, 0.03, 0.5, -0.25, 0.0, 12.5, 0.0, 0.0, 0.005, 0.0,
-        0.0, 0.001, 0.4, -0.2, 0.1,
+        0.002,
+        0.5,
+        -0.25,
+        -30.0,
+        0.01,
+        0.02,
+        0.03,
+        0.008_727_f64.to_degrees(),
+        -0.004_363_f64.to_degrees(),
+        0.0,
+        12.5,
+        0.0,
+        0.0,
+        0.005,
+        0.0,
+        0.0,
+        0.001,
+        0.006_981_f64.to_degrees(),
+        -0.003_491_f64.to_degrees(),
+        0.001_745_f64.to_degrees(),
     ];
     assert_eq!(fields.len(), expected.len());
     for (got, want) in fields.iter().zip(expected) {
@@ -963,6 +989,104 @@ async fn telemetry_stored_under_the_first_schema_reads_back_after_the_migrations
 }
 
 #[tokio::test]
+#[allow(clippy::float_cmp)] // the store's quanta read back exactly
+async fn rows_of_the_last_row_per_sample_schema_are_converted_to_chunks_on_open() {
+    let dir = tempfile::tempdir().expect("dir");
+    let path = dir.path().join("v4.db");
+    // A database as release 4 left it: a row per sample, 1,200 samples of one session
+    // and one of another.
+    let options = sqlx::sqlite::SqliteConnectOptions::new()
+        .filename(&path)
+        .create_if_missing(true)
+        .foreign_keys(true);
+    let pool = sqlx::sqlite::SqlitePoolOptions::new()
+        .connect_with(options)
+        .await
+        .expect("pool");
+    Migrator::new(Embedded(&MIGRATIONS[..4]))
+        .await
+        .expect("migrator")
+        .run(&pool)
+        .await
+        .expect("the fourth schema");
+    let old = Store { pool };
+    old.ensure_station("sim-1").await.expect("station");
+    let new_session = || NewSession {
+        station_id: "sim-1".to_owned(),
+        vehicle_id: "car".to_owned(),
+        owner_key_id: None,
+        socket_pose: json!({}),
+        scenario: None,
+        target: None,
+        id_tag: None,
+    };
+    let a = old.create_session(&new_session()).await.expect("a").id;
+    let b = old.create_session(&new_session()).await.expect("b").id;
+    let mut tx = old.pool().begin().await.expect("tx");
+    for (id, n) in [(a, 1200_u32), (b, 1)] {
+        for i in 0..n {
+            // Row 7 of a has no force reading (NULL), as a NaN sample was stored.
+            let fz = (i != 7).then(|| (-7560.0 + f64::from(i)) / 100.0);
+            sqlx::query(
+                "INSERT INTO telemetry (session_id, t_s, state, fx_n, fy_n, fz_n, tx_nm, \
+                 ty_nm, tz_nm, theta_x_rad, theta_y_rad, yaw_rad, depth_m, vx_m_s, vy_m_s, \
+                 vz_m_s, wx_rad_s, wy_rad_s, wz_rad_s, true_theta_x_rad, true_theta_y_rad, \
+                 true_yaw_rad) VALUES (?, ?, ?, 0.5, -0.25, ?, 0.01, 0.02, 0.03, 0.008727, \
+                 -0.004363, 0, 0.0125, 0, 0, 0.005, 0, 0, 0.001, 0.006981, NULL, 0.001745)",
+            )
+            .bind(id.to_string())
+            .bind(tick(i))
+            .bind(if i < 1000 {
+                "plugging_in"
+            } else {
+                "plugging_out"
+            })
+            .bind(fz)
+            .execute(&mut *tx)
+            .await
+            .expect("an old row");
+        }
+    }
+    tx.commit().await.expect("commit");
+    old.close().await;
+
+    let store = Store::open(&path).await.expect("migrated on open");
+    let rows = store.telemetry(&a).await.expect("a reads back");
+    assert_eq!(rows.len(), 1200);
+    for (i, r) in (0_u32..).zip(&rows) {
+        assert_eq!(r.t_s, tick(i), "sample {i}");
+        let phase = if i < 1000 {
+            SessionState::PluggingIn
+        } else {
+            SessionState::PluggingOut
+        };
+        assert_eq!(r.phase, phase, "sample {i}");
+        if i == 7 {
+            assert!(r.force_n[2].is_nan());
+        } else {
+            assert_eq!(r.force_n[2], (-7560.0 + f64::from(i)) / 100.0, "sample {i}");
+        }
+        assert_eq!((r.theta_x_rad, r.true_yaw_rad), (0.008_727, 0.001_745));
+        assert!(r.true_theta_y_rad.is_nan());
+    }
+    assert_eq!(store.telemetry(&b).await.expect("b").len(), 1);
+    let tables: Vec<String> = sqlx::query_scalar(
+        "SELECT name FROM sqlite_master WHERE type = 'table' AND name LIKE 'telemetry%' \
+         ORDER BY name",
+    )
+    .fetch_all(store.pool())
+    .await
+    .expect("tables");
+    assert_eq!(tables, ["telemetry_chunks"], "the old table is gone");
+    // And the session goes on in chunks.
+    store
+        .insert_telemetry(&[sample(a, tick(1200))])
+        .await
+        .expect("insert after the conversion");
+    assert_eq!(store.telemetry(&a).await.expect("a").len(), 1201);
+}
+
+#[tokio::test]
 async fn the_ocpp_outbox_keeps_a_transactions_messages_in_order_and_stops_it_once() {
     use super::ocpp::OutboxAction;
     let (store, _dir) = temp_store().await;
@@ -1046,30 +1170,97 @@ async fn an_ocpp_transaction_left_open_is_found_after_a_restart() {
 }
 
 #[tokio::test]
-async fn a_batch_longer_than_one_insert_statement_is_stored_whole_and_in_order() {
+async fn a_batch_longer_than_a_chunk_is_stored_whole_and_in_order() {
+    use super::chunk::MAX_CHUNK_SAMPLES;
     let (store, _dir) = temp_store().await;
     let id = session_in(&store, SessionState::PluggingIn).await;
-    // 45 rows per statement: two full statements and a short one.
-    let batch: Vec<SessionSample> = (0..100_u32)
+    // Two full chunks and part of a third, then a second batch that fills the third.
+    let n = u32::try_from(2 * MAX_CHUNK_SAMPLES + 100).unwrap();
+    let all: Vec<SessionSample> = (0..n + 450)
         .map(|i| {
-            let mut s = sample(id, f64::from(i) * 0.002);
-            s.sample.force_n[2] = -1.0 - f64::from(i);
+            let mut s = sample(id, tick(i));
+            s.sample.force_n[2] = (-100.0 - f64::from(i)) / 100.0;
             s
         })
         .collect();
-    store.insert_telemetry(&batch).await.expect("insert");
+    let (first, second) = all.split_at(usize::try_from(n).unwrap());
+    store.insert_telemetry(first).await.expect("insert");
+    store.insert_telemetry(second).await.expect("insert");
     let back = store.telemetry(&id).await.expect("read");
-    assert_eq!(back.len(), 100);
-    for (i, s) in back.iter().enumerate() {
-        let i = u32::try_from(i).unwrap();
-        assert_eq!(s.t_s.to_bits(), (f64::from(i) * 0.002).to_bits(), "row {i}");
-        assert_eq!(
-            s.force_n[2].to_bits(),
-            (-1.0 - f64::from(i)).to_bits(),
-            "row {i}"
-        );
-        assert_eq!(*s, batch[usize::try_from(i).unwrap()].sample, "row {i}");
+    assert_eq!(back.len(), all.len());
+    for (i, (got, sent)) in back.iter().zip(&all).enumerate() {
+        assert_eq!(*got, sent.sample, "sample {i}");
     }
+    let chunks: Vec<(i64, i64)> =
+        sqlx::query_as("SELECT seq, samples FROM telemetry_chunks ORDER BY seq")
+            .fetch_all(store.pool())
+            .await
+            .unwrap();
+    assert_eq!(chunks, [(0, 500), (1, 500), (2, 500), (3, 50)]);
+}
+
+#[tokio::test]
+#[allow(clippy::float_cmp)] // the store's quanta read back exactly
+async fn values_off_the_quanta_read_back_within_half_a_quantum() {
+    let (store, _dir) = temp_store().await;
+    let id = session_in(&store, SessionState::PluggingIn).await;
+    let mut s = sample(id, 0.123_456_7);
+    s.sample.force_n = [0.123_4, -75.604_9, 1e-9];
+    s.sample.theta_x_rad = 0.5_f64.to_radians();
+    s.sample.depth_m = 0.034_800_4;
+    store.insert_telemetry(&[s]).await.expect("insert");
+    let back = store.telemetry(&id).await.expect("read")[0];
+    assert_eq!(back.t_s, 0.123_457);
+    assert_eq!(back.force_n, [0.12, -75.6, 0.0]);
+    assert!((back.theta_x_rad - 0.5_f64.to_radians()).abs() <= 0.5e-6);
+    assert_eq!(back.depth_m, 0.034_8);
+}
+
+#[tokio::test]
+#[allow(clippy::float_cmp)] // the store's quanta read back exactly
+async fn a_time_window_and_decimation_read_only_what_was_asked() {
+    use super::telemetry::{TelemetryWindow, WindowError};
+    use std::num::NonZeroU32;
+    let (store, _dir) = temp_store().await;
+    let id = session_in(&store, SessionState::PluggingIn).await;
+    let all: Vec<SessionSample> = (0..2000).map(|i| sample(id, tick(i))).collect();
+    store.insert_telemetry(&all).await.expect("insert");
+    let every = |n| NonZeroU32::new(n).unwrap();
+
+    let window = TelemetryWindow::new(Some(1.0), Some(2.0), every(1)).unwrap();
+    let got = store.telemetry_window(&id, &window).await.unwrap();
+    // 1.000 s to 2.000 s inclusive at 2 ms: 501 samples.
+    assert_eq!(got.len(), 501);
+    assert_eq!((got[0].t_s, got[500].t_s), (1.0, 2.0));
+
+    let window = TelemetryWindow::new(Some(1.0), None, every(100)).unwrap();
+    let got = store.telemetry_window(&id, &window).await.unwrap();
+    let times: Vec<f64> = got.iter().map(|s| s.t_s).collect();
+    assert_eq!(
+        times,
+        [
+            1.0, 1.2, 1.4, 1.6, 1.8, 2.0, 2.2, 2.4, 2.6, 2.8, 3.0, 3.2, 3.4, 3.6, 3.8
+        ]
+    );
+
+    let window = TelemetryWindow::new(None, Some(-1.0), every(1)).unwrap();
+    assert!(
+        store
+            .telemetry_window(&id, &window)
+            .await
+            .unwrap()
+            .is_empty()
+    );
+    assert_eq!(store.telemetry(&id).await.unwrap().len(), 2000);
+
+    assert!(matches!(
+        TelemetryWindow::new(Some(2.0), Some(1.0), every(1)),
+        Err(WindowError::Reversed { .. })
+    ));
+    assert_eq!(
+        TelemetryWindow::new(Some(f64::NAN), None, every(1)),
+        Err(WindowError::NotFinite("from_s"))
+    );
 }
 
 #[test]

@@ -852,6 +852,82 @@ async fn telemetry_as_csv_and_json() {
 }
 
 #[tokio::test]
+async fn telemetry_by_time_range_and_decimated_for_long_sessions() {
+    let app = spawn_app().await;
+    let s = app.create_session(&app.app1, "sim-1").await;
+    let id_text = s["id"].as_str().expect("id").to_owned();
+    let id = teslacharge::store::SessionId::parse(&id_text).expect("id");
+    // 10 s at 500 Hz: 5,000 samples, ten chunks.
+    let samples: Vec<SessionSample> = (0..5000_u32)
+        .map(|i| SessionSample {
+            session_id: id,
+            sample: TelemetrySample {
+                t_s: f64::from(i) * 2.0 / 1000.0,
+                phase: SessionState::PluggingIn,
+                force_n: [0.0, 0.0, -f64::from(i % 100)],
+                torque_nm: [0.0; 3],
+                theta_x_rad: 0.0,
+                theta_y_rad: 0.0,
+                yaw_rad: 0.0,
+                true_theta_x_rad: f64::NAN,
+                true_theta_y_rad: f64::NAN,
+                true_yaw_rad: f64::NAN,
+                depth_m: 0.0,
+                twist_linear_m_s: [0.0; 3],
+                twist_angular_rad_s: [0.0; 3],
+            },
+        })
+        .collect();
+    app.store.insert_telemetry(&samples).await.expect("insert");
+    let get = |query: &str| {
+        let path = format!("/api/v1/sessions/{id_text}/telemetry?{query}");
+        let app = &app;
+        async move { app.call(Method::GET, &path, Some(&app.app1), None).await }
+    };
+    let times = |j: &Value| -> Vec<f64> {
+        j["samples"]
+            .as_array()
+            .expect("samples")
+            .iter()
+            .map(|s| s["t_s"].as_f64().expect("t_s"))
+            .collect()
+    };
+
+    let j = get("from_s=4.5&to_s=5.5").await.json();
+    let t = times(&j);
+    assert_eq!((t.len(), t[0], t[t.len() - 1]), (501, 4.5, 5.5));
+
+    let j = get("every=500").await.json();
+    assert_eq!(
+        times(&j),
+        [0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0]
+    );
+
+    let r = get("format=csv&from_s=9.99&every=2").await;
+    assert_eq!(r.status, StatusCode::OK);
+    let csv = String::from_utf8(r.body).expect("utf-8");
+    // 9.990, 9.994, 9.998 (of 9.990 to 9.998), after the header.
+    assert_eq!(csv.lines().count(), 4, "{csv}");
+    assert!(
+        csv.lines().nth(3).expect("row").starts_with("9.998,"),
+        "{csv}"
+    );
+
+    // Out of range or backwards: 422 naming the parameter.
+    for (query, field) in [
+        ("every=0", "every"),
+        ("every=10001", "every"),
+        ("from_s=2&to_s=1", "from_s"),
+        ("to_s=inf", "to_s"),
+    ] {
+        let r = get(query).await;
+        let p = r.problem(422, "invalid-value");
+        assert_eq!(p["field"], field, "{query}: {p}");
+    }
+    app.shutdown().await;
+}
+
+#[tokio::test]
 async fn controller_params_select_edit_and_validate() {
     let app = spawn_app().await;
     let key = Some(app.operator.as_str());

@@ -254,18 +254,37 @@ async fn a_charge_through_rest_completes_with_telemetry_and_live_samples() {
         .collect();
     assert!(fz.len() > 100, "{} plug-in samples", fz.len());
     // One sample shape: a live sample is the stored one of its time, beside its session's
-    // id, and both have exactly the fields of the OpenAPI schema.
+    // id (to the store's resolution: within 0.005 N, 0.0005 N·m, and 0.5 µs, µrad, µm,
+    // µm/s or µrad/s), and both have exactly the fields of the OpenAPI schema.
     let mut live = a_live_sample.expect("a live plug-in sample");
     let live_fields = live.as_object_mut().expect("an object");
     assert_eq!(live_fields.remove("type"), Some(json!("sample")));
     assert_eq!(live_fields.remove("session_id"), Some(json!(id)));
+    let live_t_s = live["t_s"].as_f64().expect("t_s");
     let stored_sample = t["samples"]
         .as_array()
         .expect("samples")
         .iter()
-        .find(|s| s["t_s"] == live["t_s"])
+        .find(|s| (s["t_s"].as_f64().expect("t_s") - live_t_s).abs() <= 0.5e-6)
         .expect("the live sample's time is stored");
-    assert_eq!(&live, stored_sample);
+    assert_eq!(live["phase"], stored_sample["phase"]);
+    for (field, value) in live.as_object().expect("an object") {
+        let half_quantum = match field.as_str() {
+            "force_n" => 0.005,
+            "torque_nm" => 0.0005,
+            _ => 0.5e-6,
+        };
+        let close = |a: &Value, b: &Value| match (a.as_f64(), b.as_f64()) {
+            (Some(a), Some(b)) => (a - b).abs() <= half_quantum * (1.0 + 1e-9),
+            _ => a == b,
+        };
+        let stored_value = &stored_sample[field];
+        let same = match (value.as_array(), stored_value.as_array()) {
+            (Some(a), Some(b)) => a.len() == b.len() && a.iter().zip(b).all(|(a, b)| close(a, b)),
+            _ => close(value, stored_value),
+        };
+        assert!(same, "{field}: live {value}, stored {stored_value}");
+    }
     let doc = api::ops::openapi_document();
     let mut documented: Vec<&String> =
         doc["components"]["schemas"]["TelemetrySample"]["properties"]

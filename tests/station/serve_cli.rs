@@ -1,7 +1,8 @@
 //! `teslacharge serve` as a process: what a newcomer and a script see. It prints one JSON
 //! line with the addresses (and, on an empty database, the first operator key, shown
 //! once); it answers on that address; SIGTERM stops the arm first and exits cleanly; a
-//! bad configuration is one error naming its key, with nothing started.
+//! kill -9 loses no more telemetry than the writer's last batch; a bad configuration is
+//! one error naming its key, with nothing started.
 //!
 //! The API's behaviour is tested in-process (`api.rs`, `api_e2e.rs`); this file only checks the
 //! binary's own duties.
@@ -9,8 +10,8 @@
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use crate::common::one_station_blocking;
-use crate::common::serve::{BOUND, ServeProcess, bearer, get};
+use crate::common::serve::{BOUND, ServeProcess, bearer, get, post_json};
+use crate::common::{next_json, one_station, one_station_blocking, session_body, ws_connect};
 
 /// The status of a GET, with the key when there is one.
 fn status_of(url: &str, path: &str, key: Option<&str>) -> u16 {
@@ -68,6 +69,84 @@ fn serve_prints_its_addresses_and_the_first_operator_key_once_and_stops_cleanly_
         status_of(second.url(), "/api/v1/stations/sim-1", Some(&key)),
         200
     );
+}
+
+/// What a kill -9 can lose of a session's telemetry: the samples since the writer's last
+/// commit, at most one batch interval (100 ms) and the commit in flight. The bound
+/// asserted allows a busy machine 150 ms more to schedule the writer and deliver the last
+/// live sample; the session itself is found `interrupted` on the next start.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_kill_9_mid_plug_in_loses_at_most_the_last_batch_of_telemetry() {
+    const BATCH_INTERVAL_S: f64 = 0.1;
+    const SCHEDULING_SLACK_S: f64 = 0.15;
+    let _one = one_station().await;
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("station.db");
+    let serve = tokio::task::block_in_place(|| ServeProcess::start(&db, &[]));
+    let url = serve.url().to_owned();
+    let key = serve.operator_key().expect("a key").to_owned();
+    tokio::task::block_in_place(|| {
+        wait_until("/readyz", || status_of(&url, "/readyz", None) == 200);
+    });
+
+    // Every sample, live, as it is published.
+    let live = format!(
+        "ws://{}/api/v1/stations/sim-1/live",
+        url.strip_prefix("http://").expect("http")
+    );
+    let (mut ws, _) = ws_connect(&live, None, Some(&format!("teslacharge.v1, bearer.{key}")))
+        .await
+        .expect("the live stream");
+    let created = tokio::task::block_in_place(|| {
+        post_json(
+            &url,
+            "/api/v1/sessions",
+            &bearer(&key),
+            &session_body("sim-1"),
+        )
+    });
+    assert_eq!(created.status, 201, "{}", created.text());
+    let created: serde_json::Value = serde_json::from_slice(&created.body).unwrap();
+    let id = teslacharge::store::SessionId::parse(created["id"].as_str().expect("an id"))
+        .expect("a session id");
+
+    // Half a second into plug-in, kill it without warning.
+    let mut first_t_s = None;
+    let last_live_t_s = loop {
+        let m = next_json(&mut ws).await;
+        if m["type"] != "sample" || m["phase"] != "plugging_in" {
+            continue;
+        }
+        let t_s = m["t_s"].as_f64().expect("t_s");
+        let first = *first_t_s.get_or_insert(t_s);
+        if t_s - first >= 0.5 {
+            break t_s;
+        }
+    };
+    let mut serve = serve;
+    serve.child.kill().expect("SIGKILL");
+    let _ = serve.child.wait();
+    drop(ws);
+
+    let store = teslacharge::store::Store::open(&db)
+        .await
+        .expect("the file opens");
+    let stored = store.telemetry(&id).await.expect("the telemetry reads");
+    let last_stored_t_s = stored.last().expect("some telemetry was committed").t_s;
+    let lost_s = last_live_t_s - last_stored_t_s;
+    assert!(
+        lost_s <= BATCH_INTERVAL_S + SCHEDULING_SLACK_S,
+        "the last live sample was at {last_live_t_s} s, the last stored at {last_stored_t_s} s: {lost_s:.3} s lost"
+    );
+    store.close().await;
+
+    // On the next start the session is interrupted and the station locked.
+    let again = tokio::task::block_in_place(|| ServeProcess::start(&db, &[]));
+    let url = again.url().to_owned();
+    let session =
+        tokio::task::block_in_place(|| get(&url, &format!("/api/v1/sessions/{id}"), &bearer(&key)));
+    let session: serde_json::Value = serde_json::from_slice(&session.body).unwrap();
+    assert_eq!(session["state"], "interrupted", "{session}");
 }
 
 #[test]

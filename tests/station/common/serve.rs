@@ -98,12 +98,30 @@ pub fn bearer(key: &str) -> String {
 
 /// A GET over HTTP/1.1 on loopback, with `extra` header lines (each ending in `\r\n`).
 pub fn get(url: &str, path: &str, extra: &str) -> HttpReply {
+    request(url, "GET", path, extra, None)
+}
+
+/// A POST of a JSON body over HTTP/1.1 on loopback, with `extra` header lines.
+pub fn post_json(url: &str, path: &str, extra: &str, body: &Value) -> HttpReply {
+    request(url, "POST", path, extra, Some(body))
+}
+
+fn request(url: &str, method: &str, path: &str, extra: &str, body: Option<&Value>) -> HttpReply {
     let addr = url.strip_prefix("http://").expect("an http URL");
     let mut s = std::net::TcpStream::connect(addr).expect("connects");
     s.set_read_timeout(Some(BOUND)).expect("a timeout");
+    let body = body.map(Value::to_string).unwrap_or_default();
+    let content = if body.is_empty() {
+        String::new()
+    } else {
+        format!(
+            "Content-Type: application/json\r\nContent-Length: {}\r\n",
+            body.len()
+        )
+    };
     write!(
         s,
-        "GET {path} HTTP/1.1\r\nHost: {addr}\r\n{extra}Connection: close\r\n\r\n"
+        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\n{extra}{content}Connection: close\r\n\r\n{body}"
     )
     .expect("writes");
     let mut reply = Vec::new();
