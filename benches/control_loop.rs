@@ -5,7 +5,7 @@
 //! reached through the real drivers — and the API on 127.0.0.1 port 0), on a two-worker
 //! tokio runtime; `BENCH_CLIENTS` (50) WebSocket clients follow the station's live stream
 //! at full rate, each reading and discarding every message; sessions are posted over HTTP
-//! back to back (one always waiting in the queue, `charge_s` = `BENCH_CHARGE_S`, 0.2 s)
+//! back to back (one always waiting in the queue, `charge_wh` = `BENCH_CHARGE_WH`, 0.5 Wh into the `demo` car)
 //! for `BENCH_SECONDS` (60).
 //!
 //! Control cycles run only in the motion phases (approach, plug-in, plug-out, retract);
@@ -58,8 +58,8 @@ struct ClientStats {
 fn main() {
     let secs = env_u64("BENCH_SECONDS", 60);
     let clients = env_u64("BENCH_CLIENTS", 50);
-    let charge_s = env_f64("BENCH_CHARGE_S", 0.2);
-    if let Err(e) = common::runtime().block_on(bench(secs, clients, charge_s)) {
+    let charge_wh = env_f64("BENCH_CHARGE_WH", 0.5);
+    if let Err(e) = common::runtime().block_on(bench(secs, clients, charge_wh)) {
         eprintln!("control_loop bench: {e}");
         std::process::exit(1);
     }
@@ -121,7 +121,7 @@ async fn life(
     totals: &mut Totals,
     deadline: Instant,
     clients: u64,
-    charge_s: f64,
+    charge_wh: f64,
 ) -> Result<bool, Box<dyn std::error::Error>> {
     let svc = Bench::start().await?;
     let label = LoopMetrics::label(common::STATION);
@@ -156,7 +156,7 @@ async fn life(
             over.cancel();
         })
     };
-    let drive = svc.drive_sessions(charge_s, window_over.clone()).await;
+    let drive = svc.drive_sessions(charge_wh, window_over.clone()).await;
     timer.abort();
     window_over.cancel();
     totals.wall += start.elapsed();
@@ -216,12 +216,12 @@ async fn life(
     Ok(drive.stuck)
 }
 
-async fn bench(secs: u64, clients: u64, charge_s: f64) -> Result<(), Box<dyn std::error::Error>> {
+async fn bench(secs: u64, clients: u64, charge_wh: f64) -> Result<(), Box<dyn std::error::Error>> {
     let deadline = Instant::now() + Duration::from_secs(secs);
     let mut t = Totals::default();
     // Bounded: each life ends at the deadline or when stuck, and at most this many.
     for _ in 0..100 {
-        let stuck = life(&mut t, deadline, clients, charge_s).await?;
+        let stuck = life(&mut t, deadline, clients, charge_wh).await?;
         if !stuck || Instant::now() >= deadline {
             break;
         }
@@ -233,10 +233,10 @@ async fn bench(secs: u64, clients: u64, charge_s: f64) -> Result<(), Box<dyn std
     let late_periods = t.period.iter().filter(|p| **p > NOMINAL * 3 / 2).count();
     let cmd = if std::env::var_os("BENCH_SECONDS").is_some()
         || std::env::var_os("BENCH_CLIENTS").is_some()
-        || std::env::var_os("BENCH_CHARGE_S").is_some()
+        || std::env::var_os("BENCH_CHARGE_WH").is_some()
     {
         format!(
-            "BENCH_SECONDS={secs} BENCH_CLIENTS={clients} BENCH_CHARGE_S={charge_s} cargo bench --bench control_loop"
+            "BENCH_SECONDS={secs} BENCH_CLIENTS={clients} BENCH_CHARGE_WH={charge_wh} cargo bench --bench control_loop"
         )
     } else {
         "cargo bench --bench control_loop".to_owned()
@@ -246,7 +246,7 @@ async fn bench(secs: u64, clients: u64, charge_s: f64) -> Result<(), Box<dyn std
         "control loop, e-Series simulated station (500 Hz), {clients} WebSocket clients at full rate,"
     );
     println!(
-        "sessions back to back (charge_s {charge_s}), {:.1} s measured; `{cmd}`",
+        "sessions back to back (charge_wh {charge_wh}), {:.1} s measured; `{cmd}`",
         t.wall.as_secs_f64()
     );
     println!();

@@ -2,15 +2,16 @@
 //! `?hz=50`, during real sessions. The whole service runs in this process as in the
 //! `control_loop` bench (temporary SQLite file, telemetry writer, supervisor with one
 //! simulated e-Series station through the real drivers, the API on 127.0.0.1 port 0, a
-//! two-worker tokio runtime), with sessions posted over HTTP back to back (`charge_s`
-//! `BENCH_CHARGE_S`, 0.2 s).
+//! two-worker tokio runtime), with sessions posted over HTTP back to back (`charge_wh`
+//! `BENCH_CHARGE_WH`, 0.5 Wh into the simulated `demo` car).
 //!
 //! Why real sessions at 500 Hz: samples exist only while a control loop runs (the motion
-//! phases), and `?hz=50` is applied per client by the server, by the samples' controller
-//! time — each client's server task still receives all 500 samples a second from the
-//! station's broadcast and forwards one in ten. Driving real sessions is what makes that
-//! cost real; the 50 Hz is then the rate during motion (reported as samples per client per
-//! second of motion), and there are no samples while a session prepares or charges.
+//! phases), and `?hz=50` is applied by the server, by the samples' controller time — once
+//! per requested rate, by the station's fan-out hub (`server/api/fanout.rs`), which
+//! serialises each message once and hands each rate's clients the same bytes. Driving real
+//! sessions is what makes that cost real; the 50 Hz is then the rate during motion
+//! (reported as samples per client per second of motion), and there are no samples while
+//! a session prepares or charges.
 //!
 //! **Delivery latency** is from a sample's publication to its receipt by a client, both
 //! on this process's monotonic clock: the station task stamps every sample right after
@@ -33,8 +34,17 @@
 //!
 //! A measurement, not a test: nothing fails on the figures.
 //!
+//! **The heartbeat**: `BENCH_DEAD_CLIENTS` (10) more clients connect and never read
+//! again; the bench reports how long after connecting the service had dropped them all
+//! (its count of connected clients back to `BENCH_CLIENTS`).
+//!
+//! The clients read with a 16 KiB read buffer, as a browser would need: tungstenite's
+//! default of 128 KiB is zero-filled before every read, which in 500 clients in this
+//! process cost more than the server being measured.
+//!
 //! Run: `cargo bench --bench ws_fanout` (30 s; `BENCH_SECONDS`, `BENCH_CLIENTS`,
-//! `BENCH_HZ`, `BENCH_BASELINE_SECONDS` to change).
+//! `BENCH_HZ`, `BENCH_BASELINE_SECONDS`, `BENCH_DEAD_CLIENTS` to change). 2,000 clients
+//! need `ulimit -n 8192`.
 
 mod common;
 
@@ -63,8 +73,8 @@ fn main() {
     let baseline_secs = env_u64("BENCH_BASELINE_SECONDS", 10);
     let clients = env_u64("BENCH_CLIENTS", 500);
     let hz = u32::try_from(env_u64("BENCH_HZ", 50)).unwrap_or(50);
-    let charge_s = env_f64("BENCH_CHARGE_S", 0.2);
-    if let Err(e) = common::runtime().block_on(bench(secs, baseline_secs, clients, hz, charge_s)) {
+    let charge_wh = env_f64("BENCH_CHARGE_WH", 0.5);
+    if let Err(e) = common::runtime().block_on(bench(secs, baseline_secs, clients, hz, charge_wh)) {
         eprintln!("ws_fanout bench: {e}");
         std::process::exit(1);
     }
@@ -107,7 +117,7 @@ async fn follow(mut ws: common::Ws, stop: CancellationToken) -> ClientLog {
 
 /// Sessions until `deadline` (or until the simulated station is stuck), measuring the
 /// process's CPU.
-async fn drive_until(svc: &Bench, deadline: Instant, charge_s: f64, t: &mut Span) -> bool {
+async fn drive_until(svc: &Bench, deadline: Instant, charge_wh: f64, t: &mut Span) -> bool {
     let cpu0 = process_cpu_s();
     let start = Instant::now();
     let over = CancellationToken::new();
@@ -118,7 +128,7 @@ async fn drive_until(svc: &Bench, deadline: Instant, charge_s: f64, t: &mut Span
             over.cancel();
         })
     };
-    let drive = svc.drive_sessions(charge_s, over).await;
+    let drive = svc.drive_sessions(charge_wh, over).await;
     timer.abort();
     t.wall_s += start.elapsed().as_secs_f64();
     if let (Some(a), Some(b)) = (cpu0, process_cpu_s()) {
@@ -166,6 +176,8 @@ struct Fanout {
     missed_cycles: u64,
     connect_s: f64,
     overflowed: u64,
+    /// How long after connecting each life's never-reading clients were dropped.
+    dead_dropped_after_s: Vec<Option<f64>>,
     written: u64,
     dropped: u64,
 }
@@ -175,7 +187,7 @@ async fn fanout_life(
     deadline: Instant,
     clients: u64,
     hz: u32,
-    charge_s: f64,
+    charge_wh: f64,
     span: &mut Span,
     f: &mut Fanout,
 ) -> Result<bool, Box<dyn std::error::Error>> {
@@ -196,12 +208,51 @@ async fn fanout_life(
     }
     f.connect_s = f.connect_s.max(connecting.elapsed().as_secs_f64());
 
+    // Clients that never read after the handshake (a frozen tab, a dead link): the
+    // heartbeat must drop them, and their server tasks, within a few seconds.
+    let dead = env_u64("BENCH_DEAD_CLIENTS", 10);
+    let mut dead_clients = Vec::new();
+    for _ in 0..dead {
+        dead_clients.push(ws_connect(&svc.live_url(Some(hz)), &svc.key).await?);
+    }
+    let dead_since = Instant::now();
+    let watcher = {
+        let state = svc.state.clone();
+        let live = i64::try_from(clients).unwrap_or(i64::MAX);
+        let total = live + i64::try_from(dead).unwrap_or(0);
+        tokio::spawn(async move {
+            // Until they have all connected, then until they are all gone (bounded).
+            let give_up = dead_since + Duration::from_secs(60);
+            while state.ws_clients() < total && Instant::now() < give_up {
+                tokio::time::sleep(Duration::from_millis(10)).await;
+            }
+            while state.ws_clients() > live {
+                if Instant::now() > give_up {
+                    return None;
+                }
+                tokio::time::sleep(Duration::from_millis(50)).await;
+            }
+            Some(dead_since.elapsed().as_secs_f64())
+        })
+    };
+
     // The window.
     let _ = svc.recorder.take_cycles();
     let _ = svc.recorder.take_published();
     let telemetry0 = svc.telemetry.snapshot();
     let window_start = Instant::now();
-    let stuck = drive_until(&svc, deadline, charge_s, span).await;
+    let stuck = drive_until(&svc, deadline, charge_wh, span).await;
+    f.dead_dropped_after_s.push(if dead > 0 {
+        tokio::time::timeout(Duration::from_secs(1), watcher)
+            .await
+            .ok()
+            .and_then(Result::ok)
+            .flatten()
+    } else {
+        watcher.abort();
+        Some(0.0)
+    });
+    drop(dead_clients);
     let window_end = Instant::now();
     let published = svc.recorder.take_published();
     let cycles = svc.recorder.take_cycles();
@@ -252,7 +303,7 @@ async fn bench(
     baseline_secs: u64,
     clients: u64,
     hz: u32,
-    charge_s: f64,
+    charge_wh: f64,
 ) -> Result<(), Box<dyn std::error::Error>> {
     let needed = 2 * clients + 200;
     if let Some(limit) = common::open_files_limit() {
@@ -274,7 +325,7 @@ async fn bench(
             break;
         }
         let svc = Bench::start().await?;
-        let stuck = drive_until(&svc, deadline, charge_s, &mut baseline).await;
+        let stuck = drive_until(&svc, deadline, charge_wh, &mut baseline).await;
         svc.shutdown().await;
         if !stuck {
             break;
@@ -286,7 +337,7 @@ async fn bench(
     let mut f = Fanout::default();
     let deadline = Instant::now() + Duration::from_secs(secs);
     for _ in 0..100 {
-        let stuck = fanout_life(deadline, clients, hz, charge_s, &mut span, &mut f).await?;
+        let stuck = fanout_life(deadline, clients, hz, charge_wh, &mut span, &mut f).await?;
         if !stuck || Instant::now() >= deadline {
             break;
         }
@@ -304,7 +355,7 @@ async fn bench(
         "BENCH_CLIENTS",
         "BENCH_HZ",
         "BENCH_BASELINE_SECONDS",
-        "BENCH_CHARGE_S",
+        "BENCH_CHARGE_WH",
     ]
     .iter()
     .all(|v| std::env::var_os(v).is_none());
@@ -313,13 +364,13 @@ async fn bench(
     } else {
         format!(
             "BENCH_SECONDS={secs} BENCH_CLIENTS={clients} BENCH_HZ={hz} \
-             BENCH_BASELINE_SECONDS={baseline_secs} BENCH_CHARGE_S={charge_s} cargo bench --bench ws_fanout"
+             BENCH_BASELINE_SECONDS={baseline_secs} BENCH_CHARGE_WH={charge_wh} cargo bench --bench ws_fanout"
         )
     };
     println!();
     println!(
         "WebSocket fan-out: {clients} clients at ?hz={hz} on one e-Series (500 Hz) station, \
-         sessions back to back (charge_s {charge_s}), {:.1} s measured; `{cmd}`",
+         sessions back to back (charge_wh {charge_wh}), {:.1} s measured; `{cmd}`",
         span.wall_s
     );
     println!();
@@ -365,6 +416,17 @@ async fn bench(
             s.restarts
         );
     }
+    let dead = env_u64("BENCH_DEAD_CLIENTS", 10);
+    let dropped: Vec<String> = f
+        .dead_dropped_after_s
+        .iter()
+        .map(|d| d.map_or_else(|| "not dropped".to_owned(), |s| format!("{s:.1} s")))
+        .collect();
+    println!(
+        "heartbeat: {dead} clients that never read, connected with the others, all dropped \
+         after: {} (each life)",
+        dropped.join(", ")
+    );
     if f.overflowed > 0 {
         println!(
             "note: the recorder filled up ({} records dropped); later samples are unmatched",

@@ -16,6 +16,9 @@ services:
       - "127.0.0.1:8080:8080"
     volumes:
       - teslacharge-data:/data
+    # Lets each station's control thread run with SCHED_FIFO (README, "Docker").
+    cap_add:
+      - SYS_NICE
     # On SIGTERM the supervisor first brings the arm to a safe stop (a plug-out may be
     # under way); give it time before the engine kills the process.
     stop_grace_period: 30s

@@ -24,7 +24,8 @@
 //! | [`supervisor`] | the only owner of the robot, sensor and EVSE handles: one task per station runs sessions through their states (`supervisor::run`), each motion a control loop at the robot's rate over the real drivers (`supervisor::plug`), the charge through the EVSE with nothing unplugged under load (`supervisor::run::charging`); the API holds a `StationHandle` (orders, controls, status, live stream) | no (tokio) |
 //! | [`config`] | the service's configuration: TOML file, `TESLACHARGE_` environment overrides and `serve` flags, parsed into the supervisor's `StationConfig`s, the API's settings and the telemetry writer's before anything starts | yes (takes text and a map of variables; `load` reads the one file) |
 //! | [`store`] | the SQLite file (sqlx, WAL): sessions with the state machine's table and their event history (the control pilot's changes while charging among them), a charge's EVSE polls, station locks, API keys (hashed), parameter sets (as `control` configs), and the batching telemetry writer that the control loop feeds with `try_send` | no (sqlx) |
-//! | [`api`] | the HTTP and WebSocket surface (axum): validates requests, stores sessions and hands them to a station's supervisor through its handle (a queue place first), serves history and telemetry from the store, forwards each station's live broadcast to WebSocket clients; auth by API key, errors as `application/problem+json`, OpenAPI 3.1 from the code, `/healthz`, `/readyz`, `/metrics`; and the operator's dashboard at `/` (`api::dashboard`: `web/dist`, embedded by `build.rs`) | no (axum) |
+//! | [`api`] | the HTTP and WebSocket surface (axum): validates requests, stores sessions and hands them to a station's supervisor through its handle (a queue place first), serves history and telemetry from the store, fans each station's live broadcast out to WebSocket clients (`api::fanout`: serialised and thinned once per rate, filtered per key); auth by API key, errors as `application/problem+json`, OpenAPI 3.1 from the code, `/healthz`, `/readyz`, `/metrics`; and the operator's dashboard at `/` (`api::dashboard`: `web/dist`, embedded by `build.rs`) | no (axum) |
+//! | [`threads`] | thread priorities: each station's control thread `SCHED_FIFO` where the process may, the API's runtime threads at nice 10 | no (OS threads) |
 //! | [`service`] | the service assembled: restart recovery, the first operator key, the telemetry writer, the stations' supervisor and the API, started and shut down in one order for `serve`, the tests and the benches; `simstation` adapted to the supervisor's simulator interface | no |
 //! | [`simstation`] | the simulator served over the real protocols: the physics loop that owns the `World` (`simstation::station`), the controller's software and the script's semantics (`simstation::controller`), RTDE, primary/secondary and dashboard servers, the FT-150 on a pty and as Robotiq's URCap on TCP, the EVSE on Modbus TCP (`simstation::evse`) | sessions, devices and controller yes; servers no |
 //!
@@ -37,6 +38,7 @@
 //! ```text
 //! frames      -> (nothing)
 //! stats       -> (nothing)
+//! threads     -> (nothing)
 //! devices     -> frames
 //! bay         -> frames
 //! control     -> frames
@@ -47,7 +49,7 @@
 //! ocpp        -> bay, devices, store, supervisor
 //! simstation  -> bay, devices, drivers, sim, frames
 //! store       -> control, devices, frames
-//! supervisor  -> bay, control, devices, drivers, stats, store, frames
+//! supervisor  -> bay, control, devices, drivers, stats, store, threads, frames
 //! config      -> devices, drivers, sim, store, supervisor
 //! api         -> bay, calibration, config, control, devices, frames, store, supervisor
 //! service     -> api, bay, devices, drivers, frames, ocpp, sim, simstation, store, supervisor
@@ -74,9 +76,12 @@
 //!   with `try_send`.
 //! * **API**: one task per HTTP connection (axum). Handlers hold the `StationHandle`s:
 //!   orders go through the station's bounded queue (`try_reserve`, never waiting),
-//!   stop/e-stop/ack through its control channel with a `oneshot` reply. Each live
-//!   WebSocket client has its own task with its own receiver of the station's
-//!   `broadcast`, so a slow client lags (and is told how far) without touching the loop.
+//!   stop/e-stop/ack through its control channel with a `oneshot` reply. One hub task
+//!   per station takes the station's `broadcast`, serialises each message once and
+//!   thins it once per requested rate onto that rate's own `broadcast`; each live
+//!   WebSocket client has its own task and receiver there, so a slow client lags (and is
+//!   told how far) without touching the loop, and one that stops reading is dropped by
+//!   the heartbeat.
 //! * **Simulated station**: one physics thread owns the `World` (and so the simulated arm)
 //!   and the controller software; the primary and dashboard servers forward requests to
 //!   it on an `mpsc`, and it publishes RTDE snapshots and FT samples on `watch` channels
@@ -104,3 +109,4 @@ pub mod simstation;
 pub mod stats;
 pub mod store;
 pub mod supervisor;
+pub mod threads;

@@ -144,17 +144,17 @@ impl Bench {
             .expect("the bench's station")
     }
 
-    /// Posts one session over HTTP: the simulated bay, the default scenario, `charge_s`
-    /// of charging. `Ok(None)` when the station's queue is full (409).
+    /// Posts one session over HTTP: the simulated bay, the default scenario (the `demo`
+    /// car), charging `charge_wh` into it. `Ok(None)` when the station's queue is full (409).
     pub async fn post_session(
         &self,
-        charge_s: f64,
+        charge_wh: f64,
     ) -> Result<Option<SessionId>, Box<dyn std::error::Error>> {
         let body = serde_json::json!({
             "station_id": STATION,
             "vehicle_id": "bench-car",
             "socket_pose": teslacharge::api::dto::simulated_bay_pose(),
-            "scenario": {"charge_s": charge_s},
+            "target": {"energy_wh": charge_wh},
         })
         .to_string();
         let (status, reply) = http(self.addr, "POST", "/api/v1/sessions", &self.key, &body).await?;
@@ -179,7 +179,7 @@ impl Bench {
     /// park the simulated car (`bay_not_clear`), and no later one can: the simulated
     /// station is stuck, and this returns early with `stuck` set so that the bench can
     /// start a fresh service.
-    pub async fn drive_sessions(&self, charge_s: f64, stop: CancellationToken) -> Drive {
+    pub async fn drive_sessions(&self, charge_wh: f64, stop: CancellationToken) -> Drive {
         let mut drive = Drive::default();
         let mut changes = self.station().subscribe();
         while !stop.is_cancelled() {
@@ -204,7 +204,7 @@ impl Bench {
                     Err(e) => eprintln!("acknowledging the lock: {e}"),
                 }
             } else if status.queued == 0 {
-                match self.post_session(charge_s).await {
+                match self.post_session(charge_wh).await {
                     Ok(Some(id)) => drive.ids.push(id),
                     Ok(None) => {}
                     Err(e) => eprintln!("posting a session: {e}"),
@@ -274,7 +274,15 @@ pub async fn ws_connect(url: &str, key: &str) -> Result<Ws, Box<dyn std::error::
     request
         .headers_mut()
         .insert("authorization", format!("Bearer {key}").parse()?);
-    let (ws, _) = tokio::time::timeout(WAIT, tokio_tungstenite::connect_async(request)).await??;
+    // A browser-sized read buffer: tungstenite zero-fills its whole read buffer (128 KiB
+    // by default) before every read, which in 500 clients in this process would cost
+    // more than the server being measured.
+    let config = tungstenite::protocol::WebSocketConfig::default().read_buffer_size(16 * 1024);
+    let (ws, _) = tokio::time::timeout(
+        WAIT,
+        tokio_tungstenite::connect_async_with_config(request, Some(config), false),
+    )
+    .await??;
     Ok(ws)
 }
 
@@ -423,9 +431,6 @@ pub fn runtime() -> tokio::runtime::Runtime {
             .with_writer(std::io::stderr)
             .try_init();
     }
-    tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .expect("a tokio runtime")
+    // As `teslacharge serve` builds it: the API's threads below the stations'.
+    teslacharge::threads::background_runtime(Some(2)).expect("a tokio runtime")
 }

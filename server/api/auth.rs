@@ -41,9 +41,13 @@ use axum::http::HeaderMap;
 use axum::http::header::{AUTHORIZATION, SEC_WEBSOCKET_PROTOCOL};
 use axum::http::request::Parts;
 
+use std::collections::HashMap;
+
 use super::AppState;
+use super::dto::StationStatusDto;
 use super::error::ApiError;
-use crate::store::{KeyId, Principal, Role, SessionRow};
+use crate::store::{KeyId, Principal, Role, SessionId, SessionRow, Store};
+use crate::supervisor::StationStatus;
 
 /// The subprotocol the live stream speaks (and answers with).
 pub const WS_PROTOCOL: &str = "teslacharge.v1";
@@ -90,6 +94,75 @@ impl Auth {
     #[must_use]
     pub fn may_see(&self, session: &SessionRow) -> bool {
         self.is_operator() || session.owner_key_id == Some(self.0.key_id)
+    }
+}
+
+/// What one caller may see of sessions it meets by id (on a station's status, in its
+/// live stream), with the answers it has looked up so far: an operator sees all; an app
+/// its own, and of another's only that the station is busy or locked.
+#[derive(Debug)]
+pub struct Viewer {
+    auth: Auth,
+    store: Store,
+    seen: HashMap<SessionId, bool>,
+}
+
+impl Viewer {
+    /// The sessions answered at most; then the cache starts again (a long-lived stream
+    /// meets a new session every few minutes).
+    const CACHE: usize = 256;
+
+    /// `auth`'s view, looking sessions up in `store`.
+    #[must_use]
+    pub fn new(auth: Auth, store: Store) -> Self {
+        Self {
+            auth,
+            store,
+            seen: HashMap::new(),
+        }
+    }
+
+    /// Whether the caller may see the session `id`. One the store cannot find or read
+    /// is not shown (and not remembered, so a passing fault does not stick).
+    pub async fn may_see(&mut self, id: &SessionId) -> bool {
+        if self.auth.is_operator() {
+            return true;
+        }
+        if let Some(&visible) = self.seen.get(id) {
+            return visible;
+        }
+        match self.store.get_session(id).await {
+            Ok(Some(row)) => {
+                let visible = self.auth.may_see(&row);
+                if self.seen.len() >= Self::CACHE {
+                    self.seen.clear();
+                }
+                self.seen.insert(*id, visible);
+                visible
+            }
+            Ok(None) => false,
+            Err(error) => {
+                tracing::warn!(%error, session_id = %id, "session visibility not readable");
+                false
+            }
+        }
+    }
+
+    /// A station's status as the caller may see it: the ids of sessions it may not see
+    /// are `null`.
+    pub async fn status(&mut self, status: &StationStatus) -> StationStatusDto {
+        let mut dto = StationStatusDto::from(status);
+        if let (Some(current), Some(shown)) = (&status.current, dto.current.as_mut())
+            && !self.may_see(&current.session_id).await
+        {
+            shown.session_id = None;
+        }
+        if let Some(id) = status.locked_by
+            && !self.may_see(&id).await
+        {
+            dto.locked_by = None;
+        }
+        dto
     }
 }
 

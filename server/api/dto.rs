@@ -456,8 +456,9 @@ pub struct ParameterSetRef {
 /// The session in progress.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, ToSchema)]
 pub struct CurrentSessionDto {
-    /// Its id.
-    pub session_id: String,
+    /// Its id; `null` when it is another app's session (an app sees of those only that
+    /// the station is busy, and in which state).
+    pub session_id: Option<String>,
     /// Its state.
     pub state: SessionState,
 }
@@ -465,7 +466,7 @@ pub struct CurrentSessionDto {
 impl From<&CurrentSession> for CurrentSessionDto {
     fn from(c: &CurrentSession) -> Self {
         Self {
-            session_id: c.session_id.to_string(),
+            session_id: Some(c.session_id.to_string()),
             state: c.state,
         }
     }
@@ -490,7 +491,10 @@ pub struct StationStatusDto {
     pub current: Option<CurrentSessionDto>,
     /// Sessions waiting.
     pub queued: usize,
-    /// The interrupted session that locks the station (`POST …/ack` unlocks it).
+    /// An interrupted session locks the station (`POST …/ack` unlocks it).
+    pub locked: bool,
+    /// The interrupted session that locks it; `null` when unlocked, or when it is another
+    /// app's session.
     pub locked_by: Option<String>,
     /// Whether it takes new sessions: `false` while its charging network (OCPP's
     /// ChangeAvailability) has made it inoperative.
@@ -511,6 +515,7 @@ impl From<&StationStatus> for StationStatusDto {
             }),
             current: s.current.as_ref().map(Into::into),
             queued: s.queued,
+            locked: s.locked_by.is_some(),
             locked_by: s.locked_by.map(|id| id.to_string()),
             in_service: s.in_service,
         }
@@ -591,20 +596,20 @@ pub struct Station {
 }
 
 impl Station {
-    /// A station's JSON.
+    /// A station's JSON, with its status as the caller may see it.
     #[must_use]
-    pub fn from_handle(handle: &StationHandle) -> Self {
+    pub fn new(handle: &StationHandle, status: StationStatusDto) -> Self {
         let config = handle.config();
-        let status = handle.status();
         let id = config.id.to_string();
         let self_ = format!("/api/v1/stations/{id}");
+        let raw = handle.status();
         Self {
             simulated: config.is_simulated(),
-            controller: status.controller.to_owned(),
-            control_rate_hz: status.control_rate_hz,
+            controller: raw.controller.to_owned(),
+            control_rate_hz: raw.control_rate_hz,
             queue_capacity: config.queue_capacity,
             limits: (&config.limits).into(),
-            status: (&status).into(),
+            status,
             bay: config.is_simulated().then(|| BayDto {
                 socket_pose: simulated_bay_pose(),
             }),

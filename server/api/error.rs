@@ -25,7 +25,7 @@ use utoipa::ToSchema;
 
 use crate::calibration::CalibrationError;
 use crate::store::StoreError;
-use crate::supervisor::SupervisorError;
+use crate::supervisor::{StationId, SupervisorError};
 
 /// The media type of every error body.
 pub const PROBLEM_JSON: &str = "application/problem+json";
@@ -414,6 +414,9 @@ pub enum ApiError {
         /// The id as given.
         id: String,
     },
+    /// The station is locked by a session the caller may not see (another app's): the
+    /// same 409 as [`SupervisorError::Locked`], without the session's id.
+    LockedByAnother(StationId),
     /// The supervisor refused.
     Supervisor(SupervisorError),
     /// The store refused or failed.
@@ -486,6 +489,7 @@ impl ApiError {
             Self::Unauthorized { .. } => ProblemType::Unauthorized,
             Self::Forbidden(_) => ProblemType::Forbidden,
             Self::NotFound { .. } => ProblemType::NotFound,
+            Self::LockedByAnother(_) => ProblemType::StationLocked,
             Self::Supervisor(e) => match e {
                 SupervisorError::QueueFull { .. } => ProblemType::QueueFull,
                 SupervisorError::Locked { .. } => ProblemType::StationLocked,
@@ -579,6 +583,16 @@ impl ApiError {
             }
             Self::Forbidden(what) => Problem::new(t, format!("Only {what}.")),
             Self::NotFound { what, id } => Problem::new(t, format!("No {what} {id:?}.")),
+            Self::LockedByAnother(station) => Problem {
+                station_id: Some(station.to_string()),
+                ..Problem::new(
+                    t,
+                    format!(
+                        "station {station} is locked by an interrupted session until an \
+                         operator acknowledges it"
+                    ),
+                )
+            },
             Self::Supervisor(SupervisorError::Locked { station, session }) => Problem {
                 station_id: Some(station.to_string()),
                 session_id: Some(session.to_string()),

@@ -11,7 +11,7 @@
 //!
 //! | route | who | module |
 //! |---|---|---|
-//! | `POST /sessions`, `GET /sessions`, `GET /sessions/{id}`, `POST /sessions/{id}/stop`, `GET /sessions/{id}/telemetry?format=csv\|json`, `GET /sessions/{id}/charging` | app (its own), operator | [`sessions`] |
+//! | `POST /sessions`, `GET /sessions`, `GET /sessions/{id}`, `POST /sessions/{id}/stop`, `GET /sessions/{id}/telemetry?format=csv\|json&from_s&to_s&every`, `GET /sessions/{id}/charging` | app (its own), operator | [`sessions`] |
 //! | `GET /stations`, `GET /stations/{id}`, `POST /stations/{id}/estop` | any key | [`stations`] |
 //! | `POST /stations/{id}/ack` | operator | [`stations`] |
 //! | `GET /stations/{id}/live` (WebSocket) | any key | [`live`] |
@@ -44,7 +44,7 @@
 //! | `not-found` | 404 | no such session (or another app's), station, parameter set or route |
 //! | `method-not-allowed` | 405 | |
 //! | `queue-full` | 409 | the station's queue is full; nothing stored |
-//! | `station-locked` | 409 | an interrupted session locks the station (`session_id`) |
+//! | `station-locked` | 409 | an interrupted session locks the station (`session_id`, when the caller may see that session) |
 //! | `session-not-active` | 409 | stop of a session that has ended |
 //! | `payload-too-large` | 413 | the body exceeds [`ApiOptions::body_limit_bytes`] |
 //! | `unsupported-media-type` | 415 | a body that is not `application/json` |
@@ -79,6 +79,7 @@ pub mod dashboard;
 pub mod dto;
 pub mod error;
 pub mod extract;
+pub mod fanout;
 pub mod live;
 pub mod openapi;
 pub mod ops;
@@ -168,6 +169,8 @@ struct Inner {
     ws_clients: Gauge,
     sessions_by_state: Family<StateLabel, Gauge>,
     closing: CancellationToken,
+    /// Each station's live fan-out, by station id.
+    fanouts: std::collections::HashMap<String, fanout::Fanout>,
 }
 
 /// What every handler shares. Cheap to clone.
@@ -219,6 +222,10 @@ impl AppState {
             sessions_by_state.clone(),
         );
         registry.register_collector(Box::new(ops::TelemetryCollector(telemetry)));
+        let fanouts = supervisor
+            .stations()
+            .map(|s| (s.id().to_string(), fanout::Fanout::new(s.clone())))
+            .collect();
         Self {
             inner: Arc::new(Inner {
                 store,
@@ -227,6 +234,7 @@ impl AppState {
                 ws_clients,
                 sessions_by_state,
                 closing: CancellationToken::new(),
+                fanouts,
             }),
         }
     }
@@ -249,6 +257,12 @@ impl AppState {
     #[must_use]
     pub fn closing(&self) -> CancellationToken {
         self.inner.closing.clone()
+    }
+
+    /// The live fan-out of the station `id`.
+    #[must_use]
+    pub fn fanout(&self, id: &str) -> Option<&fanout::Fanout> {
+        self.inner.fanouts.get(id)
     }
 
     /// Counts a WebSocket client until the guard is dropped.
@@ -363,6 +377,15 @@ pub async fn serve(
     router: Router,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> std::io::Result<()> {
+    use axum::serve::ListenerExt as _;
+    // No Nagle: a live sample is a small write that must go now. With Nagle, a frame
+    // written while the previous one waits for the client's delayed ACK is held for up
+    // to 40 ms; that was the whole tail of the fan-out's latency (`benches/ws_fanout.rs`).
+    let listener = listener.tap_io(|tcp| {
+        if let Err(error) = tcp.set_nodelay(true) {
+            tracing::debug!(%error, "TCP_NODELAY not set");
+        }
+    });
     axum::serve(listener, router)
         .with_graceful_shutdown(shutdown)
         .await

@@ -11,7 +11,7 @@ use serde::Deserialize;
 use utoipa::{IntoParams, ToSchema};
 
 use super::AppState;
-use super::auth::Auth;
+use super::auth::{Auth, Viewer};
 use super::dto::{
     CarIn, CarOut, CreateSession, PoseDto, ScenarioIn, ScenarioOut, Session, SessionList,
     StopResponse, TargetIn,
@@ -24,7 +24,7 @@ use crate::store::telemetry::{TelemetryWindow, WindowError, telemetry_csv, telem
 use crate::store::{NewSession, SessionFilter, SessionId, SessionRow, SessionState};
 use crate::supervisor::network::{MAX_ID_TAG_CHARS, id_tag_ok};
 use crate::supervisor::station::StationConfig;
-use crate::supervisor::{ChargeTarget, Order, SimScenario};
+use crate::supervisor::{ChargeTarget, Order, SimScenario, SupervisorError};
 
 /// The largest |angle| of a scenario (deg).
 pub const MAX_SCENARIO_ANGLE_DEG: f64 = 15.0;
@@ -338,7 +338,18 @@ pub async fn create(
         .as_ref()
         .map(|t| target(t, config))
         .transpose()?;
-    let slot = station.reserve()?;
+    let slot = match station.reserve() {
+        Ok(slot) => slot,
+        // Another app's interrupted session: say the station is locked, not by which.
+        Err(SupervisorError::Locked { station, session })
+            if !Viewer::new(auth.clone(), state.store().clone())
+                .may_see(&session)
+                .await =>
+        {
+            return Err(ApiError::LockedByAnother(station));
+        }
+        Err(e) => return Err(e.into()),
+    };
     let new = NewSession {
         station_id: body.station_id.clone(),
         vehicle_id: body.vehicle_id.clone(),

@@ -4,7 +4,7 @@ use axum::Json;
 use axum::extract::{Path, State};
 
 use super::AppState;
-use super::auth::Auth;
+use super::auth::{Auth, Viewer};
 use super::dto::{AckResponse, EstopResponse, Station};
 use super::error::{ApiError, Problem};
 use crate::supervisor::StationHandle;
@@ -29,14 +29,14 @@ pub fn station<'a>(state: &'a AppState, id: &str) -> Result<&'a StationHandle, A
     responses((status = 200, description = "The stations", body = Vec<Station>)),
     security(("bearer" = []))
 )]
-pub async fn list(State(state): State<AppState>, _auth: Auth) -> Json<Vec<Station>> {
-    Json(
-        state
-            .supervisor()
-            .stations()
-            .map(Station::from_handle)
-            .collect(),
-    )
+pub async fn list(State(state): State<AppState>, auth: Auth) -> Json<Vec<Station>> {
+    let mut viewer = Viewer::new(auth, state.store().clone());
+    let mut stations = Vec::new();
+    for handle in state.supervisor().stations() {
+        let status = viewer.status(&handle.status()).await;
+        stations.push(Station::new(handle, status));
+    }
+    Json(stations)
 }
 
 /// One station: its configuration, its newest status and, when simulated, its bay.
@@ -51,10 +51,14 @@ pub async fn list(State(state): State<AppState>, _auth: Auth) -> Json<Vec<Statio
 )]
 pub async fn get(
     State(state): State<AppState>,
-    _auth: Auth,
+    auth: Auth,
     Path(id): Path<String>,
 ) -> Result<Json<Station>, ApiError> {
-    Ok(Json(Station::from_handle(station(&state, &id)?)))
+    let handle = station(&state, &id)?;
+    let status = Viewer::new(auth, state.store().clone())
+        .status(&handle.status())
+        .await;
+    Ok(Json(Station::new(handle, status)))
 }
 
 /// Emergency stop: speed zero and the robot's own stop at once; the session in progress

@@ -76,7 +76,8 @@ pub fn run(args: &ServiceArgs) -> ExitCode {
             "no stations configured: the API serves history only (add --sim or a [[stations]] table)"
         );
     }
-    let runtime = match tokio::runtime::Runtime::new() {
+    // The API's threads at a lower priority than the stations' (`teslacharge::threads`).
+    let runtime = match teslacharge::threads::background_runtime(None) {
         Ok(r) => r,
         Err(e) => {
             eprintln!("teslacharge serve: cannot start the runtime: {e}");

@@ -649,12 +649,24 @@ async fn a_locked_station_refuses_before_storing() {
         .await
         .problem(409, "station-locked");
     assert_eq!(p["station_id"], "sim-1");
-    assert!(p["session_id"].is_string());
+    // The locking session is not this app's: it learns that the station is locked, not
+    // by which session.
+    assert!(p.get("session_id").is_none(), "{p}");
     assert_eq!(
         app.store.count_sessions_by_state().await.expect("count"),
         before,
         "nothing stored"
     );
+    let p = app
+        .call(
+            Method::POST,
+            "/api/v1/sessions",
+            Some(&app.operator),
+            Some(session_body("sim-1")),
+        )
+        .await
+        .problem(409, "station-locked");
+    assert!(p["session_id"].is_string());
     // The interrupted session shows why.
     let id = p["session_id"].as_str().expect("id");
     let s = app
@@ -669,10 +681,22 @@ async fn a_locked_station_refuses_before_storing() {
     assert_eq!(s["state"], "interrupted");
     assert_eq!(s["failure"]["reason"], "service_restarted");
     let station = app
+        .call(
+            Method::GET,
+            "/api/v1/stations/sim-1",
+            Some(&app.operator),
+            None,
+        )
+        .await
+        .json();
+    assert_eq!(station["status"]["locked"], true);
+    assert_eq!(station["status"]["locked_by"], id);
+    let station = app
         .call(Method::GET, "/api/v1/stations/sim-1", Some(&app.app1), None)
         .await
         .json();
-    assert_eq!(station["status"]["locked_by"], id);
+    assert_eq!(station["status"]["locked"], true);
+    assert_eq!(station["status"]["locked_by"], Value::Null);
     // Stopping a session that has ended is a conflict.
     app.call(
         Method::POST,

@@ -11,6 +11,7 @@
 use std::time::Duration;
 
 use axum::http::{Method, StatusCode};
+use futures_util::StreamExt as _;
 use serde_json::{Value, json};
 use teslacharge::api::{self, ApiOptions};
 use teslacharge::stats::plateau_median;
@@ -141,9 +142,10 @@ async fn a_charge_through_rest_completes_with_telemetry_and_live_samples() {
                 if m["phase"] == "plugging_in" {
                     a_live_sample = Some(m.clone());
                 }
-                // A second client joins mid-session: its first message names the session.
+                // A second client of the same app joins mid-session: its first message
+                // names the session.
                 if joined_mid_session.is_none() && m["phase"] == "plugging_in" {
-                    let offer = format!("teslacharge.v1, bearer.{}", app.app2);
+                    let offer = format!("teslacharge.v1, bearer.{}", app.app1);
                     let (mut late, _) =
                         ws_connect(&url, None, Some(&offer)).await.expect("upgrade");
                     joined_mid_session = Some(next_json(&mut late).await);
@@ -416,7 +418,12 @@ async fn stop_while_charging_and_a_full_queue_over_rest() {
                 None,
             )
             .await;
-        assert_eq!(r.status, StatusCode::ACCEPTED);
+        assert_eq!(
+            r.status,
+            StatusCode::ACCEPTED,
+            "{}",
+            String::from_utf8_lossy(&r.body)
+        );
         assert_eq!(r.json()["outcome"], "aborted_while_queued");
         assert_eq!(app.session(id).await["state"], "aborted");
     }
@@ -551,12 +558,26 @@ async fn a_restart_mid_session_interrupts_it_and_locks_the_station() {
         .call(
             Method::GET,
             "/api/v1/stations/sim-1",
+            Some(&second.operator),
+            None,
+        )
+        .await
+        .json();
+    assert_eq!(station["status"]["locked"], true);
+    assert_eq!(station["status"]["locked_by"], id.as_str());
+    // This start's app keys are new: to them the session is another app's, and they see
+    // only that the station is locked.
+    let station = second
+        .call(
+            Method::GET,
+            "/api/v1/stations/sim-1",
             Some(&second.app1),
             None,
         )
         .await
         .json();
-    assert_eq!(station["status"]["locked_by"], id.as_str());
+    assert_eq!(station["status"]["locked"], true);
+    assert_eq!(station["status"]["locked_by"], Value::Null);
     second
         .call(
             Method::POST,
@@ -579,4 +600,171 @@ async fn a_restart_mid_session_interrupts_it_and_locks_the_station() {
     let next = second.post_session(&second.app1, false).await;
     assert_eq!(next["state"], "queued");
     second.shutdown().await;
+}
+
+/// A served router: its address, and a sender that shuts it down.
+async fn serve(app: &TestApp) -> (std::net::SocketAddr, tokio::sync::oneshot::Sender<()>) {
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
+        .await
+        .expect("bind");
+    let addr = listener.local_addr().expect("addr");
+    let closing = app.state.closing();
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    tokio::spawn(api::serve(listener, app.router.clone(), async move {
+        let _ = stop_rx.await;
+        closing.cancel();
+    }));
+    (addr, stop_tx)
+}
+
+/// Every text frame that arrives until none has come for `quiet`.
+async fn drain(ws: &mut Ws) -> Vec<String> {
+    let quiet = Duration::from_millis(500);
+    let mut texts = Vec::new();
+    while let Ok(Some(Ok(message))) = tokio::time::timeout(quiet, ws.next()).await {
+        if let tokio_tungstenite::tungstenite::Message::Text(text) = message {
+            texts.push(text.to_string());
+        }
+    }
+    texts
+}
+
+type Ws =
+    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
+#[tokio::test]
+async fn the_live_stream_does_not_leak_other_apps_sessions() {
+    let app = spawn_app().await;
+    let (addr, _stop) = serve(&app).await;
+    let url = format!("ws://{addr}/api/v1/stations/sim-1/live");
+    // App B and an operator follow the station from before the session exists.
+    let (mut b, _) = ws_connect(&url, Some(&app.app2), None).await.expect("B");
+    let (mut operator, _) = ws_connect(&url, Some(&app.operator), None)
+        .await
+        .expect("operator");
+    assert_eq!(next_json(&mut b).await["snapshot"], true);
+    assert_eq!(next_json(&mut operator).await["snapshot"], true);
+
+    // App A's session, with a vehicle id that must not reach B.
+    let mut body = session_body("sim-1");
+    body["vehicle_id"] = json!("SECRET-VIN-OF-A");
+    body["socket_pose"] = serde_json::to_value(api::dto::simulated_bay_pose()).expect("pose");
+    body["target"] = json!({"energy_wh": 1});
+    let r = app
+        .call(
+            Method::POST,
+            "/api/v1/sessions",
+            Some(&app.app1),
+            Some(body),
+        )
+        .await;
+    assert_eq!(r.status, StatusCode::CREATED);
+    let id = r.json()["id"].as_str().expect("id").to_owned();
+
+    // The operator sees its samples; mid-plug-in, B looks at the station and joins late.
+    let (mut operator_samples, mut late_b, mut station_for_b, mut station_for_a) =
+        (0_u32, None, None, None);
+    let deadline = tokio::time::Instant::now() + SESSION_WAIT;
+    loop {
+        assert!(tokio::time::Instant::now() < deadline, "no end of session");
+        let m = next_json(&mut operator).await;
+        if m["type"] == "sample" && m["session_id"] == id.as_str() {
+            operator_samples += 1;
+            if late_b.is_none() && m["phase"] == "plugging_in" {
+                let (mut late, _) = ws_connect(&url, Some(&app.app2), None)
+                    .await
+                    .expect("late B");
+                late_b = Some(next_json(&mut late).await);
+                let get = |key| app.call(Method::GET, "/api/v1/stations/sim-1", Some(key), None);
+                station_for_b = Some(get(&app.app2).await.json());
+                station_for_a = Some(get(&app.app1).await.json());
+            }
+        }
+        if m["type"] == "state" && m["session_id"] == id.as_str() && m["to"] == "completed" {
+            break;
+        }
+    }
+    assert!(
+        operator_samples > 100,
+        "{operator_samples} samples for the operator"
+    );
+
+    // B, joining mid-session, learns only that the station is busy.
+    let late = late_b.expect("B joined during plug-in");
+    assert_eq!(late["session"], Value::Null, "{late}");
+    assert_eq!(
+        late["station"]["current"]["session_id"],
+        Value::Null,
+        "{late}"
+    );
+    assert_eq!(late["station"]["current"]["state"], "plugging_in", "{late}");
+    let for_b = station_for_b.expect("B's view");
+    assert_eq!(
+        for_b["status"]["current"]["session_id"],
+        Value::Null,
+        "{for_b}"
+    );
+    let for_a = station_for_a.expect("A's view");
+    assert_eq!(
+        for_a["status"]["current"]["session_id"],
+        id.as_str(),
+        "{for_a}"
+    );
+
+    // And B's stream never carried a byte of A's session.
+    let seen_by_b = drain(&mut b).await;
+    assert!(!seen_by_b.is_empty(), "B was told of the station's changes");
+    for text in &seen_by_b {
+        assert!(
+            !text.contains(&id) && !text.contains("SECRET-VIN-OF-A"),
+            "B saw A's session: {text}"
+        );
+    }
+}
+
+#[tokio::test]
+async fn a_live_client_that_stops_reading_is_dropped_within_seconds() {
+    use teslacharge::api::live::{PING_INTERVAL, PONG_TIMEOUT, SEND_TIMEOUT};
+    let app = spawn_app().await;
+    let (addr, _stop) = serve(&app).await;
+    let url = format!("ws://{addr}/api/v1/stations/sim-1/live");
+    // One client reads everything (and so answers every ping); the other never reads
+    // after the handshake, as a frozen browser tab or a dead link.
+    let (mut reading, _) = ws_connect(&url, Some(&app.app1), None)
+        .await
+        .expect("reader");
+    let reader = tokio::spawn(async move {
+        let mut frames = 0_u32;
+        while let Some(Ok(_)) = reading.next().await {
+            frames += 1;
+        }
+        frames
+    });
+    let (silent, _) = ws_connect(&url, Some(&app.app2), None)
+        .await
+        .expect("silent");
+    let connected = tokio::time::Instant::now();
+    while app.state.ws_clients() < 2 {
+        assert!(connected.elapsed() < Duration::from_secs(5), "both connect");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let bound = PING_INTERVAL + PONG_TIMEOUT + SEND_TIMEOUT + Duration::from_secs(2);
+    while app.state.ws_clients() > 1 {
+        assert!(
+            connected.elapsed() < bound,
+            "the silent client is still connected after {:?}",
+            connected.elapsed()
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    let dropped_after = connected.elapsed();
+    assert!(
+        dropped_after >= PONG_TIMEOUT,
+        "dropped by the heartbeat: {dropped_after:?}"
+    );
+    // The reading client stays.
+    tokio::time::sleep(PONG_TIMEOUT).await;
+    assert_eq!(app.state.ws_clients(), 1, "the reading client is kept");
+    assert!(!reader.is_finished(), "the reader's stream is open");
+    drop(silent);
 }

@@ -64,8 +64,12 @@ export interface StationStatus {
   /** `null` until the EVSE has connected once (absent from an older service). */
   evse?: EvseHealth | null;
   parameter_set: { id: number; name: string } | null;
-  current: { session_id: string; state: SessionState } | null;
+  /** `session_id` is `null` when it is another app's session (an app key sees only that the station is busy). */
+  current: { session_id: string | null; state: SessionState } | null;
   queued: number;
+  /** An interrupted session locks the station (absent from an older service: then `locked_by` says). */
+  locked?: boolean;
+  /** The locking session; `null` when unlocked or when it is another app's. */
   locked_by: string | null;
   /** `false` while the station's OCPP central system has made it inoperative (absent from an older service). */
   in_service?: boolean;

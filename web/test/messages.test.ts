@@ -27,6 +27,7 @@ const STATUS = {
   parameter_set: null,
   current: null,
   queued: 0,
+  locked: false,
   locked_by: null,
 };
 

@@ -181,6 +181,11 @@ pub(crate) fn spawn(
     // (`benches/ws_fanout.rs`). The channels of the handle work across runtimes.
     let name = format!("station-{}", handle.id());
     let spawned = std::thread::Builder::new().name(name).spawn(move || {
+        // Before the runtime, so that every thread it starts inherits the policy.
+        match crate::threads::set_current(crate::threads::Role::Control) {
+            Ok(()) => tracing::debug!(station = %task.config.id, "control thread at SCHED_FIFO"),
+            Err(why) => tracing::info!(station = %task.config.id, "{why}"),
+        }
         match tokio::runtime::Builder::new_current_thread()
             .enable_all()
             .build()

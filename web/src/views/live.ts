@@ -97,11 +97,13 @@ export function liveView(app: App, main: HTMLElement): View {
       ['Queue', station ? `${st?.queued ?? 0} of ${station.queue_capacity}` : '–'],
       ['In service', h('span', { id: 'in-service', class: st?.in_service === false ? 'bad' : null }, st?.in_service === false ? 'no — its charging network made it inoperative' : st ? 'yes' : '–')],
     ];
-    const lock = st?.locked_by
+    const locked = st ? (st.locked ?? st.locked_by !== null) : false;
+    const by = st?.locked_by ? ` by session ${st.locked_by.slice(0, 8)}` : '';
+    const lock = locked
       ? h(
           'div',
           { class: 'locked', id: 'lock' },
-          h('p', {}, h('strong', {}, 'Station locked'), ` by session ${st.locked_by.slice(0, 8)}: it ended while the plug may be in the car. Check the car, then acknowledge.`),
+          h('p', {}, h('strong', {}, 'Station locked'), `${by}: a session ended while the plug may be in the car. Check the car, then acknowledge.`),
           ackBtn,
         )
       : null;
