@@ -20,19 +20,23 @@
 //! - **period**: the interval between consecutive cycles' command writes within one
 //!   phase, on the wall clock, against the nominal 2 ms (and its deviation from 2 ms);
 //! - beside it, the interval between the RTDE driver's receipts of the packages the loop
-//!   acted on: what the loop was given, to tell the station's (and the socket's) jitter
-//!   from the loop's own;
+//!   acted on: the simulated controller's own send jitter as it reaches the driver (its
+//!   physics thread and RTDE server, plus the loopback socket), to tell the simulator's
+//!   share from the loop's own;
 //! - **missed cycles**: controller periods the loop never acted on (gaps of more than 1.5
 //!   periods in the controller's timestamps), as `teslacharge_missed_cycles` counts them.
-//!   The simulated station runs on the same two workers and its 2 ms ticker skips the
-//!   ticks it is late for, so a gap may be the simulator falling behind as well as the loop
-//!   (against a real controller only the loop's share would remain).
+//!   The simulated station's physics keeps an absolute 2 ms grid and skips the ticks it
+//!   is late for, so a gap may be the simulator falling behind as well as the loop
+//!   (against a real controller only the loop's share would remain); both run on the
+//!   station's thread and its blocking pool, at `SCHED_FIFO` where the process may
+//!   (`server/threads.rs`), which also gives the simulator's sleeps no timer slack.
 //!
 //! It also reports the telemetry samples published, written and dropped (the writer's
 //! counters), the clients' `lagged` messages and the samples they were told they missed,
 //! and the CPU the process used. A measurement, not a test: nothing fails on the figures.
 //!
-//! Run: `cargo bench --bench control_loop` (`BENCH_SECONDS=10` for a short run).
+//! Run: `cargo bench --bench control_loop` (`BENCH_SECONDS=10` for a short run,
+//! `BENCH_SECONDS=600` for the ten minutes the loop's goal is stated over).
 
 mod common;
 
@@ -250,8 +254,7 @@ async fn bench(secs: u64, clients: u64, charge_wh: f64) -> Result<(), Box<dyn st
         t.wall.as_secs_f64()
     );
     println!();
-    println!("| {:<46} |   p50 µs |   p99 µs |   max µs |", "measure");
-    println!("|{:-<48}|----------|----------|----------|", "");
+    println!("{}", common::TABLE_HEADER);
     println!(
         "{}",
         row_us(
@@ -277,7 +280,7 @@ async fn bench(secs: u64, clients: u64, charge_wh: f64) -> Result<(), Box<dyn st
     println!(
         "{}",
         row_us(
-            "(period between the driver's receipts)",
+            "simulator's sends (driver's receipt period)",
             &mut t.receipt_period
         )
     );

@@ -374,8 +374,7 @@ async fn bench(
         span.wall_s
     );
     println!();
-    println!("| {:<46} |   p50 µs |   p99 µs |   max µs |", "measure");
-    println!("|{:-<48}|----------|----------|----------|", "");
+    println!("{}", common::TABLE_HEADER);
     println!(
         "{}",
         row_us("delivery latency: publication → client", &mut f.latency)

@@ -254,6 +254,22 @@ impl Service {
         {
             tracing::warn!("the stations did not all stop within {SHUTDOWN_BOUND:?}");
         }
+        // The arms have stopped: write how the sessions they were running ended (and the
+        // locks) now, rather than leave them active for the next start to find.
+        match self.store.mark_active_sessions_stopped().await {
+            Ok(locks) => {
+                for lock in &locks {
+                    tracing::warn!(
+                        station = %lock.station_id,
+                        session = %lock.session_id,
+                        reason = "service_stopped",
+                        "session was {} at shutdown: interrupted; the station stays locked until an operator acknowledges it",
+                        lock.was.as_str()
+                    );
+                }
+            }
+            Err(e) => tracing::error!("cannot store the sessions' ending at shutdown: {e}"),
+        }
         self.state.closing().cancel();
         let Self {
             store,

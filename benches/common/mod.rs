@@ -394,11 +394,18 @@ pub fn p50_p99_max_us(values: &mut [Duration]) -> [f64; 3] {
     ]
 }
 
-/// One Markdown table row: a name and p50 / p99 / max in µs.
+/// One Markdown table row: a name and p50 / p99 / p99.9 / max in µs (under
+/// [`TABLE_HEADER`]).
 pub fn row_us(name: &str, values: &mut [Duration]) -> String {
     let [p50, p99, max] = p50_p99_max_us(values);
-    format!("| {name:<46} | {p50:>8.0} | {p99:>8.0} | {max:>8.0} |")
+    let p999 = percentile(values, 99.9).as_secs_f64() * 1e6;
+    format!("| {name:<46} | {p50:>8.0} | {p99:>8.0} | {p999:>8.0} | {max:>8.0} |")
 }
+
+/// The header of [`row_us`]'s table, with its rule.
+pub const TABLE_HEADER: &str =
+    "| measure                                        |   p50 µs |   p99 µs | p99.9 µs |   max µs |
+|------------------------------------------------|----------|----------|----------|----------|";
 
 /// The process's CPU time so far (user + system, every thread), from `/proc/self/stat`,
 /// in seconds. Linux reports it in clock ticks of `USER_HZ`, which is 100 on every

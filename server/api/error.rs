@@ -149,8 +149,9 @@ impl ProblemType {
     #[must_use]
     pub const fn status(self) -> StatusCode {
         match self {
-            Self::MalformedJson | Self::InvalidQuery | Self::BadRequest => StatusCode::BAD_REQUEST,
+            Self::MalformedJson | Self::BadRequest => StatusCode::BAD_REQUEST,
             Self::InvalidBody
+            | Self::InvalidQuery
             | Self::InvalidValue
             | Self::ScenarioNotAllowed
             | Self::CalibrationInput => StatusCode::UNPROCESSABLE_ENTITY,

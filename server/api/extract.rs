@@ -4,7 +4,10 @@
 //! deep inside a body, without the field's path. These read the bytes (or the query
 //! string) themselves and deserialise through `serde_path_to_error`, so a client learns
 //! `socket_pose.position_m[2]: invalid type: string "x", expected f64` with the line and
-//! column, as a 400 (not JSON at all) or 422 (JSON of the wrong shape) problem.
+//! column, as a 400 (not JSON at all) or 422 (valid JSON of the wrong shape or range: a
+//! wrong type, a missing or unknown field, an array of the wrong length, a number beyond
+//! f64) problem. A query parameter that does not parse as its type, or an unknown one,
+//! is a 422 naming it, like a value out of range.
 
 use axum::body::Bytes;
 use axum::extract::{FromRequest, FromRequestParts, Request};
@@ -27,30 +30,47 @@ pub fn from_json_bytes<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError>
     let mut de = serde_json::Deserializer::from_slice(bytes);
     let value: T = serde_path_to_error::deserialize(&mut de).map_err(|e| {
         let path = e.path().to_string();
-        json_error(e.inner(), path)
+        json_error(e.inner(), path, is_json(bytes))
     })?;
     // Trailing characters after the value are a syntax error like any other.
-    de.end().map_err(|e| json_error(&e, ".".to_owned()))?;
+    de.end()
+        .map_err(|e| json_error(&e, ".".to_owned(), false))?;
     Ok(value)
 }
 
-fn json_error(e: &serde_json::Error, path: String) -> ApiError {
+/// Whether `bytes` are one JSON value, whatever its shape. serde_json reports some shape
+/// errors as syntax (an array longer than a fixed-size one is "trailing characters"
+/// inside it; a number beyond f64, "number out of range"): in valid JSON they are the
+/// value's fault, a 422, not the document's.
+fn is_json(bytes: &[u8]) -> bool {
+    serde_json::from_slice::<serde::de::IgnoredAny>(bytes).is_ok()
+}
+
+fn json_error(e: &serde_json::Error, path: String, valid_json: bool) -> ApiError {
     let line = u64::try_from(e.line()).unwrap_or(u64::MAX);
     let column = u64::try_from(e.column()).unwrap_or(u64::MAX);
+    let message = strip_position(&e.to_string());
     match e.classify() {
-        serde_json::error::Category::Data => {
-            let message = strip_position(&e.to_string());
-            ApiError::InvalidBody {
-                field: with_missing_field(path, &message),
-                message,
-                line,
-                column,
-            }
-        }
+        serde_json::error::Category::Data => ApiError::InvalidBody {
+            field: with_missing_field(path, &message),
+            message,
+            line,
+            column,
+        },
+        serde_json::error::Category::Syntax if valid_json => ApiError::InvalidBody {
+            message: if message == "trailing characters" {
+                "more elements than the array takes".to_owned()
+            } else {
+                message
+            },
+            field: path,
+            line,
+            column,
+        },
         // Syntax, an early end, or a read error (which a slice never has).
         _ => ApiError::MalformedJson {
             field: (path != "." && !path.is_empty()).then_some(path),
-            message: strip_position(&e.to_string()),
+            message,
             line,
             column,
         },
@@ -176,9 +196,28 @@ mod tests {
 
     #[test]
     fn overflow_is_a_shape_error_not_a_panic() {
+        // Valid JSON, a number out of f64's range: the value's fault, 422.
         let e = from_json_bytes::<Body>(br#"{"a": {"xs": [1, 2, 1e999]}}"#).unwrap_err();
-        assert_eq!(e.status_code(), 400, "{e:?}");
+        assert_eq!(e.status_code(), 422, "{e:?}");
         assert_eq!(e.problem().field.as_deref(), Some("a.xs[2]"), "{e:?}");
+    }
+
+    #[test]
+    fn a_fixed_array_too_long_is_a_shape_error_naming_it() {
+        #[derive(Debug, Deserialize)]
+        #[allow(dead_code)]
+        struct Fixed {
+            p: [f64; 3],
+        }
+        let e = from_json_bytes::<Fixed>(br#"{"p": [0.8, 0, 0.6, 1]}"#).unwrap_err();
+        assert_eq!(e.status_code(), 422, "{e:?}");
+        assert!(
+            e.problem().field.is_some_and(|f| f.starts_with('p')),
+            "{e:?}"
+        );
+        // Not JSON at all stays a 400.
+        let e = from_json_bytes::<Fixed>(br#"{"p": [0.8, 0, 0.6, 1"#).unwrap_err();
+        assert_eq!(e.status_code(), 400, "{e:?}");
     }
 
     #[test]

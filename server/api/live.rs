@@ -122,9 +122,9 @@ struct StationMessage {
     params(("id" = String, Path, description = "The station id"), LiveQuery),
     responses(
         (status = 101, description = "Switching to the WebSocket stream"),
-        (status = 400, description = "Not a WebSocket upgrade, or a bad `hz`", body = Problem, content_type = "application/problem+json"),
+        (status = 400, description = "Not a WebSocket upgrade", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "No such station", body = Problem, content_type = "application/problem+json"),
-        (status = 422, description = "`hz` out of range", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "`hz` not a number, or out of range", body = Problem, content_type = "application/problem+json"),
     ),
     security(("bearer" = []))
 )]

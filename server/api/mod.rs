@@ -36,8 +36,8 @@
 //!
 //! | slug | status | when |
 //! |---|---|---|
-//! | `malformed-json` | 400 | the body is not JSON (`line`, `column`; `field` when inside one, e.g. a number out of range such as `1e999`) |
-//! | `invalid-query` | 400 | a query parameter does not parse (`field`) |
+//! | `malformed-json` | 400 | the body is not JSON (`line`, `column`; `field` when inside one) |
+//! | `invalid-query` | 422 | a query parameter does not parse as its type, or is unknown (`field`) |
 //! | `bad-request` | 400 | anything else malformed (a WebSocket handshake) |
 //! | `unauthorized` | 401 | no key, or a malformed, unknown or revoked one (`WWW-Authenticate: Bearer`) |
 //! | `forbidden` | 403 | the role may not (operators only) |
@@ -48,7 +48,7 @@
 //! | `session-not-active` | 409 | stop of a session that has ended |
 //! | `payload-too-large` | 413 | the body exceeds [`ApiOptions::body_limit_bytes`] |
 //! | `unsupported-media-type` | 415 | a body that is not `application/json` |
-//! | `invalid-body` | 422 | JSON of the wrong shape: wrong type, missing or unknown field (`field`, `line`, `column`) |
+//! | `invalid-body` | 422 | JSON of the wrong shape: wrong type, missing or unknown field, an array of the wrong length, a number beyond f64 such as `1e999` (`field`, `line`, `column`) |
 //! | `invalid-value` | 422 | out of bounds, not finite, too long (`field`) |
 //! | `scenario-not-allowed` | 422 | a `scenario` for a real station |
 //! | `calibration-input` | 422 | a calibration CSV that cannot be used (`field`, `line`) |

@@ -417,8 +417,7 @@ pub struct ListQuery {
     params(ListQuery),
     responses(
         (status = 200, description = "A page of sessions", body = SessionList),
-        (status = 400, description = "A query parameter does not parse", body = Problem, content_type = "application/problem+json"),
-        (status = 422, description = "`limit` out of range", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "A query parameter does not parse, is unknown, or `limit` is out of range", body = Problem, content_type = "application/problem+json"),
     ),
     security(("bearer" = []))
 )]
@@ -602,9 +601,8 @@ impl TelemetryQuery {
             (crate::store::TelemetryJson = "application/json"),
             (String = "text/csv"),
         )),
-        (status = 400, description = "A query parameter does not parse (`format` not csv or json, a bound not a number)", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "No such session (or another app's)", body = Problem, content_type = "application/problem+json"),
-        (status = 422, description = "`from_s` after `to_s`, a bound not finite, or `every` out of range", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "A query parameter does not parse (`format` not csv or json, a bound not a number) or is unknown; `from_s` after `to_s`, a bound not finite, or `every` out of range", body = Problem, content_type = "application/problem+json"),
     ),
     security(("bearer" = []))
 )]

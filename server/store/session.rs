@@ -821,14 +821,42 @@ impl Store {
         Ok(from)
     }
 
-    /// At start: ends every active session `interrupted` (reason `service_restarted`)
-    /// and locks the station of each that had left `queued`. Returns the new locks.
+    /// At start: ends every active session `interrupted` (reason `service_restarted`:
+    /// the service stopped without writing their ending, a crash or a kill) and locks the
+    /// station of each that had left `queued`. Returns the new locks.
     ///
     /// # Errors
     /// The database fails or a stored value is corrupt.
     pub async fn mark_active_sessions_interrupted(&self) -> Result<Vec<StationLock>, StoreError> {
-        const REASON: &str = "service_restarted";
-        const DETAIL: &str = "The service stopped while this session was active.";
+        self.interrupt_active_sessions(
+            "service_restarted",
+            "The service stopped while this session was active.",
+        )
+        .await
+    }
+
+    /// At a clean shutdown, once the arms have stopped: ends every active session
+    /// `interrupted` (reason `service_stopped`) and locks the station of each that had
+    /// left `queued`, so that the file says what happened before the process exits.
+    ///
+    /// # Errors
+    /// The database fails or a stored value is corrupt.
+    pub async fn mark_active_sessions_stopped(&self) -> Result<Vec<StationLock>, StoreError> {
+        self.interrupt_active_sessions(
+            "service_stopped",
+            "The service was shut down while this session was active; the arm was stopped \
+             where it was.",
+        )
+        .await
+    }
+
+    /// Every active session `interrupted` with `reason` and `detail`; the stations of
+    /// those that had left `queued` locked.
+    async fn interrupt_active_sessions(
+        &self,
+        reason: &str,
+        detail: &str,
+    ) -> Result<Vec<StationLock>, StoreError> {
         let mut tx = self.pool().begin_with("BEGIN IMMEDIATE").await?;
         let rows = sqlx::query(
             "SELECT id, station_id, state, (SELECT COALESCE(MAX(seq), -1) + 1 \
@@ -850,8 +878,8 @@ impl Store {
                  failure_reason = ?, failure_detail = ? WHERE id = ?",
             )
             .bind(now)
-            .bind(REASON)
-            .bind(DETAIL)
+            .bind(reason)
+            .bind(detail)
             .bind(&id)
             .execute(&mut *tx)
             .await?;
@@ -863,7 +891,7 @@ impl Store {
             .bind(seq)
             .bind(now)
             .bind(was.as_str())
-            .bind(DETAIL)
+            .bind(detail)
             .execute(&mut *tx)
             .await?;
             if was != SessionState::Queued {

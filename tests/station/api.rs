@@ -336,11 +336,25 @@ async fn bad_input_is_a_4xx_problem_naming_the_field() {
     assert_eq!(p["line"], 3, "{p}");
     assert!(p["column"].is_u64(), "{p}");
     post(b"").await.problem(400, "malformed-json");
-    // JSON has no NaN: an overflowing number is refused, naming where it is.
+    // A number beyond f64 is valid JSON out of range: 422, naming where it is. (JSON has
+    // no NaN: that is not JSON at all.)
     let p = post(br#"{"station_id":"sim-1","vehicle_id":"v","socket_pose":{"position_m":[1e999,0,0],"rpy_rad":[0,0,0]}}"#)
         .await
-        .problem(400, "malformed-json");
+        .problem(422, "invalid-body");
     assert_eq!(p["field"], "socket_pose.position_m[0]", "{p}");
+    // An array longer or shorter than its field takes: 422 naming the field, either way.
+    for (position, body) in [
+        ("[0.8,0,0.6,1]", &br#"{"station_id":"sim-1","vehicle_id":"v","socket_pose":{"position_m":[0.8,0,0.6,1],"rpy_rad":[0,0,0]}}"#[..]),
+        ("[0.8,0]", &br#"{"station_id":"sim-1","vehicle_id":"v","socket_pose":{"position_m":[0.8,0],"rpy_rad":[0,0,0]}}"#[..]),
+    ] {
+        let p = post(body).await.problem(422, "invalid-body");
+        assert!(
+            p["field"]
+                .as_str()
+                .is_some_and(|f| f.starts_with("socket_pose.position_m")),
+            "{position}: {p}"
+        );
+    }
     post(br#"{"station_id":"sim-1","vehicle_id":"v","socket_pose":{"position_m":[0,0,0],"rpy_rad":[NaN,0,0]}}"#)
         .await
         .problem(400, "malformed-json");
@@ -540,7 +554,13 @@ async fn bad_input_is_a_4xx_problem_naming_the_field() {
     let p = app
         .call(Method::GET, "/api/v1/sessions?limit=abc", Some(&key), None)
         .await
-        .problem(400, "invalid-query");
+        .problem(422, "invalid-query");
+    assert_eq!(p["field"], "limit");
+    // A negative limit is a value out of range like limit=0.
+    let p = app
+        .call(Method::GET, "/api/v1/sessions?limit=-1", Some(&key), None)
+        .await
+        .problem(422, "invalid-query");
     assert_eq!(p["field"], "limit");
     let p = app
         .call(
@@ -550,12 +570,12 @@ async fn bad_input_is_a_4xx_problem_naming_the_field() {
             None,
         )
         .await
-        .problem(400, "invalid-query");
+        .problem(422, "invalid-query");
     assert_eq!(p["field"], "state");
     let p = app
         .call(Method::GET, "/api/v1/sessions?limt=5", Some(&key), None)
         .await
-        .problem(400, "invalid-query");
+        .problem(422, "invalid-query");
     assert!(
         p["detail"].as_str().expect("detail").contains("limt"),
         "{p}"
@@ -579,7 +599,7 @@ async fn bad_input_is_a_4xx_problem_naming_the_field() {
     );
     app.call(Method::GET, &uri, Some(&key), None)
         .await
-        .problem(400, "invalid-query");
+        .problem(422, "invalid-query");
     app.call(
         Method::GET,
         "/api/v1/stations/sim-1/live?hz=0",

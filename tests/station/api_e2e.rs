@@ -542,18 +542,17 @@ async fn a_restart_mid_session_interrupts_it_and_locks_the_station() {
     let s = first.post_session(&first.app1, true).await;
     let id = s["id"].as_str().expect("id").to_owned();
     first.wait_for_state(&id, &["charging"]).await;
-    // The service stops: the arm is brought to a safe stop; the session stays active in
-    // the store (the plug is in the car).
+    // The service stops: the arm is brought to a safe stop, and the session's ending is
+    // written before it exits: interrupted, the station locked (the plug is in the car).
     first.shutdown().await;
 
-    // The next start marks it interrupted before the stations start, as `serve` does.
+    // So the next start finds nothing left active, and the station still locked.
     let second = spawn_app_in(dir, &ApiOptions::default(), async |_| {}).await;
     let locks = second.service.interrupted();
-    assert_eq!(locks.len(), 1, "{locks:?}");
-    assert_eq!(locks[0].session_id.to_string(), id);
+    assert!(locks.is_empty(), "{locks:?}");
     let s = second.session(&id).await;
     assert_eq!(s["state"], "interrupted", "{s}");
-    assert_eq!(s["failure"]["reason"], "service_restarted");
+    assert_eq!(s["failure"]["reason"], "service_stopped");
     let station = second
         .call(
             Method::GET,

@@ -364,8 +364,80 @@ async fn a_shutdown_while_charging_cuts_the_power_before_the_simulated_station_g
     let t: Value = serde_json::from_str(&last.expect("a truth before the station went")).unwrap();
     assert_eq!(t["contactor_closed"], false, "left charging: {t}");
     assert_eq!(t["pins"]["power"], true, "the plug stays in: {t}");
-    // The session stays active in the store: the next start marks it interrupted.
+    // The shutdown stored the session's ending: interrupted, the station locked.
     let store = Store::open(dir.path().join("t.db")).await.unwrap();
     let s = store.get_session(&id).await.unwrap().unwrap();
-    assert_eq!(s.state, SessionState::Charging);
+    assert_eq!(
+        (s.state, s.failure_reason.as_deref()),
+        (SessionState::Interrupted, Some("service_stopped"))
+    );
+    assert_eq!(store.station_lock("sim-1").await.unwrap(), Some(id));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn failures_locks_and_acknowledgements_are_logged_once_with_session_station_and_reason() {
+    let _one = crate::common::one_station().await;
+    let _ = crate::common::captured_logs();
+    let bay = start(600.0).await;
+
+    // A sensor that goes silent mid-plug-in: the session fails and the station locks.
+    let failed = bay.submit(compact_at_20(), None).await;
+    bay.wait_for(&failed, |s| s == SessionState::PluggingIn)
+        .await;
+    bay.inject("ft silent on").await;
+    let state = bay.wait_for(&failed, SessionState::is_terminal).await;
+    bay.inject("ft silent off").await;
+    let row = bay.store.get_session(&failed).await.unwrap().unwrap();
+    assert_eq!(state, SessionState::Failed, "{row:?}");
+    let reason = row.failure_reason.expect("a reason");
+    let station = bay.service.supervisor().station("sim-1").unwrap();
+    let unlocked = station.acknowledge().await.unwrap();
+    assert_eq!(unlocked, Some(failed));
+
+    // A queued session stopped before it starts.
+    let running = bay.submit(compact_at_20(), None).await;
+    let queued = bay.submit(compact_at_20(), None).await;
+    bay.wait_for(&running, |s| s != SessionState::Queued).await;
+    station.stop(queued).await.unwrap();
+    bay.wait_for(&queued, SessionState::is_terminal).await;
+    station.estop().await.unwrap();
+    bay.wait_for(&running, SessionState::is_terminal).await;
+
+    let lines = |id: &SessionId, what: &str| -> Vec<String> {
+        crate::common::log_lines_with(&id.to_string())
+            .into_iter()
+            .filter(|l| l.contains(what))
+            .collect()
+    };
+    let failure = lines(&failed, "session failed");
+    assert_eq!(failure.len(), 1, "{failure:#?}");
+    assert!(
+        failure[0].contains("WARN")
+            && failure[0].contains("station=sim-1")
+            && failure[0].contains(&reason),
+        "{failure:?}"
+    );
+    let lock = lines(&failed, "station locked");
+    assert_eq!(lock.len(), 1, "{lock:#?}");
+    assert!(
+        lock[0].contains("WARN") && lock[0].contains("station=sim-1"),
+        "{lock:?}"
+    );
+    let ack = lines(&failed, "acknowledged");
+    assert_eq!(ack.len(), 1, "{ack:#?}");
+    assert!(
+        ack[0].contains("INFO") && ack[0].contains("station=sim-1"),
+        "{ack:?}"
+    );
+    for (id, reason) in [(queued, "stopped"), (running, "emergency_stop")] {
+        let ended = lines(&id, "session aborted");
+        assert_eq!(ended.len(), 1, "{reason}: {ended:#?}");
+        assert!(
+            ended[0].contains("WARN")
+                && ended[0].contains("station=sim-1")
+                && ended[0].contains(reason),
+            "{ended:?}"
+        );
+    }
+    bay.service.shutdown().await;
 }

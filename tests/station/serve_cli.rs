@@ -149,6 +149,68 @@ async fn a_kill_9_mid_plug_in_loses_at_most_the_last_batch_of_telemetry() {
     assert_eq!(session["state"], "interrupted", "{session}");
 }
 
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn after_sigterm_mid_session_the_database_already_says_interrupted() {
+    let _one = one_station().await;
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("station.db");
+    let mut serve = tokio::task::block_in_place(|| ServeProcess::start(&db, &[]));
+    let url = serve.url().to_owned();
+    let key = serve.operator_key().expect("a key").to_owned();
+    let id = tokio::task::block_in_place(|| {
+        wait_until("/readyz", || status_of(&url, "/readyz", None) == 200);
+        let created = post_json(
+            &url,
+            "/api/v1/sessions",
+            &bearer(&key),
+            &session_body("sim-1"),
+        );
+        assert_eq!(created.status, 201, "{}", created.text());
+        let created: serde_json::Value = serde_json::from_slice(&created.body).unwrap();
+        let id = created["id"].as_str().expect("an id").to_owned();
+        wait_until("plugging_in", || {
+            let s = get(&url, &format!("/api/v1/sessions/{id}"), &bearer(&key));
+            serde_json::from_slice::<serde_json::Value>(&s.body).unwrap()["state"] == "plugging_in"
+        });
+        id
+    });
+
+    let pid = serve.child.id().to_string();
+    assert!(
+        Command::new("kill")
+            .args(["-TERM", &pid])
+            .status()
+            .unwrap()
+            .success()
+    );
+    let status = tokio::task::block_in_place(|| {
+        let deadline = Instant::now() + BOUND;
+        loop {
+            if let Some(status) = serve.child.try_wait().unwrap() {
+                break status;
+            }
+            assert!(Instant::now() < deadline, "serve did not exit on SIGTERM");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    });
+    assert!(status.success(), "{status:?}");
+
+    // Read by the store alone, with no service started: the ending is already there.
+    let store = teslacharge::store::Store::open(&db).await.unwrap();
+    let id = teslacharge::store::SessionId::parse(&id).unwrap();
+    let row = store.get_session(&id).await.unwrap().expect("the session");
+    assert_eq!(
+        (row.state, row.failure_reason.as_deref()),
+        (
+            teslacharge::store::SessionState::Interrupted,
+            Some("service_stopped")
+        ),
+        "{row:?}"
+    );
+    assert_eq!(store.station_lock("sim-1").await.unwrap(), Some(id));
+    store.close().await;
+}
+
 #[test]
 fn a_bad_configuration_is_one_error_naming_the_key_and_nothing_starts() {
     let dir = tempfile::tempdir().unwrap();

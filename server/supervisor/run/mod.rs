@@ -60,9 +60,10 @@
 //! # Shutdown
 //!
 //! On [`Control::Shutdown`] the arm is stopped (speed zero), charging is disabled (seen
-//! off, 2 s at most) and the task ends; a session
-//! in progress stays active in the store, so the next start marks it `interrupted` and
-//! locks the station (the plug may be in the car).
+//! off, 2 s at most) and the task ends, leaving the session in progress as it is: the
+//! service, once every station has stopped, stores it `interrupted` (`service_stopped`)
+//! and locks the station (the plug may be in the car). After a crash the next start
+//! does the same (`service_restarted`).
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -230,7 +231,7 @@ enum End {
     /// A stop with the plug out of the car (before it got there, or between plug-in
     /// attempts): the arm stopped in free air.
     StoppedEarly,
-    /// The service is stopping: the session stays active.
+    /// The service is stopping: the session is left for the service to end.
     Shutdown(Option<oneshot::Sender<()>>),
 }
 
@@ -483,6 +484,8 @@ impl StationTask {
         self.store
             .end_session(&session.id, Ending::Aborted, "stopped", DETAIL)
             .await?;
+        tracing::warn!(session = %id, station = %self.config.id, state = ?SessionState::Queued,
+            reason = "stopped", "session aborted: {DETAIL}");
         self.announce(StateChange {
             session_id: id,
             from: Some(SessionState::Queued),
