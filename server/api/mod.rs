@@ -65,7 +65,9 @@
 //! origins are configured), compression, the problem middleware (logs internal errors
 //! once, turns every bare error response into a problem), timeout (503), panic catcher,
 //! body limit (413). The router needs no port: tests drive it with
-//! `tower::ServiceExt::oneshot`.
+//! `tower::ServiceExt::oneshot`. Beneath the router, [`serve`] bounds the connections
+//! themselves: headers within [`HEADER_READ_TIMEOUT`] (10 s; a half-sent request is
+//! closed), at most [`MAX_CONNECTIONS`] (1024) at once, `TCP_NODELAY` on each.
 //!
 //! # Documentation
 //!
@@ -366,27 +368,101 @@ pub fn router(state: AppState, opts: &ApiOptions) -> Router {
         ]))
 }
 
+/// How long a client may take to send a request's headers; then its connection is
+/// closed. Without it a connection that sends half a request line holds a socket (and a
+/// task) for as long as it likes: 300 of them took the server from 29 to 330 open files.
+pub const HEADER_READ_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// HTTP connections served at once; more wait in the kernel's accept queue until one
+/// ends. A live stream's connection stops counting once it is upgraded (its client is
+/// then bounded by the heartbeat: `live`).
+pub const MAX_CONNECTIONS: usize = 1024;
+
 /// Serves `router` on `listener` until `shutdown` resolves, then stops accepting and
 /// waits for the requests in flight. Live streams close when [`AppState::closing`] is
 /// cancelled: do it in `shutdown`.
 ///
+/// Each connection: HTTP/1.1 (with upgrades, for the live stream), `TCP_NODELAY`, its
+/// headers within [`HEADER_READ_TIMEOUT`], at most [`MAX_CONNECTIONS`] at once. axum's
+/// own `serve` sets neither bound, so this is its loop over hyper's connection builder
+/// with them.
+///
 /// # Errors
-/// The listener fails.
+/// Never, today: a failed accept (out of file descriptors, a connection reset before
+/// it was taken) is logged and retried after a pause.
 pub async fn serve(
     listener: tokio::net::TcpListener,
     router: Router,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> std::io::Result<()> {
-    use axum::serve::ListenerExt as _;
-    // No Nagle: a live sample is a small write that must go now. With Nagle, a frame
-    // written while the previous one waits for the client's delayed ACK is held for up
-    // to 40 ms; that was the whole tail of the fan-out's latency (`benches/ws_fanout.rs`).
-    let listener = listener.tap_io(|tcp| {
+    use hyper_util::rt::{TokioIo, TokioTimer};
+    use hyper_util::service::TowerToHyperService;
+    use tower::ServiceExt as _;
+
+    let mut http1 = hyper::server::conn::http1::Builder::new();
+    http1
+        .timer(TokioTimer::new())
+        .header_read_timeout(HEADER_READ_TIMEOUT);
+    let slots = Arc::new(tokio::sync::Semaphore::new(MAX_CONNECTIONS));
+    let connections = tokio_util::task::TaskTracker::new();
+    let draining = CancellationToken::new();
+    let service =
+        router.map_request(|req: Request<hyper::body::Incoming>| req.map(axum::body::Body::new));
+    tokio::pin!(shutdown);
+    loop {
+        let slot = tokio::select! {
+            () = &mut shutdown => break,
+            slot = Arc::clone(&slots).acquire_owned() => match slot {
+                Ok(slot) => slot,
+                Err(_) => break,
+            },
+        };
+        let tcp = tokio::select! {
+            () = &mut shutdown => break,
+            accepted = listener.accept() => match accepted {
+                Ok((tcp, _)) => tcp,
+                Err(error) => {
+                    // As axum's loop: a transient error (EMFILE, a reset) must not end
+                    // the server; pause so that a full descriptor table can drain.
+                    tracing::warn!(%error, "accepting a connection failed");
+                    tokio::time::sleep(Duration::from_millis(100)).await;
+                    continue;
+                }
+            },
+        };
+        // No Nagle: a live sample is a small write that must go now. With Nagle, a
+        // frame written while the previous one waits for the client's delayed ACK is held
+        // for up to 40 ms; that was the whole tail of the fan-out's latency
+        // (`benches/ws_fanout.rs`).
         if let Err(error) = tcp.set_nodelay(true) {
             tracing::debug!(%error, "TCP_NODELAY not set");
         }
-    });
-    axum::serve(listener, router)
-        .with_graceful_shutdown(shutdown)
-        .await
+        let connection = http1
+            .serve_connection(TokioIo::new(tcp), TowerToHyperService::new(service.clone()))
+            .with_upgrades();
+        let draining = draining.clone();
+        connections.spawn(async move {
+            tokio::pin!(connection);
+            tokio::select! {
+                result = connection.as_mut() => {
+                    if let Err(error) = result {
+                        tracing::trace!("connection ended: {error}");
+                    }
+                }
+                () = draining.cancelled() => {
+                    // Finish the request in flight, then close.
+                    connection.as_mut().graceful_shutdown();
+                    if let Err(error) = connection.await {
+                        tracing::trace!("connection ended: {error}");
+                    }
+                }
+            }
+            drop(slot);
+        });
+    }
+    drop(listener);
+    draining.cancel();
+    connections.close();
+    connections.wait().await;
+    Ok(())
 }

@@ -767,3 +767,49 @@ async fn a_live_client_that_stops_reading_is_dropped_within_seconds() {
     assert!(!reader.is_finished(), "the reader's stream is open");
     drop(silent);
 }
+
+#[tokio::test]
+async fn a_connection_that_never_finishes_its_headers_is_closed_on_time() {
+    use teslacharge::api::HEADER_READ_TIMEOUT;
+    use tokio::io::{AsyncReadExt as _, AsyncWriteExt as _};
+    let app = spawn_app().await;
+    let (addr, _stop) = serve(&app).await;
+    // Half a request (slowloris): a request line and one header, never the blank line.
+    let mut slow = tokio::net::TcpStream::connect(addr)
+        .await
+        .expect("connects");
+    slow.write_all(b"GET /api/v1/stations HTTP/1.1\r\nHost: x\r\n")
+        .await
+        .expect("writes");
+    let sent = tokio::time::Instant::now();
+    let mut buf = [0_u8; 1024];
+    let closed = tokio::time::timeout(HEADER_READ_TIMEOUT + Duration::from_secs(5), async {
+        loop {
+            match slow.read(&mut buf).await {
+                Ok(0) | Err(_) => return,
+                Ok(_) => {}
+            }
+        }
+    })
+    .await;
+    assert!(closed.is_ok(), "still open after {:?}", sent.elapsed());
+    assert!(
+        sent.elapsed() >= HEADER_READ_TIMEOUT - Duration::from_secs(1),
+        "closed by the header timeout, not at once: {:?}",
+        sent.elapsed()
+    );
+    // A whole request on a new connection is still served.
+    let mut ok = tokio::net::TcpStream::connect(addr)
+        .await
+        .expect("connects");
+    ok.write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")
+        .await
+        .expect("writes");
+    let mut reply = Vec::new();
+    ok.read_to_end(&mut reply).await.expect("reads");
+    assert!(
+        reply.starts_with(b"HTTP/1.1 200"),
+        "{}",
+        String::from_utf8_lossy(&reply)
+    );
+}
