@@ -903,26 +903,32 @@ fn every_migration_file_is_embedded_in_order_with_its_contents() {
     }
 }
 
-#[tokio::test]
-async fn telemetry_stored_under_the_first_schema_reads_back_after_the_migrations() {
-    let dir = tempfile::tempdir().expect("dir");
-    let path = dir.path().join("old.db");
-    // A database as the first release left it: migration 1 only, a session, a sample.
+/// A database file at `path` with only the first `migrations` applied, as an older
+/// release left it (opened without the store's own migrations and conversion).
+async fn store_at_migration(path: &std::path::Path, migrations: usize) -> Store {
     let options = sqlx::sqlite::SqliteConnectOptions::new()
-        .filename(&path)
+        .filename(path)
         .create_if_missing(true)
         .foreign_keys(true);
     let pool = sqlx::sqlite::SqlitePoolOptions::new()
         .connect_with(options)
         .await
         .expect("pool");
-    Migrator::new(Embedded(&MIGRATIONS[..1]))
+    Migrator::new(Embedded(&MIGRATIONS[..migrations]))
         .await
         .expect("migrator")
         .run(&pool)
         .await
-        .expect("the first schema");
-    let old = Store { pool };
+        .expect("the older schema");
+    Store { pool }
+}
+
+#[tokio::test]
+async fn telemetry_stored_under_the_first_schema_reads_back_after_the_migrations() {
+    let dir = tempfile::tempdir().expect("dir");
+    let path = dir.path().join("old.db");
+    // A database as the first release left it: migration 1 only, a session, a sample.
+    let old = store_at_migration(&path, 1).await;
     // Rows as the first schema's code wrote them (today's code writes columns it lacks).
     let id = SessionId::random().expect("id");
     sqlx::query("INSERT INTO stations (id, created_at_ms) VALUES ('sim-1', 0)")
@@ -995,21 +1001,7 @@ async fn rows_of_the_last_row_per_sample_schema_are_converted_to_chunks_on_open(
     let path = dir.path().join("v4.db");
     // A database as release 4 left it: a row per sample, 1,200 samples of one session
     // and one of another.
-    let options = sqlx::sqlite::SqliteConnectOptions::new()
-        .filename(&path)
-        .create_if_missing(true)
-        .foreign_keys(true);
-    let pool = sqlx::sqlite::SqlitePoolOptions::new()
-        .connect_with(options)
-        .await
-        .expect("pool");
-    Migrator::new(Embedded(&MIGRATIONS[..4]))
-        .await
-        .expect("migrator")
-        .run(&pool)
-        .await
-        .expect("the fourth schema");
-    let old = Store { pool };
+    let old = store_at_migration(&path, 4).await;
     old.ensure_station("sim-1").await.expect("station");
     let new_session = || NewSession {
         station_id: "sim-1".to_owned(),

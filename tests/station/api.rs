@@ -700,21 +700,10 @@ async fn a_locked_station_refuses_before_storing() {
         .json();
     assert_eq!(s["state"], "interrupted");
     assert_eq!(s["failure"]["reason"], "service_restarted");
-    let station = app
-        .call(
-            Method::GET,
-            "/api/v1/stations/sim-1",
-            Some(&app.operator),
-            None,
-        )
-        .await
-        .json();
+    let station = app.station(&app.operator, "sim-1").await;
     assert_eq!(station["status"]["locked"], true);
     assert_eq!(station["status"]["locked_by"], id);
-    let station = app
-        .call(Method::GET, "/api/v1/stations/sim-1", Some(&app.app1), None)
-        .await
-        .json();
+    let station = app.station(&app.app1, "sim-1").await;
     assert_eq!(station["status"]["locked"], true);
     assert_eq!(station["status"]["locked_by"], Value::Null);
     // Stopping a session that has ended is a conflict.

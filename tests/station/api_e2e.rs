@@ -553,28 +553,12 @@ async fn a_restart_mid_session_interrupts_it_and_locks_the_station() {
     let s = second.session(&id).await;
     assert_eq!(s["state"], "interrupted", "{s}");
     assert_eq!(s["failure"]["reason"], "service_stopped");
-    let station = second
-        .call(
-            Method::GET,
-            "/api/v1/stations/sim-1",
-            Some(&second.operator),
-            None,
-        )
-        .await
-        .json();
+    let station = second.station(&second.operator, "sim-1").await;
     assert_eq!(station["status"]["locked"], true);
     assert_eq!(station["status"]["locked_by"], id.as_str());
     // This start's app keys are new: to them the session is another app's, and they see
     // only that the station is locked.
-    let station = second
-        .call(
-            Method::GET,
-            "/api/v1/stations/sim-1",
-            Some(&second.app1),
-            None,
-        )
-        .await
-        .json();
+    let station = second.station(&second.app1, "sim-1").await;
     assert_eq!(station["status"]["locked"], true);
     assert_eq!(station["status"]["locked_by"], Value::Null);
     second
@@ -674,9 +658,8 @@ async fn the_live_stream_does_not_leak_other_apps_sessions() {
                     .await
                     .expect("late B");
                 late_b = Some(next_json(&mut late).await);
-                let get = |key| app.call(Method::GET, "/api/v1/stations/sim-1", Some(key), None);
-                station_for_b = Some(get(&app.app2).await.json());
-                station_for_a = Some(get(&app.app1).await.json());
+                station_for_b = Some(app.station(&app.app2, "sim-1").await);
+                station_for_a = Some(app.station(&app.app1, "sim-1").await);
             }
         }
         if m["type"] == "state" && m["session_id"] == id.as_str() && m["to"] == "completed" {

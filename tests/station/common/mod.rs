@@ -353,6 +353,18 @@ impl TestApp {
     }
 
     /// The service's own shutdown: the arms first, then the writer and the store.
+    /// `GET /api/v1/stations/{id}` with `key`, as JSON.
+    pub async fn station(&self, key: &str, id: &str) -> Value {
+        self.call(
+            Method::GET,
+            &format!("/api/v1/stations/{id}"),
+            Some(key),
+            None,
+        )
+        .await
+        .json()
+    }
+
     pub async fn shutdown(self) {
         let _ = tokio::time::timeout(WAIT, self.service.shutdown()).await;
     }
