@@ -29,10 +29,10 @@ pub use crate::store::rfc3339;
 #[serde(deny_unknown_fields)]
 pub struct PoseDto {
     /// The socket frame's origin (the socket mouth's centre) in the base frame (m).
-    #[schema(example = json!([0.8, 0.0, 0.6]))]
+    #[schema(example = json!([0.8, 0.0, 0.6]), min_items = 3, max_items = 3)]
     pub position_m: [f64; 3],
     /// Roll, pitch, yaw (rad), fixed axes x, y, z.
-    #[schema(example = json!([1.571, 0.0, 1.571]))]
+    #[schema(example = json!([1.571, 0.0, 1.571]), min_items = 3, max_items = 3)]
     pub rpy_rad: [f64; 3],
 }
 
@@ -48,6 +48,7 @@ pub struct ScenarioIn {
     /// Yaw about the socket axis (deg, |·| ≤ 15; default 0).
     pub yaw_deg: Option<f64>,
     /// Lateral error of the estimate, x and y (mm, each |·| ≤ 10; default [0, 0]).
+    #[schema(min_items = 2, max_items = 2)]
     pub offset_mm: Option<[f64; 2]>,
     /// Seed of the simulated sensor's noise (default 1).
     pub seed: Option<u64>,
@@ -122,6 +123,7 @@ pub struct ScenarioOut {
     /// Yaw (deg).
     pub yaw_deg: f64,
     /// Lateral error x, y (mm).
+    #[schema(min_items = 2, max_items = 2)]
     pub offset_mm: [f64; 2],
     /// Noise seed.
     pub seed: u64,

@@ -83,6 +83,7 @@ pub async fn get(
         (status = 200, description = "The parameter sets, the new one active", body = ControllerParams),
         (status = 403, description = "Operators only", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "No parameter set with this id", body = Problem, content_type = "application/problem+json"),
+        (status = 415, description = "The body is not `application/json`", body = Problem, content_type = "application/problem+json"),
         (status = 422, description = "A value out of range (the `field` names it), or not exactly one of `id` and `name`+`config`", body = Problem, content_type = "application/problem+json"),
     ),
     security(("bearer" = []))
@@ -259,6 +260,7 @@ fn derive(body: &CreateCalibration, options: &DesignOptions) -> Result<Derived, 
     responses(
         (status = 201, description = "Stored", body = CalibrationResult),
         (status = 403, description = "Operators only", body = Problem, content_type = "application/problem+json"),
+        (status = 415, description = "The body is not `application/json`", body = Problem, content_type = "application/problem+json"),
         (status = 422, description = "`calibration-input` (the line is named) or `invalid-value`", body = Problem, content_type = "application/problem+json"),
     ),
     security(("bearer" = []))

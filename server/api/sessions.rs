@@ -406,8 +406,10 @@ pub struct ListQuery {
     /// Only this station.
     pub station_id: Option<String>,
     /// Page size, 1 to 500 (default 50).
+    #[param(minimum = 1, maximum = 500)]
     pub limit: Option<u32>,
     /// Skip this many (default 0).
+    #[param(minimum = 0)]
     pub offset: Option<u32>,
 }
 

@@ -1505,3 +1505,54 @@ async fn layers_request_id_compression_cors_and_timeout() {
     );
     app.shutdown().await;
 }
+
+#[test]
+fn the_openapi_document_states_the_lengths_and_ranges_the_server_takes() {
+    let doc = api::ops::openapi_document();
+    let schemas = &doc["components"]["schemas"];
+    for (schema, field, n) in [
+        ("PoseDto", "position_m", 3),
+        ("PoseDto", "rpy_rad", 3),
+        ("ScenarioIn", "offset_mm", 2),
+        ("ScenarioOut", "offset_mm", 2),
+    ] {
+        let f = &schemas[schema]["properties"][field];
+        assert_eq!(
+            (&f["minItems"], &f["maxItems"]),
+            (&json!(n), &json!(n)),
+            "{schema}.{field}: {f}"
+        );
+    }
+    let param = |path: &str, name: &str| -> Value {
+        doc["paths"][path]["get"]["parameters"]
+            .as_array()
+            .expect("parameters")
+            .iter()
+            .find(|p| p["name"] == name)
+            .unwrap_or_else(|| panic!("{path} has no {name}"))["schema"]
+            .clone()
+    };
+    for (path, name, min, max) in [
+        ("/api/v1/sessions", "limit", 1, 500),
+        ("/api/v1/stations/{id}/live", "hz", 1, 500),
+        ("/api/v1/sessions/{id}/telemetry", "every", 1, 10_000),
+    ] {
+        let s = param(path, name);
+        assert_eq!(
+            (&s["minimum"], &s["maximum"]),
+            (&json!(min), &json!(max)),
+            "{path} {name}: {s}"
+        );
+    }
+    // The JSON bodies say they may be refused for their media type.
+    for (path, method) in [
+        ("/api/v1/controller/params", "put"),
+        ("/api/v1/calibrations", "post"),
+    ] {
+        let responses = &doc["paths"][path][method]["responses"];
+        assert!(
+            responses.get("415").is_some(),
+            "{method} {path}: {responses}"
+        );
+    }
+}
