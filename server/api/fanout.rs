@@ -151,12 +151,6 @@ impl Fanout {
         }
         receiver
     }
-
-    /// Rates with a tap now (for tests and metrics).
-    #[must_use]
-    pub fn rates(&self) -> usize {
-        lock(&self.taps).by_rate.len()
-    }
 }
 
 /// The taps, whatever a panicking holder left (the map stays consistent: every change

@@ -98,16 +98,7 @@ fn pilot(session: &Value) -> Vec<String> {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_charge_through_rest_completes_with_telemetry_and_live_samples() {
     let app = spawn_app().await;
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
-        .await
-        .expect("bind");
-    let addr = listener.local_addr().expect("addr");
-    let closing = app.state.closing();
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let server = tokio::spawn(api::serve(listener, app.router.clone(), async move {
-        let _ = stop_rx.await;
-        closing.cancel();
-    }));
+    let (addr, stop_tx, server) = serve(&app).await;
     // Follow the station before the session exists, at 50 Hz.
     let url = format!("ws://{addr}/api/v1/stations/sim-1/live?hz=50");
     let (mut ws, _) = ws_connect(&url, Some(&app.app1), None)
@@ -585,19 +576,26 @@ async fn a_restart_mid_session_interrupts_it_and_locks_the_station() {
     second.shutdown().await;
 }
 
-/// A served router: its address, and a sender that shuts it down.
-async fn serve(app: &TestApp) -> (std::net::SocketAddr, tokio::sync::oneshot::Sender<()>) {
+/// The app's router served on 127.0.0.1 port 0: its address, a sender that shuts it
+/// down (closing the live streams), and the server's task.
+async fn serve(
+    app: &TestApp,
+) -> (
+    std::net::SocketAddr,
+    tokio::sync::oneshot::Sender<()>,
+    tokio::task::JoinHandle<std::io::Result<()>>,
+) {
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
         .await
         .expect("bind");
     let addr = listener.local_addr().expect("addr");
     let closing = app.state.closing();
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    tokio::spawn(api::serve(listener, app.router.clone(), async move {
+    let server = tokio::spawn(api::serve(listener, app.router.clone(), async move {
         let _ = stop_rx.await;
         closing.cancel();
     }));
-    (addr, stop_tx)
+    (addr, stop_tx, server)
 }
 
 /// Every text frame that arrives until none has come for `quiet`.
@@ -618,7 +616,7 @@ type Ws =
 #[tokio::test]
 async fn the_live_stream_does_not_leak_other_apps_sessions() {
     let app = spawn_app().await;
-    let (addr, _stop) = serve(&app).await;
+    let (addr, _stop, _server) = serve(&app).await;
     let url = format!("ws://{addr}/api/v1/stations/sim-1/live");
     // App B and an operator follow the station from before the session exists.
     let (mut b, _) = ws_connect(&url, Some(&app.app2), None).await.expect("B");
@@ -708,7 +706,7 @@ async fn the_live_stream_does_not_leak_other_apps_sessions() {
 async fn a_live_client_that_stops_reading_is_dropped_within_seconds() {
     use teslacharge::api::live::{PING_INTERVAL, PONG_TIMEOUT, SEND_TIMEOUT};
     let app = spawn_app().await;
-    let (addr, _stop) = serve(&app).await;
+    let (addr, _stop, _server) = serve(&app).await;
     let url = format!("ws://{addr}/api/v1/stations/sim-1/live");
     // One client reads everything (and so answers every ping); the other never reads
     // after the handshake, as a frozen browser tab or a dead link.
@@ -756,7 +754,7 @@ async fn a_connection_that_never_finishes_its_headers_is_closed_on_time() {
     use teslacharge::api::HEADER_READ_TIMEOUT;
     use tokio::io::{AsyncReadExt as _, AsyncWriteExt as _};
     let app = spawn_app().await;
-    let (addr, _stop) = serve(&app).await;
+    let (addr, _stop, _server) = serve(&app).await;
     // Half a request (slowloris): a request line and one header, never the blank line.
     let mut slow = tokio::net::TcpStream::connect(addr)
         .await
