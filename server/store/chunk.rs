@@ -15,7 +15,7 @@
 //!   twists to 1 µm/s and 1 µrad/s. The stored value is the nearest multiple of the
 //!   quantum, so a value is kept to within half a quantum (a decimal literal with no more
 //!   digits than the quantum reads back exactly). NaN (a value the sensor did not give)
-//!   and ±∞ are kept; a finite value beyond ±2⁵³ quanta is stored as ±∞.
+//!   and ±∞ are kept; a finite value beyond ±2⁵⁰ quanta is stored as ±∞.
 //! - **Deltas, as zigzag varints.** Consecutive samples of a control loop differ little:
 //!   each column stores its first value and then the difference to the previous one, as a
 //!   LEB128 varint of the zigzag-mapped difference, so a change of under 64 quanta takes
@@ -99,15 +99,18 @@ pub enum ChunkError {
     Trailing(usize),
 }
 
-/// Quantised NaN, +∞ and −∞: values no finite value within ±2⁵³ quanta takes.
+/// Quantised NaN, +∞ and −∞: values no finite value within ±2⁵⁰ quanta takes.
 const Q_NAN: i64 = i64::MIN;
 const Q_POS_INF: i64 = i64::MAX;
 const Q_NEG_INF: i64 = i64::MIN + 1;
-/// Finite values are kept within ±2⁵³ quanta (where an f64 holds every integer).
-const Q_LIMIT: f64 = 9_007_199_254_740_992.0;
+/// Finite values are kept within ±2⁵⁰ quanta. Not 2⁵³ (where an f64 still holds every
+/// integer): reading a value back divides by the resolution and storing it again
+/// multiplies, two roundings of up to 2⁻⁵³ each, and only below 2⁵¹ do they stay under
+/// half a quantum — so a value read back is stored again as the same count.
+const Q_LIMIT: f64 = 1_125_899_906_842_624.0;
 
 /// `x` as a count of quanta (`per_unit` of them per unit).
-#[allow(clippy::cast_possible_truncation)] // |q| < 2^53 by the checks before the cast
+#[allow(clippy::cast_possible_truncation)] // |q| < 2^50 by the checks before the cast
 fn quantize(x: f64, per_unit: f64) -> i64 {
     if x.is_nan() {
         return Q_NAN;
@@ -123,7 +126,7 @@ fn quantize(x: f64, per_unit: f64) -> i64 {
 }
 
 /// The value of `q` quanta.
-#[allow(clippy::cast_precision_loss)] // |q| < 2^53 outside the special values
+#[allow(clippy::cast_precision_loss)] // |q| < 2^50 outside the special values
 fn dequantize(q: i64, per_unit: f64) -> f64 {
     match q {
         Q_NAN => f64::NAN,
@@ -448,6 +451,17 @@ mod tests {
     }
 
     #[test]
+    fn a_huge_value_read_back_is_stored_again_unchanged() {
+        // Found by CI: −4.49 × 10⁹ rad/s is 4.49 × 10¹⁵ µrad/s counts, where dividing and
+        // multiplying by 10⁶ moved the count by one on the second round trip.
+        let mut s = at(0, SessionState::Queued);
+        s.twist_angular_rad_s[1] = -4_494_316_668.729_816;
+        let once = decode(&encode(&[s])).expect("decodes");
+        let twice = decode(&encode(&once)).expect("decodes");
+        assert!(same(&once[0], &twice[0]), "{:?} != {:?}", once[0], twice[0]);
+    }
+
+    #[test]
     fn damaged_blobs_are_errors() {
         let good = encode(&[
             at(0, SessionState::PluggingIn),
@@ -518,7 +532,7 @@ mod tests {
                     let q = x * per_unit;
                     let ok = if x.is_nan() {
                         y.is_nan()
-                    } else if q.abs() >= Q_LIMIT - 1.0 {
+                    } else if q.round().abs() >= Q_LIMIT {
                         y.is_infinite() && y.signum() == x.signum()
                     } else {
                         (x - y).abs() <= 0.5 / per_unit * (1.0 + 1e-9) + x.abs() * 1e-15
@@ -531,6 +545,14 @@ mod tests {
             for (a, b) in back.iter().zip(&again) {
                 prop_assert!(same(a, b));
             }
+        }
+
+        #[test]
+        fn every_count_within_the_limit_survives_reading_back(
+            q in -(1_i64 << 50) + 1..(1_i64 << 50), // ±Q_LIMIT, exclusive
+            per_unit in prop::sample::select(COLUMNS.iter().map(|(_, p)| *p).collect::<Vec<_>>()),
+        ) {
+            prop_assert_eq!(quantize(dequantize(q, per_unit), per_unit), q);
         }
 
         #[test]
