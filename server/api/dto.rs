@@ -28,11 +28,12 @@ pub use crate::store::rfc3339;
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PoseDto {
-    /// The socket frame's origin (the socket mouth's centre) in the base frame (m).
-    #[schema(example = json!([0.8, 0.0, 0.6]), min_items = 3, max_items = 3)]
+    /// The socket frame's origin (the socket mouth's centre) in the base frame (m, each
+    /// within ±5).
+    #[schema(schema_with = super::bounds::position_m)]
     pub position_m: [f64; 3],
-    /// Roll, pitch, yaw (rad), fixed axes x, y, z.
-    #[schema(example = json!([1.571, 0.0, 1.571]), min_items = 3, max_items = 3)]
+    /// Roll, pitch, yaw (rad, each within ±2π), fixed axes x, y, z.
+    #[schema(schema_with = super::bounds::rpy_rad)]
     pub rpy_rad: [f64; 3],
 }
 
@@ -42,15 +43,19 @@ pub struct PoseDto {
 #[serde(deny_unknown_fields)]
 pub struct ScenarioIn {
     /// θx of the charger against the true socket (deg, |·| ≤ 15; default 4).
+    #[schema(minimum = -15.0, maximum = 15.0)]
     pub angle_x_deg: Option<f64>,
     /// θy (deg, |·| ≤ 15; default 4).
+    #[schema(minimum = -15.0, maximum = 15.0)]
     pub angle_y_deg: Option<f64>,
     /// Yaw about the socket axis (deg, |·| ≤ 15; default 0).
+    #[schema(minimum = -15.0, maximum = 15.0)]
     pub yaw_deg: Option<f64>,
     /// Lateral error of the estimate, x and y (mm, each |·| ≤ 10; default [0, 0]).
-    #[schema(min_items = 2, max_items = 2)]
+    #[schema(schema_with = super::bounds::offset_mm)]
     pub offset_mm: Option<[f64; 2]>,
-    /// Seed of the simulated sensor's noise (default 1).
+    /// Seed of the simulated sensor's noise (0 to 2⁵³ − 1; default 1).
+    #[schema(schema_with = super::bounds::seed)]
     pub seed: Option<u64>,
     /// The car: a profile's name (`compact`, `city`, `large`, `demo`; at 50 %) or its
     /// numbers (default: `demo`, a 10 Wh pack at 50 %, which charges full in seconds).
@@ -58,15 +63,42 @@ pub struct ScenarioIn {
 }
 
 /// A simulated car: a documented profile by name, or its numbers.
-#[derive(Debug, Clone, PartialEq, Deserialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(untagged)]
 pub enum CarIn {
     /// `compact` (40 kWh, 11 kW, 3 phases), `city` (22 kWh, 3.7 kW, 1 phase), `large`
     /// (77 kWh, 11 kW, 3 phases) or `demo` (10 Wh, 11 kW, 3 phases), at 50 %.
-    #[schema(example = "compact")]
     Profile(String),
     /// Its numbers; those left out are the profile's (`demo` unless named).
     Spec(CarSpecIn),
+}
+
+// By hand, as the derive cannot put the profiles' names on the string variant.
+impl utoipa::PartialSchema for CarIn {
+    fn schema() -> utoipa::openapi::RefOr<utoipa::openapi::schema::Schema> {
+        use utoipa::openapi::schema::OneOfBuilder;
+        OneOfBuilder::new()
+            .item(super::bounds::car_profile())
+            .item(utoipa::openapi::Ref::from_schema_name(CarSpecIn::name()))
+            .description(Some(
+                "A profile's name, or its numbers (those left out are the profile's, `demo` \
+                 unless named).",
+            ))
+            .into()
+    }
+}
+
+impl ToSchema for CarIn {
+    fn schemas(
+        schemas: &mut Vec<(
+            String,
+            utoipa::openapi::RefOr<utoipa::openapi::schema::Schema>,
+        )>,
+    ) {
+        use utoipa::PartialSchema as _;
+        schemas.push((CarSpecIn::name().into_owned(), CarSpecIn::schema()));
+        <CarSpecIn as ToSchema>::schemas(schemas);
+    }
 }
 
 /// A simulated car's numbers.
@@ -74,14 +106,19 @@ pub enum CarIn {
 #[serde(deny_unknown_fields)]
 pub struct CarSpecIn {
     /// The profile the other fields change (default `demo`).
+    #[schema(schema_with = super::bounds::car_profile_or_null)]
     pub profile: Option<String>,
     /// Usable battery (kWh, (0, 250]).
+    #[schema(exclusive_minimum = 0.0, maximum = 250.0)]
     pub battery_kwh: Option<f64>,
     /// State of charge on arrival (%, [0, 100]; default 50).
+    #[schema(minimum = 0.0, maximum = 100.0)]
     pub soc_pct: Option<f64>,
     /// The on-board charger's most power (kW, [1, 43]).
+    #[schema(minimum = 1.0, maximum = 43.0)]
     pub max_power_kw: Option<f64>,
     /// 1 or 3.
+    #[schema(schema_with = super::bounds::phases)]
     pub phases: Option<u8>,
 }
 
@@ -107,9 +144,11 @@ pub struct CarOut {
 #[serde(deny_unknown_fields)]
 pub struct TargetIn {
     /// Energy into the car as the EVSE's meter counts it (Wh, (0, 200000]).
+    #[schema(exclusive_minimum = 0.0, maximum = 200_000.0)]
     pub energy_wh: Option<f64>,
     /// The car's state of charge (%, (0, 100]): simulated stations only (the control
     /// pilot carries no state of charge).
+    #[schema(exclusive_minimum = 0.0, maximum = 100.0)]
     pub soc_pct: Option<f64>,
 }
 
@@ -126,6 +165,7 @@ pub struct ScenarioOut {
     #[schema(min_items = 2, max_items = 2)]
     pub offset_mm: [f64; 2],
     /// Noise seed.
+    #[schema(minimum = 0, maximum = 9_007_199_254_740_991_u64)]
     pub seed: u64,
     /// The car.
     pub car: CarOut,
@@ -139,7 +179,7 @@ pub struct CreateSession {
     #[schema(example = "sim-1")]
     pub station_id: String,
     /// The car, as the app names it (1 to 100 characters).
-    #[schema(example = "WVW-ZZZ-1234")]
+    #[schema(schema_with = super::bounds::vehicle_id, example = "WVW-ZZZ-1234")]
     pub vehicle_id: String,
     /// The camera's estimate of the socket in the robot's base frame. A simulated
     /// station shows the pose its bay expects as `bay.socket_pose`.
@@ -155,7 +195,7 @@ pub struct CreateSession {
     /// characters); left out: the station's default tag. A station without a network
     /// stores it and asks no one.
     #[serde(default)]
-    #[schema(example = "APP-USER-42", min_length = 1, max_length = 20)]
+    #[schema(schema_with = super::bounds::id_tag, example = "APP-USER-42")]
     pub id_tag: Option<String>,
 }
 
@@ -730,6 +770,7 @@ pub struct PutControllerParams {
     /// Select a stored set.
     pub id: Option<i64>,
     /// The name of a new set (1 to 100 characters).
+    #[schema(schema_with = super::bounds::set_name_or_null)]
     pub name: Option<String>,
     /// A new set's whole configuration, in the shape of `paper_default.config`; every
     /// value is validated (positive stiffness, finite numbers, …).
@@ -854,6 +895,7 @@ pub enum StatisticDto {
 #[serde(deny_unknown_fields)]
 pub struct CreateCalibration {
     /// The parameter set's name (1 to 100 characters).
+    #[schema(schema_with = super::bounds::set_name)]
     pub name: String,
     /// A Table I CSV (`quantity,mean,max,std,unit`).
     pub table1_csv: Option<String>,

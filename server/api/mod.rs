@@ -72,11 +72,15 @@
 //! # Documentation
 //!
 //! `GET /api/v1/openapi.json` is generated from the handlers and the DTOs ([`dto`]:
-//! the store's and supervisor's types stay free of utoipa). `GET /api/v1/docs` is a
+//! the store's and supervisor's types stay free of utoipa); where a derive cannot state
+//! a bound the handlers check (an array's items, a text rule, a set of names),
+//! [`bounds`] builds it from the handlers' own constants. A bounded schemathesis run
+//! with every check judges the document against the server in the test suite. `GET /api/v1/docs` is a
 //! small self-contained page that renders it: no Swagger UI, whose assets come from a
 //! CDN or are fetched at build time, because a station may be offline.
 
 pub mod auth;
+pub mod bounds;
 pub mod dashboard;
 pub mod dto;
 pub mod error;

@@ -1,8 +1,9 @@
 //! The OpenAPI 3.1 document, generated from the handlers' `#[utoipa::path]` attributes
 //! and the DTOs' `ToSchema` derives. Two modifiers add what attributes cannot say once
 //! for all: the bearer security scheme with the authentication rules, the list of
-//! problem types (from [`ProblemType::ALL`], so it cannot drift), and the 401/500
-//! problem responses every authenticated operation can give.
+//! problem types (from [`ProblemType::ALL`], so it cannot drift), the 401/500 problem
+//! responses every authenticated operation can give, and the 400/413/415/422 of every
+//! operation that takes a JSON body.
 
 use std::fmt::Write as _;
 
@@ -112,7 +113,34 @@ fn problem_response(description: &str) -> RefOr<utoipa::openapi::Response> {
 
 fn add_common_responses(op: &mut Operation) {
     let authenticated = op.security.as_ref().is_some_and(|s| !s.is_empty());
+    let takes_a_body = op.request_body.is_some();
     let responses = &mut op.responses.responses;
+    if takes_a_body {
+        // What the JSON extractor and the body limit answer, before the handler runs.
+        for (status, description) in [
+            (
+                "400",
+                "`malformed-json`: the body is not JSON (`line`, `column`)",
+            ),
+            (
+                "413",
+                "`payload-too-large`: the body exceeds the configured limit",
+            ),
+            (
+                "415",
+                "`unsupported-media-type`: the body is not `application/json`",
+            ),
+            (
+                "422",
+                "`invalid-body`: JSON of the wrong shape (`field`, `line`, `column`), or \
+                 `invalid-value`: a value out of bounds (`field`)",
+            ),
+        ] {
+            responses
+                .entry(status.to_owned())
+                .or_insert_with(|| problem_response(description));
+        }
+    }
     if authenticated {
         responses
             .entry("401".to_owned())

@@ -26,11 +26,10 @@ use crate::control::{ControllerConfig, Mode, SettleRule};
 use crate::store::{ParameterSetId, Provenance};
 
 /// The longest parameter set name (characters), as the store keeps it.
-const MAX_NAME_CHARS: usize = 100;
+pub const MAX_NAME_CHARS: usize = 100;
 
 fn name(field: &str, s: &str) -> Result<(), ApiError> {
-    if s.trim().is_empty() || s.chars().count() > MAX_NAME_CHARS || s.chars().any(char::is_control)
-    {
+    if !super::bounds::text_ok(s, MAX_NAME_CHARS) {
         return Err(ApiError::InvalidValue {
             field: field.to_owned(),
             message: format!(

@@ -42,6 +42,9 @@ pub const MAX_POSITION_M: f64 = 5.0;
 pub const MAX_RPY_RAD: f64 = std::f64::consts::TAU;
 /// The longest vehicle id (characters).
 pub const MAX_VEHICLE_ID_CHARS: usize = 100;
+/// The largest noise seed of a scenario: 2⁵³ − 1, the largest integer a JavaScript number
+/// (a browser's JSON) holds exactly, so a seed shown is the seed stored.
+pub const MAX_SEED: u64 = (1 << 53) - 1;
 
 fn invalid(field: impl Into<String>, message: impl Into<String>) -> ApiError {
     ApiError::InvalidValue {
@@ -226,27 +229,34 @@ pub fn scenario(input: &ScenarioIn) -> Result<(ScenarioOut, ParkedCar), ApiError
         )?;
     }
     let parked = car(input.car.as_ref())?;
+    let seed = input.seed.unwrap_or(defaults.seed);
+    if seed > MAX_SEED {
+        return Err(invalid(
+            "scenario.seed",
+            format!("must be 0 to {MAX_SEED} (2^53 − 1), got {seed}"),
+        ));
+    }
     let out = ScenarioOut {
         angle_x_deg: angle("angle_x_deg", input.angle_x_deg, defaults.angle_x_deg)?,
         angle_y_deg: angle("angle_y_deg", input.angle_y_deg, defaults.angle_y_deg)?,
         yaw_deg: angle("yaw_deg", input.yaw_deg, defaults.yaw_deg)?,
         offset_mm: offset,
-        seed: input.seed.unwrap_or(defaults.seed),
+        seed,
         car: car_out(&parked),
     };
     Ok((out, parked))
 }
 
 fn vehicle_id(s: &str) -> Result<(), ApiError> {
-    let n = s.chars().count();
-    if s.trim().is_empty() || n > MAX_VEHICLE_ID_CHARS {
+    if s.chars().any(char::is_control) {
+        return Err(invalid("vehicle_id", "must not contain control characters"));
+    }
+    if !super::bounds::text_ok(s, MAX_VEHICLE_ID_CHARS) {
+        let n = s.chars().count();
         return Err(invalid(
             "vehicle_id",
             format!("must be 1 to {MAX_VEHICLE_ID_CHARS} characters, not blank, got {n}"),
         ));
-    }
-    if s.chars().any(char::is_control) {
-        return Err(invalid("vehicle_id", "must not contain control characters"));
     }
     Ok(())
 }
@@ -409,7 +419,7 @@ pub struct ListQuery {
     #[param(minimum = 1, maximum = 500)]
     pub limit: Option<u32>,
     /// Skip this many (default 0).
-    #[param(minimum = 0)]
+    #[param(value_type = Option<i64>, minimum = 0, maximum = 4_294_967_295_i64)]
     pub offset: Option<u32>,
 }
 

@@ -419,6 +419,12 @@ async fn bad_input_is_a_4xx_problem_naming_the_field() {
             "scenario.offset_mm[1]",
         ),
         (json!({"scenario": {"car": "truck"}}), "scenario.car"),
+        // Above 2^53 − 1, beyond what a browser's JSON holds exactly.
+        (
+            json!({"scenario": {"seed": 9_007_199_254_740_992_u64}}),
+            "scenario.seed",
+        ),
+        (json!({"vehicle_id": " \u{3000}\u{a0}"}), "vehicle_id"),
         (
             json!({"scenario": {"car": {"profile": "van"}}}),
             "scenario.car.profile",
@@ -1536,6 +1542,7 @@ fn the_openapi_document_states_the_lengths_and_ranges_the_server_takes() {
         ("/api/v1/sessions", "limit", 1, 500),
         ("/api/v1/stations/{id}/live", "hz", 1, 500),
         ("/api/v1/sessions/{id}/telemetry", "every", 1, 10_000),
+        ("/api/v1/sessions", "offset", 0, u64::from(u32::MAX)),
     ] {
         let s = param(path, name);
         assert_eq!(
@@ -1544,15 +1551,27 @@ fn the_openapi_document_states_the_lengths_and_ranges_the_server_takes() {
             "{path} {name}: {s}"
         );
     }
-    // The JSON bodies say they may be refused for their media type.
+    // The JSON bodies say they may be refused as not JSON, too large, not JSON's media
+    // type, or of the wrong shape.
     for (path, method) in [
+        ("/api/v1/sessions", "post"),
         ("/api/v1/controller/params", "put"),
         ("/api/v1/calibrations", "post"),
     ] {
         let responses = &doc["paths"][path][method]["responses"];
-        assert!(
-            responses.get("415").is_some(),
-            "{method} {path}: {responses}"
-        );
+        for status in ["400", "413", "415", "422"] {
+            assert!(
+                responses.get(status).is_some(),
+                "{method} {path} does not document {status}: {responses}"
+            );
+        }
     }
+    // The items of a bounded vector, and a seed a browser holds exactly.
+    let position = &schemas["PoseDto"]["properties"]["position_m"]["items"];
+    assert_eq!(
+        (&position["minimum"], &position["maximum"]),
+        (&json!(-5), &json!(5))
+    );
+    let seed = &schemas["ScenarioIn"]["properties"]["seed"];
+    assert_eq!(seed["maximum"], json!(9_007_199_254_740_991_u64), "{seed}");
 }

@@ -3,7 +3,8 @@
 //! telemetry and live samples over a WebSocket on a real port; stop while charging, a
 //! queue that fills up and the stops of queued sessions; an e-stop that locks the
 //! station until an operator acknowledges it; and a restart mid-session that leaves the
-//! session `interrupted` and the station locked.
+//! session `interrupted` and the station locked. And schemathesis, every check on, over
+//! the OpenAPI document the server serves.
 //!
 //! The simulated physics runs at the wall clock's pace, so these take seconds each and
 //! run one at a time (`common::one_station`).
@@ -793,4 +794,62 @@ async fn a_connection_that_never_finishes_its_headers_is_closed_on_time() {
         "{}",
         String::from_utf8_lossy(&reply)
     );
+}
+
+/// schemathesis (pinned in `tests/interop/requirements.txt`) generates requests from the
+/// document the server serves — valid ones, and ones that break it — with every check on
+/// (status codes, content types, response schemas, valid data accepted, invalid data
+/// rejected, auth ignored, …), a fixed seed and a minute's budget, against the service
+/// with its simulated station. The few rules a schema cannot state are listed, with
+/// why, in `tests/interop/schemathesis.toml`.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn schemathesis_finds_nothing_the_openapi_document_does_not_say() {
+    // schemathesis keeps a core busy: the machine to itself, as the dashboard's tests.
+    let _machine = one_station().await;
+    let app = spawn_app().await;
+    let (addr, _stop, _server) = serve(&app).await;
+    let python = python_with_requirements();
+    let interop = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/interop");
+    let work = tempfile::tempdir().expect("temp dir");
+    let base = format!("http://{addr}");
+    let out = tokio::process::Command::new(&python)
+        .current_dir(work.path())
+        .args([
+            "-c",
+            "import sys; from schemathesis.cli import schemathesis; \
+             sys.argv[0] = 'schemathesis'; schemathesis()",
+            "--config-file",
+        ])
+        .arg(interop.join("schemathesis.toml"))
+        .args([
+            "run",
+            &format!("{base}/api/v1/openapi.json"),
+            "--url",
+            &base,
+        ])
+        .args([
+            "--checks",
+            "all",
+            "--seed",
+            "1",
+            "--max-time",
+            "60",
+            "--workers",
+            "1",
+        ])
+        .args(["--generation-database", "none", "--no-color", "--header"])
+        .arg(format!("Authorization: Bearer {}", app.operator))
+        .output()
+        .await
+        .expect("schemathesis runs");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let report = format!("{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "schemathesis failed:\n{report}");
+    // It ran: every operation of the document but the WebSocket one, and many cases.
+    assert!(stdout.contains("Tested: 16"), "{report}");
+    let generated: u64 = stdout
+        .lines()
+        .find_map(|l| l.trim().split_once(" generated, ")?.0.parse().ok())
+        .unwrap_or(0);
+    assert!(generated >= 1000, "only {generated} cases:\n{report}");
 }

@@ -462,7 +462,7 @@ fn find_or_install_python() -> PathBuf {
         Command::new(python)
             .args([
                 "-c",
-                "import pymodbus, serial, rtde_receive, ocpp, websockets",
+                "import pymodbus, serial, rtde_receive, ocpp, websockets, schemathesis",
             ])
             .stderr(std::process::Stdio::null())
             .status()
