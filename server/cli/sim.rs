@@ -8,7 +8,7 @@ use std::process::ExitCode;
 use teslacharge::bay::Scenario;
 use teslacharge::control::{DEFAULT_PIVOT_M, Mode, NonNegative};
 use teslacharge::evaluation::batch::{
-    BatchSummary, Envelope, Spread, draw_models, draw_scenarios, summarize,
+    BatchSummary, Envelope, Spread, Throughput, draw_models, draw_scenarios, summarize,
 };
 use teslacharge::evaluation::identify::Refinement;
 use teslacharge::evaluation::{FT_FRAME_TIME_S, PhaseReport, RunConfig, RunResult, TraceRow, run};
@@ -673,6 +673,7 @@ fn sim_batch(args: &BatchArgs) -> ExitCode {
                 .progress_chars("=> "),
         );
         bar.set_prefix(format!("{:?}", mode.mode()).to_lowercase());
+        let started = std::time::Instant::now();
         let results: Result<Vec<RunResult>, _> = scenarios
             .par_iter()
             .enumerate()
@@ -686,17 +687,19 @@ fn sim_batch(args: &BatchArgs) -> ExitCode {
                 None => run(s, &cfg, None),
             })
             .collect();
+        let wall_s = started.elapsed().as_secs_f64();
         bar.finish_and_clear();
         let results = match results {
             Ok(r) => r,
             Err(e) => return usage_error(&format!("cannot set up the simulation: {e}")),
         };
-        summaries.push(summarize(
-            mode.mode(),
-            envelope,
-            &results,
-            models.as_deref(),
+        let mut summary = summarize(mode.mode(), envelope, &results, models.as_deref());
+        summary.throughput = Some(Throughput::new(
+            summary.sim_time_s,
+            wall_s,
+            rayon::current_num_threads(),
         ));
+        summaries.push(summary);
         all_results.push((*mode, cfg, results));
     }
     if let Some(path) = &args.report {
@@ -793,6 +796,19 @@ fn batch_table(summaries: &[BatchSummary]) -> String {
                 failures.join(", ")
             }
         );
+    }
+    for m in summaries {
+        if let Some(t) = m.throughput {
+            let _ = writeln!(
+                s,
+                "{}: {:.0} s simulated in {:.2} s on {} threads, {:.0}× real time per core",
+                format!("{:?}", m.mode).to_lowercase(),
+                m.sim_time_s,
+                t.wall_s,
+                t.threads,
+                t.real_time_per_core
+            );
+        }
     }
     s
 }

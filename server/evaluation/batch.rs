@@ -143,6 +143,35 @@ pub struct BatchSummary {
     pub model_spread: bool,
     /// The first failed trials (at most [`FAILED_LISTED`]), to rerun one with `sim run`.
     pub failed_trials: Vec<FailedTrial>,
+    /// How fast the batch ran, when it was timed (the command times it; this module has
+    /// no clock).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub throughput: Option<Throughput>,
+}
+
+/// How fast a batch simulated: its simulated time over the wall time it took on its
+/// threads.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Throughput {
+    /// Wall time of the mode's trials (s).
+    pub wall_s: f64,
+    /// Threads the trials ran on.
+    pub threads: usize,
+    /// `sim_time_s / (wall_s · threads)`: simulated seconds per second of one core.
+    pub real_time_per_core: f64,
+}
+
+impl Throughput {
+    /// The figure of `sim_time_s` simulated in `wall_s` on `threads` threads.
+    #[must_use]
+    #[allow(clippy::cast_precision_loss)] // thread counts are tiny
+    pub fn new(sim_time_s: f64, wall_s: f64, threads: usize) -> Self {
+        Self {
+            wall_s,
+            threads,
+            real_time_per_core: sim_time_s / (wall_s * threads.max(1) as f64),
+        }
+    }
 }
 
 /// How many failed trials a summary lists.
@@ -227,6 +256,7 @@ pub fn summarize(
             })
             .take(FAILED_LISTED)
             .collect(),
+        throughput: None,
     }
 }
 

@@ -70,10 +70,7 @@
 //! `the_implicit_step_agrees_with_the_explicit_reference` the same against explicit Euler
 //! at 0.2 ms. At 2 ms the plug-in plateau is 9 N off; hence 1 ms.
 
-use nalgebra::{
-    Isometry3, Matrix3, Matrix6, Point3, SMatrix, SVector, Translation3, UnitQuaternion, Vector3,
-    Vector6,
-};
+use nalgebra::{Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3, Vector6};
 use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::SeedableRng;
 
@@ -506,15 +503,56 @@ impl ImplicitSystem {
     }
 }
 
-/// A 6×6 matrix from its four 3×3 blocks.
-fn blocks6(b: [[Matrix3<f64>; 2]; 2]) -> Matrix6<f64> {
-    let mut m = Matrix6::zeros();
-    for (i, row) in b.iter().enumerate() {
-        for (j, block) in row.iter().enumerate() {
-            m.fixed_view_mut::<3, 3>(3 * i, 3 * j).copy_from(block);
+/// The inlet mount's terms of one implicit step ([`World::mount_terms`]).
+#[derive(Debug, Clone, Copy)]
+struct MountTerms {
+    /// `K·dt + C` on the inlet's velocity (N·s/m).
+    d_linear: Matrix3<f64>,
+    /// `k·dt + c` on its angular velocity (N·m·s/rad).
+    d_angular: f64,
+    /// The springs' force at the socket's origin (N).
+    force: Vector3<f64>,
+    /// Their torque (N·m).
+    torque: Vector3<f64>,
+}
+
+/// Solves `a·x = b` for a symmetric positive definite `a` by Cholesky, in place: `a`'s
+/// lower triangle becomes the factor and `b` the solution. Only the lower triangle is
+/// read. False (and `b` unspecified) when `a` is not positive definite, NaN included.
+/// Plain arrays rather than nalgebra's generic decomposition: at 12×12, every physics
+/// step while plug and inlet touch, the loops' fixed bounds let the compiler unroll.
+fn solve_spd<const N: usize>(a: &mut [[f64; N]; N], b: &mut [f64; N]) -> bool {
+    for j in 0..N {
+        let d = a[j][j] - a[j][..j].iter().map(|x| x * x).sum::<f64>();
+        if d.is_nan() || d <= 0.0 {
+            return false;
+        }
+        let d = d.sqrt();
+        a[j][j] = d;
+        let (row_j, inv_d) = (a[j], 1.0 / d);
+        for row_i in &mut a[j + 1..] {
+            let mut v = row_i[j];
+            for k in 0..j {
+                v -= row_i[k] * row_j[k];
+            }
+            row_i[j] = v * inv_d;
         }
     }
-    m
+    for i in 0..N {
+        let mut v = b[i];
+        for k in 0..i {
+            v -= a[i][k] * b[k];
+        }
+        b[i] = v / a[i][i];
+    }
+    for i in (0..N).rev() {
+        let mut v = b[i];
+        for k in i + 1..N {
+            v -= a[k][i] * b[k];
+        }
+        b[i] = v / a[i][i];
+    }
+    true
 }
 
 /// Which bristle a contact of the implicit step owns: a contact feature's (with its
@@ -861,11 +899,11 @@ impl World {
         dt_s: f64,
     ) {
         // The mount's terms with dt = 0 are its springs alone; the damping explicitly.
-        let (_, d_m, f_m) = self.mount_terms(mount, 0.0);
-        let u = self.inlet.twist();
-        let f = f_m - d_m * u;
-        let dv = (force + f.fixed_rows::<3>(0)) / mount.mass_kg * dt_s;
-        let dw = (torque + f.fixed_rows::<3>(3)) / mount.inertia_kg_m2 * dt_s;
+        let m = self.mount_terms(mount, 0.0);
+        let f = m.force - m.d_linear * self.inlet.velocity_b;
+        let t = m.torque - self.inlet.omega_b * m.d_angular;
+        let dv = (force + f) / mount.mass_kg * dt_s;
+        let dw = (torque + t) / mount.inertia_kg_m2 * dt_s;
         self.inlet.velocity_b += dv;
         self.inlet.omega_b += dw;
         self.move_inlet(dt_s);
@@ -973,77 +1011,89 @@ impl World {
         dt_s: f64,
     ) {
         let (c_vv, c_vw, c_ww) = contacts_b.damping_blocks();
-        let d_c = blocks6([[c_vv, c_vw], [c_vw.transpose(), c_ww]]);
         let s = self.body.com_b - self.inlet.pose_b.translation.vector;
-        let mut t = Matrix6::identity();
-        t.fixed_view_mut::<3, 3>(0, 3)
-            .copy_from(&(-s.cross_matrix()));
-        let (m_i, d_m, f_m) = self.mount_terms(mount, dt_s);
-        let f_c = Vector6::new(
-            contacts_b.force.x,
-            contacts_b.force.y,
-            contacts_b.force.z,
-            contacts_b.torque.x,
-            contacts_b.torque.y,
-            contacts_b.torque.z,
+        let sx = s.cross_matrix();
+        let m = self.mount_terms(mount, dt_s);
+        // By 3×3 blocks, T = [[I, −S], [0, I]] with S = [s]×, so Tᵀ = [[I, 0], [S, I]]:
+        // D_c·T = [[c_vv, c_vw − c_vv·S], [c_vwᵀ, c_ww − c_vwᵀ·S]] and Tᵀ·D_c·T adds S times
+        // its top row to its bottom row. A 12×12 product of general matrices would do
+        // the same work many times over; this is the step's hottest code.
+        let c_wv = c_vw.transpose();
+        let dct_01 = c_vw - c_vv * sx;
+        let dct_11 = c_ww - c_wv * sx;
+        let dct = [[c_vv, dct_01], [c_wv, dct_11]];
+        let tdct = [[c_vv, dct_01], [sx * c_vv + c_wv, sx * dct_01 + dct_11]];
+        // The 12×12 matrix by its 3×3 blocks (plug v, ω, then inlet v, ω).
+        let mut a = [[0.0; 12]; 12];
+        let mut add = |bi: usize, bj: usize, m: &Matrix3<f64>| {
+            for (r, row) in a[3 * bi..3 * bi + 3].iter_mut().enumerate() {
+                for (c, x) in row[3 * bj..3 * bj + 3].iter_mut().enumerate() {
+                    *x += m[(r, c)];
+                }
+            }
+        };
+        for p in 0..2 {
+            for q in 0..2 {
+                add(p, q, &plug[p][q]);
+                let coupling = dct[p][q] * -dt_s;
+                add(p, 2 + q, &coupling);
+                add(2 + q, p, &coupling.transpose());
+                add(2 + p, 2 + q, &(tdct[p][q] * dt_s));
+            }
+        }
+        // The inlet's mass and its mount, on the diagonal.
+        add(
+            2,
+            2,
+            &(Matrix3::from_diagonal_element(mount.mass_kg) + m.d_linear * dt_s),
         );
-        let coupling = -dt_s * d_c * t;
-        let mut a = SMatrix::<f64, 12, 12>::zeros();
-        a.fixed_view_mut::<6, 6>(0, 0).copy_from(&blocks6(plug));
-        a.fixed_view_mut::<6, 6>(0, 6).copy_from(&coupling);
-        a.fixed_view_mut::<6, 6>(6, 0)
-            .copy_from(&coupling.transpose());
-        a.fixed_view_mut::<6, 6>(6, 6)
-            .copy_from(&(m_i + (t.transpose() * d_c * t + d_m) * dt_s));
-        let mut b = SVector::<f64, 12>::zeros();
-        b.fixed_rows_mut::<3>(0).copy_from(&plug_linear);
-        b.fixed_rows_mut::<3>(3).copy_from(&plug_angular);
-        b.fixed_rows_mut::<6>(6)
-            .copy_from(&(m_i * self.inlet.twist() + (f_m - t.transpose() * f_c) * dt_s));
+        add(
+            3,
+            3,
+            &Matrix3::from_diagonal_element(mount.inertia_kg_m2 + m.d_angular * dt_s),
+        );
+        let f_c = contacts_b.force;
+        let inlet_linear = self.inlet.velocity_b * mount.mass_kg + (m.force - f_c) * dt_s;
+        let inlet_angular = self.inlet.omega_b * mount.inertia_kg_m2
+            + (m.torque - (s.cross(&f_c) + contacts_b.torque)) * dt_s;
+        let mut b = [0.0; 12];
+        for (k, v) in [plug_linear, plug_angular, inlet_linear, inlet_angular]
+            .iter()
+            .enumerate()
+        {
+            b[3 * k..3 * k + 3].copy_from_slice(v.as_slice());
+        }
         // Positive definite on finite input; on anything else the velocities stay.
-        if let Some(chol) = a.cholesky() {
-            let u = chol.solve(&b);
-            self.body.velocity_b = u.fixed_rows::<3>(0).into_owned();
-            self.body.omega_b = u.fixed_rows::<3>(3).into_owned();
-            self.inlet.velocity_b = u.fixed_rows::<3>(6).into_owned();
-            self.inlet.omega_b = u.fixed_rows::<3>(9).into_owned();
+        if solve_spd(&mut a, &mut b) {
+            let v = |k: usize| Vector3::new(b[3 * k], b[3 * k + 1], b[3 * k + 2]);
+            self.body.velocity_b = v(0);
+            self.body.omega_b = v(1);
+            self.inlet.velocity_b = v(2);
+            self.inlet.omega_b = v(3);
         }
     }
 
-    /// The mount's share of an implicit step: the inlet's mass matrix `M_i`, the
-    /// velocity-proportional `D_m = K·dt + C` and the springs at the start of the step
-    /// `F_m = −K·(deflection)`, as a force at the socket's origin and a torque (base frame).
-    fn mount_terms(
-        &self,
-        mount: &InletMount,
-        dt_s: f64,
-    ) -> (Matrix6<f64>, Matrix6<f64>, Vector6<f64>) {
+    /// The mount's share of an implicit step (base frame): the damping `D_m = K·dt + C`
+    /// on the inlet's twist — a 3×3 block on its velocity, isotropic on its rotation —
+    /// and the springs at the start of the step `F_m = −K·(deflection)`, a force at the
+    /// socket's origin and a torque.
+    fn mount_terms(&self, mount: &InletMount, dt_s: f64) -> MountTerms {
         let rest = self.base_from_socket.isometry();
         let r0 = rest.rotation.to_rotation_matrix().into_inner();
         let k_s = Vector3::new(mount.lateral_n_m, mount.lateral_n_m, mount.axial_n_m);
         let c_s = k_s.map(|k| mount.damping(k, mount.mass_kg));
+        let d_s = k_s * dt_s + c_s;
         let k_b = r0 * Matrix3::from_diagonal(&k_s) * r0.transpose();
-        let c_b = r0 * Matrix3::from_diagonal(&c_s) * r0.transpose();
         let k_r = mount.angular_nm_rad;
         let c_r = mount.damping(k_r, mount.inertia_kg_m2);
         let offset = self.inlet.pose_b.translation.vector - rest.translation.vector;
         let turn = (self.inlet.pose_b.rotation * rest.rotation.inverse()).scaled_axis();
-        let force = -(k_b * offset);
-        let torque = -k_r * turn;
-        let m_i = Matrix6::from_diagonal(&Vector6::new(
-            mount.mass_kg,
-            mount.mass_kg,
-            mount.mass_kg,
-            mount.inertia_kg_m2,
-            mount.inertia_kg_m2,
-            mount.inertia_kg_m2,
-        ));
-        let d_m = blocks6([
-            [k_b * dt_s + c_b, Matrix3::zeros()],
-            [Matrix3::zeros(), Matrix3::identity() * (k_r * dt_s + c_r)],
-        ]);
-        let f_m = Vector6::new(force.x, force.y, force.z, torque.x, torque.y, torque.z);
-        (m_i, d_m, f_m)
+        MountTerms {
+            d_linear: r0 * Matrix3::from_diagonal(&d_s) * r0.transpose(),
+            d_angular: k_r * dt_s + c_r,
+            force: -(k_b * offset),
+            torque: -k_r * turn,
+        }
     }
 
     /// The inlet on its own (nothing touches it), implicit in its mount: rings down to rest
@@ -1053,13 +1103,13 @@ impl World {
         if !moved && self.inlet.twist() == Vector6::zeros() {
             return;
         }
-        let (m_i, d_m, f_m) = self.mount_terms(mount, dt_s);
-        let a = m_i + d_m * dt_s;
-        let b = m_i * self.inlet.twist() + f_m * dt_s;
+        let m = self.mount_terms(mount, dt_s);
+        let a = Matrix3::from_diagonal_element(mount.mass_kg) + m.d_linear * dt_s;
+        let b = self.inlet.velocity_b * mount.mass_kg + m.force * dt_s;
         if let Some(chol) = a.cholesky() {
-            let u = chol.solve(&b);
-            self.inlet.velocity_b = u.fixed_rows::<3>(0).into_owned();
-            self.inlet.omega_b = u.fixed_rows::<3>(3).into_owned();
+            self.inlet.velocity_b = chol.solve(&b);
+            self.inlet.omega_b = (self.inlet.omega_b * mount.inertia_kg_m2 + m.torque * dt_s)
+                / (mount.inertia_kg_m2 + m.d_angular * dt_s);
         }
         self.move_inlet(dt_s);
         // Back at rest to within a micrometre and a microradian: exactly at rest, so the
@@ -1551,5 +1601,42 @@ fn pins_made(pins: &[Pin], engaged_m: &[f64; 7]) -> PinsMade {
         power: [PinName::N, PinName::L1, PinName::L2, PinName::L3]
             .into_iter()
             .all(made),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::solve_spd;
+    use nalgebra::SMatrix;
+
+    #[test]
+    fn the_cholesky_solve_agrees_with_nalgebra_and_refuses_what_is_not_positive_definite() {
+        // A = Bᵀ·B + I for a fixed, full B: positive definite, and far from diagonal.
+        let b = SMatrix::<f64, 12, 12>::from_fn(|i, j| {
+            let x = (i * 12 + j) as f64;
+            (x * 0.37).sin() * 3.0 + if i == j { 1.0 } else { 0.0 }
+        });
+        let a = b.transpose() * b + SMatrix::<f64, 12, 12>::identity();
+        let rhs = nalgebra::SVector::<f64, 12>::from_fn(|i, _| (i as f64 * 1.3).cos() * 10.0);
+        let expected = a.cholesky().expect("positive definite").solve(&rhs);
+        let mut a_rows = [[0.0; 12]; 12];
+        for (i, row) in a_rows.iter_mut().enumerate() {
+            for (j, x) in row.iter_mut().enumerate() {
+                *x = a[(i, j)];
+            }
+        }
+        let mut x: [f64; 12] = rhs.into();
+        assert!(solve_spd(&mut a_rows, &mut x));
+        for (got, want) in x.iter().zip(expected.iter()) {
+            assert!(
+                (got - want).abs() <= 1e-9 * want.abs().max(1.0),
+                "{got} != {want}"
+            );
+        }
+        // Indefinite, and NaN.
+        let mut indefinite = [[1.0, 2.0], [2.0, 1.0]];
+        assert!(!solve_spd(&mut indefinite, &mut [1.0, 1.0]));
+        let mut nan = [[f64::NAN, 0.0], [0.0, 1.0]];
+        assert!(!solve_spd(&mut nan, &mut [1.0, 1.0]));
     }
 }
