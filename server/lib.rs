@@ -12,7 +12,7 @@
 //! | module | owns | pure |
 //! |---|---|---|
 //! | [`frames`] | frame-tagged poses, wrenches and twists; the one wrench transform; the paper's angles θx, θy of a charger in a socket frame | yes |
-//! | [`devices`] | the devices' shared vocabulary: a UR controller's generation, its robot and safety modes (RTDE's values), how a simulated FT-150 is served and its serial frame time, the charger's mounting on the sensor | yes |
+//! | [`devices`] | the devices' shared vocabulary: a UR controller's generation, its robot and safety modes (RTDE's values), the arm's kinematics (`devices::kinematics`), how a simulated FT-150 is served and its serial frame time, the sensor's mounting on the flange and the charger's on the sensor | yes |
 //! | [`bay`] | the charging bay: the simulated bay's socket estimate, the pre-insertion pose, a simulated car's `Scenario` and the true socket it implies, the simulated car (`CarProfile`, `ParkedCar`) | yes |
 //! | [`stats`] | small statistics (median, percentiles, a phase's steady part and plateau, correlation), one definition for the calibration, the evaluation and the station | yes |
 //! | [`control`] | the paper's impedance laws: parameter types, the exact discrete integrator, the plug-in/plug-out controller with its limits and phase termination | yes |

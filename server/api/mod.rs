@@ -49,7 +49,7 @@
 //! | `payload-too-large` | 413 | the body exceeds [`ApiOptions::body_limit_bytes`] |
 //! | `unsupported-media-type` | 415 | a body that is not `application/json` |
 //! | `invalid-body` | 422 | JSON of the wrong shape: wrong type, missing or unknown field, an array of the wrong length, a number beyond f64 such as `1e999` (`field`, `line`, `column`) |
-//! | `invalid-value` | 422 | out of bounds, not finite, too long (`field`) |
+//! | `invalid-value` | 422 | out of bounds, not finite, too long, a socket out of the arm's reach (`field`) |
 //! | `scenario-not-allowed` | 422 | a `scenario` for a real station |
 //! | `calibration-input` | 422 | a calibration CSV that cannot be used (`field`, `line`) |
 //! | `station-unavailable` | 503 | the station's task has ended (shutting down) |

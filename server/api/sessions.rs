@@ -90,6 +90,43 @@ pub fn socket_estimate(pose: &PoseDto) -> Result<Pose<Base, Socket>, ApiError> {
     ))
 }
 
+/// How far the plug travels in past the socket's mouth when seated: a Type 2 inlet's
+/// depth (IEC 62196-2), the deepest pose a plug-in asks of the arm.
+pub const SEATED_DEPTH_M: f64 = 0.0348;
+
+/// Whether the station's arm can hold the charger where a session would take it — at
+/// the pre-insertion pose in front of the estimated socket, and seated in it — by
+/// inverse kinematics from the arm's home configuration, with the station's mounting of
+/// sensor and charger on the flange. A pose out of reach is refused here, before
+/// anything moves, instead of the arm driving towards it until its move times out.
+///
+/// # Errors
+/// `socket_pose`, naming the pose that has no joint solution.
+pub fn within_reach(
+    controller: crate::devices::ControllerKind,
+    estimate: &Pose<Base, Socket>,
+) -> Result<(), ApiError> {
+    use crate::bay::start_pose;
+    use crate::devices::kinematics::{UrModel, inverse_kinematics};
+    use crate::devices::{flange_from_sensor, sensor_from_charger};
+    use crate::supervisor::run::PRE_INSERTION_STANDOFF_M;
+    let arm = UrModel::for_controller(controller);
+    let tcp = flange_from_sensor().then(&sensor_from_charger());
+    for (what, standoff_m) in [
+        ("the pre-insertion pose", PRE_INSERTION_STANDOFF_M),
+        ("the charger seated", -SEATED_DEPTH_M),
+    ] {
+        let pose = start_pose(estimate, standoff_m);
+        if let Err(e) = inverse_kinematics(arm, &pose, &tcp, arm.home_q()) {
+            return Err(invalid(
+                "socket_pose",
+                format!("out of the arm's reach: {what} has no joint solution ({e})"),
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// The simulated car a scenario names, every number checked.
 ///
 /// # Errors
@@ -303,7 +340,7 @@ async fn session_json(state: &AppState, row: &SessionRow) -> Result<Session, Api
         (status = 409, description = "`queue-full` or `station-locked`", body = Problem, content_type = "application/problem+json"),
         (status = 413, description = "Body too large", body = Problem, content_type = "application/problem+json"),
         (status = 415, description = "Not application/json", body = Problem, content_type = "application/problem+json"),
-        (status = 422, description = "`invalid-body`, `invalid-value` or `scenario-not-allowed`", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "`invalid-body`, `invalid-value` (a value out of bounds, or `socket_pose` out of the station arm's reach: no inverse-kinematics solution at the pre-insertion pose or seated) or `scenario-not-allowed`", body = Problem, content_type = "application/problem+json"),
         (status = 503, description = "The station is shutting down", body = Problem, content_type = "application/problem+json"),
     ),
     security(("bearer" = []))
@@ -334,6 +371,7 @@ pub async fn create(
     }
     let socket_estimate = socket_estimate(&body.socket_pose)?;
     let config = station.config();
+    within_reach(config.controller(), &socket_estimate)?;
     let scenario = match (&body.scenario, config.is_simulated()) {
         (Some(_), false) => {
             return Err(ApiError::ScenarioNotAllowed {

@@ -311,8 +311,8 @@ impl WorldConfig {
             inlet: Some(InletMount::default()),
             contact: ContactParams::default(),
             ft: FtConfig::default(),
-            // The FT-150 is 37.5 mm thick; the plug face is 160 mm in front of it.
-            flange_from_sensor: Pose::from_isometry(Isometry3::translation(0.0, 0.0, 0.0375)),
+            // The station's mounting: the FT-150's 37.5 mm, the plug face 160 mm beyond.
+            flange_from_sensor: crate::devices::flange_from_sensor(),
             sensor_from_charger: crate::devices::sensor_from_charger(),
             gravity_b_m_s2: Vector3::new(0.0, 0.0, -9.81),
             // UR's default force limit in the safety configuration.

@@ -837,10 +837,7 @@ mod tests {
     use crate::sim::robot::UrModel;
 
     fn robot(kind: ControllerKind) -> Ur10 {
-        let model = match kind {
-            ControllerKind::Cb3 => UrModel::Cb3Ur10,
-            ControllerKind::ESeries => UrModel::ESeriesUr10e,
-        };
+        let model = UrModel::for_controller(kind);
         let tcp: Pose<Flange, Charger> =
             Pose::from_position_rpy(Vector3::new(0.0, 0.0, 0.2), Vector3::zeros());
         Ur10::new(model, model.home_q(), tcp).unwrap()

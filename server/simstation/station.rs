@@ -306,10 +306,7 @@ impl SimStation {
         let local = |l: &TcpListener| l.local_addr().unwrap_or(SocketAddr::new(cfg.host, 0));
 
         let mut world_cfg = cfg.world.clone();
-        world_cfg.robot = match cfg.kind {
-            ControllerKind::Cb3 => UrModel::Cb3Ur10,
-            ControllerKind::ESeries => UrModel::ESeriesUr10e,
-        };
+        world_cfg.robot = UrModel::for_controller(cfg.kind);
         let estimate = estimated_socket();
         let truth_pose = true_socket(&estimate, &cfg.scenario);
         let start = start_pose(&estimate, cfg.standoff_m);

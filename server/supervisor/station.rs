@@ -214,6 +214,16 @@ impl StationConfig {
     pub const fn is_simulated(&self) -> bool {
         matches!(self.backend, StationBackend::Simulated { .. })
     }
+
+    /// Its robot controller's generation (and so its arm: a UR10 on CB3, a UR10e on
+    /// e-Series).
+    #[must_use]
+    pub const fn controller(&self) -> ControllerKind {
+        match &self.backend {
+            StationBackend::Real { robot, .. } => robot.kind,
+            StationBackend::Simulated { kind, .. } => *kind,
+        }
+    }
 }
 
 /// What the simulated car is like: the socket's true errors against the camera's

@@ -306,6 +306,69 @@ async fn auth_matrix() {
     app.shutdown().await;
 }
 
+/// Issue 18 #6: a socket the arm cannot reach got 201, then the arm drove towards it
+/// for 20 s until `move_timeout`. Now the inverse kinematics of the station's arm
+/// refuses it with a 422 naming `socket_pose`, and nothing is stored or moves; the
+/// bay's own pose, and one a little off it, are still taken.
+#[tokio::test]
+async fn a_socket_out_of_the_arm_s_reach_is_a_422_and_nothing_moves() {
+    use std::f64::consts::FRAC_PI_2;
+    let app = spawn_app().await;
+    let facing_the_robot = [FRAC_PI_2, 0.0, FRAC_PI_2];
+    for (position_m, rpy_rad) in [
+        ([4.9, 4.9, 4.9], facing_the_robot),
+        ([2.5, 0.0, 0.6], facing_the_robot),
+        ([0.8, 0.0, -2.0], facing_the_robot),
+    ] {
+        let mut body = session_body("sim-1");
+        body["socket_pose"] = json!({"position_m": position_m, "rpy_rad": rpy_rad});
+        let p = app
+            .call(
+                Method::POST,
+                "/api/v1/sessions",
+                Some(&app.app1),
+                Some(body),
+            )
+            .await
+            .problem(422, "invalid-value");
+        assert_eq!(p["field"], "socket_pose", "{p}");
+        assert!(
+            p["detail"]
+                .as_str()
+                .is_some_and(|d| d.contains("out of the arm's reach")),
+            "{p}"
+        );
+    }
+    let list = app
+        .call(Method::GET, "/api/v1/sessions", Some(&app.operator), None)
+        .await
+        .json();
+    assert_eq!(list["sessions"], json!([]), "nothing stored: {list}");
+    let station = app.station(&app.operator, "sim-1").await;
+    assert_eq!(station["status"]["current"], Value::Null, "{station}");
+    // Within reach: the bay's pose and 5 cm beside it (a `real-1` station, so that
+    // nothing runs; the check is the same arm's).
+    for position_m in [[0.8, 0.0, 0.6], [0.8, 0.05, 0.65]] {
+        let mut body = session_body("real-1");
+        body["socket_pose"] = json!({"position_m": position_m, "rpy_rad": facing_the_robot});
+        let r = app
+            .call(
+                Method::POST,
+                "/api/v1/sessions",
+                Some(&app.app1),
+                Some(body),
+            )
+            .await;
+        assert_eq!(
+            r.status,
+            StatusCode::CREATED,
+            "{}",
+            String::from_utf8_lossy(&r.body)
+        );
+    }
+    app.shutdown().await;
+}
+
 #[tokio::test]
 async fn bad_input_is_a_4xx_problem_naming_the_field() {
     let opts = ApiOptions {

@@ -1,9 +1,12 @@
 //! The devices' vocabulary that more than one layer names: a UR controller's generation
-//! and its robot and safety modes (with the values RTDE carries), how a simulated
-//! station serves its FT-150, and the EVSE's control-pilot states. The drivers speak
+//! and its robot and safety modes (with the values RTDE carries), the arm's kinematics
+//! ([`kinematics`]), how the charger is mounted, how a simulated station serves its
+//! FT-150, and the EVSE's control-pilot states. The drivers speak
 //! these on the wire, the simulator and the simulated station model them, the
 //! configuration and the supervisor choose by them — so they live below all of those,
 //! here. Pure: no I/O, no clock.
+
+pub mod kinematics;
 
 use std::fmt;
 use std::time::Duration;
@@ -11,7 +14,7 @@ use std::time::Duration;
 use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
 
-use crate::frames::{Charger, Pose, Sensor};
+use crate::frames::{Charger, Flange, Pose, Sensor};
 
 /// A UR controller's generation: its cycle rate, and so the rate of RTDE and of the
 /// control loop.
@@ -287,6 +290,13 @@ impl CpState {
 /// at 19200 baud, 8.3 ms. A sample reaches the host that long after its instant, whether
 /// the host reads the line itself or through the URCap, which reads the same line.
 pub const FT_FRAME_TIME_S: f64 = 16.0 * 10.0 / 19200.0;
+
+/// The FT-150 as the station mounts it on the flange: its measuring origin 37.5 mm out
+/// along the flange's `z` (the sensor's thickness with its adapter plate), not turned.
+#[must_use]
+pub fn flange_from_sensor() -> Pose<Flange, Sensor> {
+    Pose::from_isometry(Isometry3::translation(0.0, 0.0, 0.0375))
+}
 
 /// The charger as the station mounts it on the FT-150: its face 160 mm in front of the
 /// sensor's origin along the sensor's `z`, not turned. The station's control loop moves
