@@ -441,3 +441,47 @@ async fn failures_locks_and_acknowledgements_are_logged_once_with_session_statio
     }
     bay.service.shutdown().await;
 }
+
+/// Issue 18 #3: under load, three queued sessions failed within 0.3 s on "Zeroing the
+/// sensor failed: FT stream stale" — one stall of the machine emptied the queue.
+/// Zeroing in free air moves nothing, so a stale stream is tried again: here the sensor
+/// is silent when the session's zeroing starts and speaks again once the first attempt
+/// has failed; the session completes, and the retry is logged.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stale_sensor_while_zeroing_is_tried_again_and_the_session_completes() {
+    let _one = crate::common::one_station().await;
+    let _ = crate::common::captured_logs();
+    let bay = start(600.0).await;
+    // A first session connects the drivers (a silent sensor cannot be connected to).
+    let first = bay.submit(demo_at(50.0), None).await;
+    let state = bay.wait_for(&first, SessionState::is_terminal).await;
+    assert_eq!(state, SessionState::Completed);
+    bay.inject("ft silent on").await;
+    let id = bay.submit(demo_at(50.0), None).await;
+    let retried = |id: &SessionId| {
+        crate::common::log_lines_with(&id.to_string())
+            .into_iter()
+            .filter(|l| l.contains("zeroing the sensor") && l.contains("WARN"))
+            .collect::<Vec<_>>()
+    };
+    let deadline = tokio::time::Instant::now() + BOUND;
+    while retried(&id).is_empty() {
+        let row = bay.store.get_session(&id).await.unwrap().unwrap();
+        assert!(
+            tokio::time::Instant::now() < deadline && !row.state.is_terminal(),
+            "no retry: {row:?}"
+        );
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    bay.inject("ft silent off").await;
+    let state = bay.wait_for(&id, SessionState::is_terminal).await;
+    let row = bay.store.get_session(&id).await.unwrap().unwrap();
+    assert_eq!(state, SessionState::Completed, "{row:?}");
+    let lines = retried(&id);
+    assert!(
+        lines
+            .iter()
+            .all(|l| l.contains("station=sim-1") && l.contains("stale")),
+        "{lines:#?}"
+    );
+}

@@ -96,6 +96,7 @@ use crate::control::motion::{MoveLimits, RetryTurn};
 use crate::control::plug::{ControllerConfig, Mode, Phase};
 use crate::devices::{ControllerKind, RobotMode, sensor_from_charger};
 use crate::drivers::evse::EvseConfig;
+use crate::drivers::ft::{DeviceFault, FtError};
 use crate::drivers::ur::UrEndpoints;
 use crate::frames::{Base, Charger, Pose, Socket};
 use crate::store::{
@@ -106,6 +107,12 @@ use report::result_json;
 /// The plug face's distance in front of the estimated mouth where plug-in starts (m), as
 /// in the paper's evaluation and `sim run`.
 pub const PRE_INSERTION_STANDOFF_M: f64 = 0.008;
+
+/// Zeroing attempts before a stale sensor stream fails the session
+/// (`Session::zero_in_free_air`).
+pub const ZERO_ATTEMPTS: u32 = 3;
+/// The wait between them: a stall of the machine's scheduling passes in far less.
+pub const ZERO_RETRY_AFTER: Duration = Duration::from_millis(200);
 
 /// Where the arm waits between cars: this far in front of the estimated mouth (m).
 pub const RETRACT_STANDOFF_M: f64 = 0.10;

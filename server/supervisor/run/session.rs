@@ -38,7 +38,7 @@ impl StationTask {
         // Preparing: power, brakes, the control script, the car, the zero.
         let prepared = this
             .race(ctx, controls, true, async |seq: &mut i32| {
-                this.prepare(rig, &estimate, &sim, previous.as_ref(), config, seq)
+                this.prepare(rig, id, &estimate, &sim, previous.as_ref(), config, seq)
                     .await
             })
             .await?;
@@ -238,9 +238,11 @@ impl StationTask {
     /// Preparing: the robot powered with brakes released and the control script
     /// running, the arm clear of the last car, the simulated car parked, the sensor
     /// zeroed in free air.
+    #[allow(clippy::too_many_arguments)] // the session's parts, each named
     async fn prepare(
         &self,
         rig: &Rig,
+        id: SessionId,
         estimate: &Pose<Base, Socket>,
         sim: &SimScenario,
         previous: Option<&Pose<Base, Socket>>,
@@ -298,10 +300,30 @@ impl StationTask {
                 .await
                 .map_err(|e| End::failed(Failure::BayNotClear(e)))?;
         }
-        rig.ft
-            .zero()
-            .await
-            .map_err(|e| End::failed(Failure::Zeroing(e)))?;
-        Ok(())
+        self.zero_in_free_air(rig, id).await
+    }
+
+    /// Zeroes the sensor, trying again after a stale spell: zeroing in free air moves
+    /// nothing, so a stream that stalled for a moment (a busy machine) costs a retry, not
+    /// the session — and, a moment later, every queued session behind it, which met the
+    /// same stall. Any other fault, or the last attempt's, fails the session.
+    async fn zero_in_free_air(&self, rig: &Rig, id: SessionId) -> Result<(), End> {
+        let mut attempt = 1;
+        loop {
+            match rig.ft.zero().await {
+                Ok(_) => return Ok(()),
+                Err(FtError::Device(fault @ DeviceFault::Stale { .. }))
+                    if attempt < ZERO_ATTEMPTS =>
+                {
+                    tracing::warn!(
+                        station = %self.config.id, session = %id, attempt,
+                        "zeroing the sensor: {fault}; trying again"
+                    );
+                    tokio::time::sleep(ZERO_RETRY_AFTER).await;
+                    attempt += 1;
+                }
+                Err(e) => return Err(End::failed(Failure::Zeroing(e))),
+            }
+        }
     }
 }
