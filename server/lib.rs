@@ -25,7 +25,7 @@
 //! | [`config`] | the service's configuration: TOML file, `TESLACHARGE_` environment overrides and `serve` flags, parsed into the supervisor's `StationConfig`s, the API's settings and the telemetry writer's before anything starts | yes (takes text and a map of variables; `load` reads the one file) |
 //! | [`store`] | the SQLite file (sqlx, WAL): sessions with the state machine's table and their event history (the control pilot's changes while charging among them), a charge's EVSE polls, station locks, API keys (hashed), parameter sets (as `control` configs), and the batching telemetry writer that the control loop feeds with `try_send` | no (sqlx) |
 //! | [`api`] | the HTTP and WebSocket surface (axum): validates requests, stores sessions and hands them to a station's supervisor through its handle (a queue place first), serves history and telemetry from the store, fans each station's live broadcast out to WebSocket clients (`api::fanout`: serialised and thinned once per rate, filtered per key); auth by API key, errors as `application/problem+json`, OpenAPI 3.1 from the code, `/healthz`, `/readyz`, `/metrics`; and the operator's dashboard at `/` (`api::dashboard`: `web/dist`, embedded by `build.rs`) | no (axum) |
-//! | [`threads`] | thread priorities: each station's control thread `SCHED_FIFO` where the process may, the API's runtime threads at nice 10 | no (OS threads) |
+//! | [`threads`] | thread priorities: each station's control thread and the simulated controller's physics and RTDE threads `SCHED_FIFO` where the process may, the API's runtime threads at nice 10 | no (OS threads) |
 //! | [`service`] | the service assembled: restart recovery, the first operator key, the telemetry writer, the stations' supervisor and the API, started and shut down in one order for `serve`, the tests and the benches; `simstation` adapted to the supervisor's simulator interface | no |
 //! | [`simstation`] | the simulator served over the real protocols: the physics loop that owns the `World` (`simstation::station`), the controller's software and the script's semantics (`simstation::controller`), RTDE, primary/secondary and dashboard servers, the FT-150 on a pty and as Robotiq's URCap on TCP, the EVSE on Modbus TCP (`simstation::evse`) | sessions, devices and controller yes; servers no |
 //!
@@ -47,7 +47,7 @@
 //! evaluation  -> bay, control, devices, sim, stats, frames
 //! drivers     -> devices, frames
 //! ocpp        -> bay, devices, store, supervisor
-//! simstation  -> bay, devices, drivers, sim, frames
+//! simstation  -> bay, devices, drivers, sim, threads, frames
 //! store       -> control, devices, frames
 //! supervisor  -> bay, control, devices, drivers, stats, store, threads, frames
 //! config      -> devices, drivers, sim, store, supervisor

@@ -33,6 +33,8 @@ pub fn text_ok(s: &str, max: usize) -> bool {
 }
 
 fn text(max: usize, description: &str) -> Object {
+    let description =
+        format!("{description} (1 to {max} characters, not blank, no control characters).");
     ObjectBuilder::new()
         .schema_type(Type::String)
         .description(Some(description))
@@ -44,20 +46,15 @@ fn text(max: usize, description: &str) -> Object {
 
 /// `vehicle_id` of a new session.
 pub fn vehicle_id() -> Object {
-    text(
-        MAX_VEHICLE_ID_CHARS,
-        "The car, as the app names it (1 to 100 characters, not blank, no control \
-         characters).",
-    )
+    text(MAX_VEHICLE_ID_CHARS, "The car, as the app names it")
 }
 
 /// `id_tag` of a new session (optional).
 pub fn id_tag() -> Object {
     let mut o = text(
         MAX_ID_TAG_CHARS,
-        "Who charges, for the station's charging network (an OCPP id tag: 1 to 20 \
-         characters, not blank, no control characters); left out: the station's default \
-         tag. A station without a network stores it and asks no one.",
+        "Who charges, for the station's charging network, as an OCPP id tag; left out: \
+         the station's default tag. A station without a network stores it and asks no one",
     );
     o.schema_type = nullable(Type::String);
     o
@@ -65,10 +62,7 @@ pub fn id_tag() -> Object {
 
 /// A parameter set's name.
 pub fn set_name() -> Object {
-    text(
-        super::params::MAX_NAME_CHARS,
-        "The parameter set's name (1 to 100 characters, not blank, no control characters).",
-    )
+    text(super::params::MAX_NAME_CHARS, "The parameter set's name")
 }
 
 /// A new parameter set's name (optional: `PUT /controller/params` selects by id instead).
@@ -83,6 +77,7 @@ fn nullable(t: Type) -> SchemaType {
 }
 
 fn numbers(n: usize, max: f64, description: &str, example: serde_json::Value) -> Array {
+    let description = format!("{description}, each within ±{max}.");
     ArrayBuilder::new()
         .items(
             ObjectBuilder::new()
@@ -102,8 +97,7 @@ pub fn position_m() -> Array {
     numbers(
         3,
         MAX_POSITION_M,
-        "The socket frame's origin (the socket mouth's centre) in the base frame (m, each \
-         within ±5).",
+        "The socket frame's origin (the socket mouth's centre) in the base frame (m)",
         serde_json::json!([0.8, 0.0, 0.6]),
     )
 }
@@ -113,7 +107,7 @@ pub fn rpy_rad() -> Array {
     numbers(
         3,
         MAX_RPY_RAD,
-        "Roll, pitch, yaw (rad, each within ±2π), fixed axes x, y, z.",
+        "Roll, pitch, yaw (rad) about the fixed axes x, y, z",
         serde_json::json!([1.571, 0.0, 1.571]),
     )
 }
@@ -123,7 +117,7 @@ pub fn offset_mm() -> Array {
     let mut a = numbers(
         2,
         MAX_SCENARIO_OFFSET_MM,
-        "Lateral error of the estimate, x and y (mm, each within ±10; default [0, 0]).",
+        "Lateral error of the estimate, x and y (mm; default [0, 0])",
         serde_json::json!([0.0, 0.0]),
     );
     a.schema_type = nullable(Type::Array);
@@ -135,9 +129,9 @@ pub fn offset_mm() -> Array {
 pub fn seed() -> Object {
     ObjectBuilder::new()
         .schema_type(nullable(Type::Integer))
-        .description(Some(
-            "Seed of the simulated sensor's noise (0 to 2^53 − 1; default 1).",
-        ))
+        .description(Some(format!(
+            "Seed of the simulated sensor's noise (0 to {MAX_SEED}, 2^53 − 1; default 1)."
+        )))
         .minimum(Some(0))
         .maximum(Some(MAX_SEED))
         .build()

@@ -367,14 +367,46 @@ impl SimStation {
 
         let mut tasks = Vec::new();
         let rtde_drop = Arc::new(Notify::new());
-        tasks.push(tokio::spawn(rtde_task(
-            rtde_listener,
-            ServerConfig::new(cfg.kind),
-            snapshot_rx,
-            registers.clone(),
-            rtde_drop.clone(),
-            cancel.clone(),
-        )));
+        let rtde_addr = rtde_listener
+            .local_addr()
+            .unwrap_or(SocketAddr::new(cfg.host, 0));
+        let rtde_listener = rtde_listener
+            .into_std()
+            .map_err(|source| SimStationError::Bind {
+                what: "RTDE",
+                addr: rtde_addr,
+                source,
+            })?;
+        let rtde = {
+            let (kind, registers, drop, cancel) = (
+                cfg.kind,
+                registers.clone(),
+                rtde_drop.clone(),
+                cancel.clone(),
+            );
+            move || {
+                let runtime = match tokio::runtime::Builder::new_current_thread()
+                    .enable_all()
+                    .build()
+                {
+                    Ok(rt) => rt,
+                    Err(e) => {
+                        tracing::error!("the simulated RTDE server has no runtime: {e}");
+                        return;
+                    }
+                };
+                runtime.block_on(async move {
+                    match TcpListener::from_std(rtde_listener) {
+                        Ok(listener) => {
+                            let config = ServerConfig::new(kind);
+                            rtde_task(listener, config, snapshot_rx, registers, drop, cancel).await;
+                        }
+                        Err(e) => tracing::error!("the simulated RTDE server cannot listen: {e}"),
+                    }
+                });
+            }
+        };
+        tasks.push(controller_thread("sim-rtde", rtde));
         for listener in [primary_listener, secondary_listener] {
             let (requests, cancel, kind) = (requests_tx.clone(), cancel.child_token(), cfg.kind);
             tasks.push(tokio::spawn(async move {
@@ -429,7 +461,7 @@ impl SimStation {
             deepest_loaded_m: None,
         };
         let physics_cancel = cancel.clone();
-        tasks.push(tokio::task::spawn_blocking(move || {
+        tasks.push(controller_thread("sim-physics", move || {
             physics.run(&physics_cancel);
         }));
         Ok(Self {
@@ -653,6 +685,31 @@ struct FtDevices {
     urcap: Option<UrcapSim>,
 }
 
+/// Runs `work` on a thread of its own at the control loop's priority (`SCHED_FIFO`
+/// where the process may; else the ordinary one), as the simulated controller's parts
+/// do: a real controller is a computer of its own, so neither its physics tick nor its
+/// RTDE sends may wait behind the service's tasks — the loop's own missed periods are
+/// then the loop's. The handle ends when the thread does.
+fn controller_thread(name: &str, work: impl FnOnce() + Send + 'static) -> JoinHandle<()> {
+    let name = name.to_owned();
+    tokio::task::spawn_blocking(move || {
+        let spawned = std::thread::Builder::new()
+            .name(name.clone())
+            .spawn(move || {
+                if let Err(why) = crate::threads::set_current(crate::threads::Role::Control) {
+                    tracing::debug!("{why}");
+                }
+                work();
+            });
+        match spawned {
+            Ok(thread) => {
+                let _ = thread.join();
+            }
+            Err(e) => tracing::error!("cannot start the simulated controller's {name}: {e}"),
+        }
+    })
+}
+
 /// Serves RTDE; on a [`Fault::RtdeDrop`] (`drop` notified) it closes every connection and
 /// listens again on the same address, as a controller whose network hiccuped.
 async fn rtde_task(
@@ -728,7 +785,7 @@ struct Physics {
 }
 
 impl Physics {
-    /// The controller's real-time loop, on a thread of its own (tokio's blocking pool):
+    /// The controller's real-time loop, on a thread of its own ([`controller_thread`]):
     /// a real controller is its own computer, and on a shared host the service's tasks
     /// (HTTP, WebSocket fan-out, the store) must not delay the simulated robot — a stall
     /// here would be a stall of the robot and of its sensor at once, which the supervisor
