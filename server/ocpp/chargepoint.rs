@@ -50,7 +50,8 @@ use tokio::task::JoinHandle;
 use tokio::time::{Instant, sleep_until};
 use tokio_tungstenite::tungstenite::client::IntoClientRequest as _;
 use tokio_tungstenite::tungstenite::http::HeaderValue;
-use tokio_tungstenite::tungstenite::protocol::Message;
+use tokio_tungstenite::tungstenite::protocol::frame::coding::CloseCode;
+use tokio_tungstenite::tungstenite::protocol::{CloseFrame, Message};
 use tokio_tungstenite::{Connector, MaybeTlsStream, WebSocketStream};
 
 use super::frame::{Answer, ErrorCode, Frame, IdSource, Outstanding};
@@ -116,6 +117,9 @@ impl BootInfo {
         }
     }
 }
+
+/// How long a shutdown waits for the answer to a CALL already sent before it closes.
+const SHUTDOWN_ANSWER_WAIT: Duration = Duration::from_secs(2);
 
 /// The running charge point.
 #[derive(Debug)]
@@ -491,7 +495,21 @@ impl ChargePoint {
                 .await;
         }
         if let Some(mut l) = link {
-            let _ = l.ws.close(None).await;
+            // The answer to a CALL already sent is read first (bounded), so that the
+            // central system is not cut off while it replies; then a close that says why.
+            let deadline = Instant::now() + SHUTDOWN_ANSWER_WAIT;
+            while l.outstanding.pending().is_some() {
+                match tokio::time::timeout_at(deadline, l.ws.next()).await {
+                    Ok(Some(Ok(Message::Text(text)))) => self.on_text(&mut l, text.as_str()).await,
+                    Ok(Some(Ok(_))) => {}
+                    _ => break,
+                }
+            }
+            let going_away = CloseFrame {
+                code: CloseCode::Away,
+                reason: "the charge point is shutting down".into(),
+            };
+            let _ = l.ws.close(Some(going_away)).await;
         }
         if let Some(c) = connecting {
             c.abort();

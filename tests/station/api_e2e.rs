@@ -338,6 +338,8 @@ async fn a_charge_through_rest_completes_with_telemetry_and_live_samples() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn stop_while_charging_and_a_full_queue_over_rest() {
+    // Logs captured, so that an internal error's cause can be shown with its request id.
+    let _ = captured_logs();
     let app = spawn_app().await;
     let first = app.post_session(&app.app1, true).await;
     let first_id = first["id"].as_str().expect("id").to_owned();
@@ -410,11 +412,21 @@ async fn stop_while_charging_and_a_full_queue_over_rest() {
                 None,
             )
             .await;
+        let request = r
+            .headers
+            .get("x-request-id")
+            .and_then(|v| v.to_str().ok())
+            .unwrap_or_default();
         assert_eq!(
             r.status,
             StatusCode::ACCEPTED,
-            "{}",
-            String::from_utf8_lossy(&r.body)
+            "{}; logged: {:#?}",
+            String::from_utf8_lossy(&r.body),
+            if request.is_empty() {
+                Vec::new()
+            } else {
+                log_lines_with(request)
+            }
         );
         assert_eq!(r.json()["outcome"], "aborted_while_queued");
         assert_eq!(app.session(id).await["state"], "aborted");
