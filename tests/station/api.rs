@@ -351,20 +351,7 @@ async fn a_socket_out_of_the_arm_s_reach_is_a_422_and_nothing_moves() {
     for position_m in [[0.8, 0.0, 0.6], [0.8, 0.05, 0.65]] {
         let mut body = session_body("real-1");
         body["socket_pose"] = json!({"position_m": position_m, "rpy_rad": facing_the_robot});
-        let r = app
-            .call(
-                Method::POST,
-                "/api/v1/sessions",
-                Some(&app.app1),
-                Some(body),
-            )
-            .await;
-        assert_eq!(
-            r.status,
-            StatusCode::CREATED,
-            "{}",
-            String::from_utf8_lossy(&r.body)
-        );
+        app.create_session_with(&app.app1, body).await;
     }
     app.shutdown().await;
 }

@@ -97,18 +97,8 @@ async fn a_kill_9_mid_plug_in_loses_at_most_the_last_batch_of_telemetry() {
     let (mut ws, _) = ws_connect(&live, None, Some(&format!("teslacharge.v1, bearer.{key}")))
         .await
         .expect("the live stream");
-    let created = tokio::task::block_in_place(|| {
-        post_json(
-            &url,
-            "/api/v1/sessions",
-            &bearer(&key),
-            &session_body("sim-1"),
-        )
-    });
-    assert_eq!(created.status, 201, "{}", created.text());
-    let created: serde_json::Value = serde_json::from_slice(&created.body).unwrap();
-    let id = teslacharge::store::SessionId::parse(created["id"].as_str().expect("an id"))
-        .expect("a session id");
+    let id = tokio::task::block_in_place(|| create_session(&url, &key));
+    let id = teslacharge::store::SessionId::parse(&id).expect("a session id");
 
     // Half a second into plug-in, kill it without warning.
     let mut first_t_s = None;
@@ -159,15 +149,7 @@ async fn after_sigterm_mid_session_the_database_already_says_interrupted() {
     let key = serve.operator_key().expect("a key").to_owned();
     let id = tokio::task::block_in_place(|| {
         wait_until("/readyz", || status_of(&url, "/readyz", None) == 200);
-        let created = post_json(
-            &url,
-            "/api/v1/sessions",
-            &bearer(&key),
-            &session_body("sim-1"),
-        );
-        assert_eq!(created.status, 201, "{}", created.text());
-        let created: serde_json::Value = serde_json::from_slice(&created.body).unwrap();
-        let id = created["id"].as_str().expect("an id").to_owned();
+        let id = create_session(&url, &key);
         wait_until("plugging_in", || {
             let s = get(&url, &format!("/api/v1/sessions/{id}"), &bearer(&key));
             serde_json::from_slice::<serde_json::Value>(&s.body).unwrap()["state"] == "plugging_in"
@@ -267,4 +249,18 @@ fn logs_to_a_file_are_plain_text() {
         !logs.contains('\u{1b}'),
         "ANSI escapes in a log file: {logs:?}"
     );
+}
+
+/// `POST /api/v1/sessions` of the simulated bay's session to the served `url`, which
+/// must be created (201): its id.
+fn create_session(url: &str, key: &str) -> String {
+    let created = post_json(
+        url,
+        "/api/v1/sessions",
+        &bearer(key),
+        &session_body("sim-1"),
+    );
+    assert_eq!(created.status, 201, "{}", created.text());
+    let created: serde_json::Value = serde_json::from_slice(&created.body).unwrap();
+    created["id"].as_str().expect("an id").to_owned()
 }

@@ -335,13 +335,13 @@ impl TestApp {
     }
 
     pub async fn create_session(&self, key: &str, station: &str) -> Value {
+        self.create_session_with(key, session_body(station)).await
+    }
+
+    /// `POST /api/v1/sessions` with `body`, which must be created (201): the session.
+    pub async fn create_session_with(&self, key: &str, body: Value) -> Value {
         let r = self
-            .call(
-                Method::POST,
-                "/api/v1/sessions",
-                Some(key),
-                Some(session_body(station)),
-            )
+            .call(Method::POST, "/api/v1/sessions", Some(key), Some(body))
             .await;
         assert_eq!(
             r.status,
