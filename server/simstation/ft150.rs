@@ -108,6 +108,8 @@ pub struct Ft150 {
     silent: bool,
     corrupt_remaining: u32,
     lose_start_replies: u32,
+    /// The sample time (s) of the last frame sent with a good CRC.
+    last_valid_t_s: Option<f64>,
     stats: Ft150Stats,
 }
 
@@ -133,6 +135,7 @@ impl Ft150 {
             silent: false,
             corrupt_remaining: 0,
             lose_start_replies: 0,
+            last_valid_t_s: None,
             stats: Ft150Stats::default(),
         }
     }
@@ -188,6 +191,8 @@ impl Ft150 {
             if let Some(crc_high) = frame.last_mut() {
                 *crc_high ^= 0x5A;
             }
+        } else {
+            self.last_valid_t_s = Some(sample.t_s);
         }
         self.stats.frames_sent += 1;
         Some(frame)
@@ -295,6 +300,13 @@ impl Ft150 {
     #[must_use]
     pub const fn is_silent(&self) -> bool {
         self.silent
+    }
+
+    /// The sample time (s) of the last frame sent with a good CRC: from it a host's
+    /// staleness bound runs.
+    #[must_use]
+    pub const fn last_valid_frame_t_s(&self) -> Option<f64> {
+        self.last_valid_t_s
     }
 
     /// The next `n` frames carry a wrong CRC.

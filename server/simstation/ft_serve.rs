@@ -155,6 +155,8 @@ struct UrcapState {
     identity: DeviceInfo,
     silent: bool,
     zero_raw: [i16; 6],
+    /// The sample time (s) of the last reading sent on the stream.
+    last_sent_t_s: Option<f64>,
 }
 
 /// A running simulated URCap.
@@ -174,6 +176,12 @@ impl UrcapSim {
     #[must_use]
     pub fn zero_raw(&self) -> [i16; 6] {
         lock(&self.state).zero_raw
+    }
+
+    /// The sample time (s) of the last reading sent on the stream, to any client.
+    #[must_use]
+    pub fn last_sent_t_s(&self) -> Option<f64> {
+        lock(&self.state).last_sent_t_s
     }
 
     /// Waits for the server to end (after cancellation).
@@ -197,6 +205,7 @@ pub fn serve_urcap(
         identity,
         silent: false,
         zero_raw: [0; 6],
+        last_sent_t_s: None,
     }));
     let task = tokio::spawn(run_urcap(
         stream_listener,
@@ -255,10 +264,13 @@ async fn stream_client(
                 if changed.is_err() {
                     return;
                 }
-                let raw = samples.borrow_and_update().raw;
+                let sample = *samples.borrow_and_update();
                 let text = {
-                    let s = lock(&state);
-                    (!s.silent).then(|| urcap::format_reading(&zeroed_reading(raw, s.zero_raw)))
+                    let mut s = lock(&state);
+                    if !s.silent {
+                        s.last_sent_t_s = Some(sample.t_s);
+                    }
+                    (!s.silent).then(|| urcap::format_reading(&zeroed_reading(sample.raw, s.zero_raw)))
                 };
                 if let Some(text) = text
                     && socket.write_all(text.as_bytes()).await.is_err()

@@ -51,7 +51,7 @@ use crate::devices::{ControllerKind, FT_FRAME_TIME_S, FtTransport};
 use crate::frames::{Base, Charger, Pose, Socket};
 use crate::sim::evse::{Car, PinsMade};
 use crate::sim::ft::FtSample;
-use crate::sim::robot::UrModel;
+use crate::sim::robot::{Motion, UrModel};
 use crate::sim::world::{Truth, World, WorldConfig, WorldError};
 
 /// A current above this (A, on any phase) is a load: no power pin may break under it.
@@ -82,6 +82,42 @@ pub struct EvseTruth {
     /// started: a plug held still while charging stays within a fraction of a mm; a
     /// plug-out begun under load reaches the CP's break (about 4 mm).
     pub moved_out_under_load_mm: f64,
+}
+
+/// What the arm did after the last fault injected (a fault campaign's evidence): the
+/// physics knows when the fault took effect and when the arm stopped being driven,
+/// which the service cannot see. Replaced by every fault that starts something
+/// ([`Fault::is_onset`]); recoveries (`ft silent off`, `latch on`, …) leave it.
+#[derive(Debug, Clone, PartialEq, Default, Serialize)]
+pub struct FaultTruth {
+    /// The fault (its `Debug` form), `None` before the first.
+    pub fault: Option<String>,
+    /// Controller time of the cycle it took effect in (s).
+    pub applied_s: f64,
+    /// When the sensor's last good frame before it left the sensor (its sample time
+    /// plus the line's latency; controller time, s): a host's staleness bound runs from
+    /// there. `None` before the first frame.
+    pub ft_last_good_frame_s: Option<f64>,
+    /// Whether the arm was being driven (a `speedl` in force) when the fault took effect.
+    pub moving_at_fault: bool,
+    /// Every change since between driven (`true`) and not (`false`: stopping, or at
+    /// rest), with its cycle's controller time; at most [`FaultTruth::MAX_CHANGES`].
+    pub motion_changes: Vec<MotionChange>,
+}
+
+impl FaultTruth {
+    /// The changes kept (a session that moves for minutes after a fault changes a few
+    /// times a second at most; the campaign reads the first ones).
+    pub const MAX_CHANGES: usize = 4096;
+}
+
+/// The arm started or stopped being driven.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct MotionChange {
+    /// Controller time (s).
+    pub t_s: f64,
+    /// Driven (`true`) or stopping / at rest.
+    pub moving: bool,
 }
 
 /// At most this many controller cycles are simulated on one late tick.
@@ -162,6 +198,26 @@ pub enum Fault {
     CpOpen(bool),
     /// The car stops asking at this state of charge (%).
     CarStopsAt(f64),
+}
+
+impl Fault {
+    /// Whether this starts a fault (and so a new [`FaultTruth`]) rather than ending one.
+    #[must_use]
+    pub fn is_onset(&self) -> bool {
+        match *self {
+            Self::FtSilent(on)
+            | Self::CpShort(on)
+            | Self::EvseFault(on)
+            | Self::MeterLost(on)
+            | Self::CarNeverAsks(on)
+            | Self::CpOpen(on) => on,
+            Self::FtCorruptFrames(n) => n > 0,
+            Self::Latch(present) => !present,
+            #[allow(clippy::float_cmp)] // 1.0 exactly is "as built"
+            Self::FrictionScale(k) => k != 1.0,
+            Self::RtdeDrop | Self::ProtectiveStop | Self::CarStopsAt(_) => true,
+        }
+    }
 }
 
 /// Everything the simulated station is made of.
@@ -269,6 +325,7 @@ pub struct SimStation {
     standoff_m: f64,
     truth: watch::Receiver<Truth>,
     evse_truth: watch::Receiver<EvseTruth>,
+    fault_truth: watch::Receiver<FaultTruth>,
     cancel: CancellationToken,
     tasks: Vec<JoinHandle<()>>,
 }
@@ -430,10 +487,14 @@ impl SimStation {
             cancel.child_token(),
         )));
         let (evse_truth_tx, evse_truth_rx) = watch::channel(EvseTruth::default());
+        let (fault_truth_tx, fault_truth_rx) = watch::channel(FaultTruth::default());
         tasks.push(tokio::spawn(control_serve(
             control_listener,
             faults_tx.clone(),
-            evse_truth_rx.clone(),
+            Questions {
+                evse: evse_truth_rx.clone(),
+                fault: fault_truth_rx.clone(),
+            },
             cancel.child_token(),
         )));
         let devices = FtDevices { serial, urcap };
@@ -459,6 +520,8 @@ impl SimStation {
             evse_truth_tx,
             pins_before: PinsMade::default(),
             deepest_loaded_m: None,
+            ft_line_latency_s: cfg.ft_line_latency.as_secs_f64(),
+            fault_truth_tx,
         };
         let physics_cancel = cancel.clone();
         tasks.push(controller_thread("sim-physics", move || {
@@ -471,6 +534,7 @@ impl SimStation {
             standoff_m: cfg.standoff_m,
             truth: truth_rx,
             evse_truth: evse_truth_rx,
+            fault_truth: fault_truth_rx,
             cancel,
             tasks,
         })
@@ -539,6 +603,12 @@ impl SimStation {
         self.evse_truth.clone()
     }
 
+    /// What the arm did after the last fault injected ([`FaultTruth`]).
+    #[must_use]
+    pub fn fault_truth(&self) -> watch::Receiver<FaultTruth> {
+        self.fault_truth.clone()
+    }
+
     /// Stops every task and closes every connection.
     pub async fn shutdown(mut self) {
         self.cancel.cancel();
@@ -600,13 +670,33 @@ fn sensor_line(
     arrived_rx
 }
 
+/// What the control port answers questions from.
+#[derive(Clone)]
+struct Questions {
+    evse: watch::Receiver<EvseTruth>,
+    fault: watch::Receiver<FaultTruth>,
+}
+
+impl Questions {
+    /// The answer to `line` as one JSON line, if it is a question.
+    fn answer(&self, line: &str) -> Option<String> {
+        let json = match line.split_whitespace().collect::<Vec<_>>().as_slice() {
+            ["evse", "truth"] => serde_json::to_string(&*self.evse.borrow()),
+            ["fault", "truth"] => serde_json::to_string(&*self.fault.borrow()),
+            _ => return None,
+        };
+        Some(json.map_or_else(|e| format!("error: {e}\n"), |json| format!("{json}\n")))
+    }
+}
+
 /// The fault-injection port: one command per line ([`Fault::parse`]), answered `ok` or
-/// with the error; and one question, `evse truth`, answered with the [`EvseTruth`] as
-/// one JSON line (for tests across a process boundary).
+/// with the error; and two questions, `evse truth` and `fault truth`, answered with the
+/// [`EvseTruth`] or the [`FaultTruth`] as one JSON line (for tests and the fault
+/// campaign across a process boundary).
 async fn control_serve(
     listener: TcpListener,
     faults: mpsc::UnboundedSender<Fault>,
-    evse_truth: watch::Receiver<EvseTruth>,
+    questions: Questions,
     cancel: CancellationToken,
 ) {
     loop {
@@ -620,7 +710,7 @@ async fn control_serve(
                 }
             },
         };
-        let (faults, cancel, evse_truth) = (faults.clone(), cancel.clone(), evse_truth.clone());
+        let (faults, cancel, questions) = (faults.clone(), cancel.clone(), questions.clone());
         tokio::spawn(async move {
             let (rd, mut wr) = stream.into_split();
             let mut lines = BufReader::new(rd.take(64 * 1024)).lines();
@@ -636,17 +726,14 @@ async fn control_serve(
                     continue;
                 }
                 let reply = match Fault::parse(&line) {
-                    Err(_) if line.split_whitespace().eq(["evse", "truth"]) => {
-                        let truth = *evse_truth.borrow();
-                        serde_json::to_string(&truth)
-                            .map_or_else(|e| format!("error: {e}\n"), |json| format!("{json}\n"))
-                    }
+                    Err(e) => questions
+                        .answer(&line)
+                        .unwrap_or_else(|| format!("error: {e}\n")),
                     Ok(fault) => {
                         tracing::info!("fault injected: {fault:?}");
                         let _ = faults.send(fault);
                         "ok\n".to_owned()
                     }
-                    Err(e) => format!("error: {e}\n"),
                 };
                 if wr.write_all(reply.as_bytes()).await.is_err() {
                     return;
@@ -782,6 +869,9 @@ struct Physics {
     pins_before: PinsMade,
     /// The deepest the plug has been while current flows (m), `None` while none flows.
     deepest_loaded_m: Option<f64>,
+    /// The sensor line's latency (s), from a sample's time to its frame leaving.
+    ft_line_latency_s: f64,
+    fault_truth_tx: watch::Sender<FaultTruth>,
 }
 
 impl Physics {
@@ -844,6 +934,7 @@ impl Physics {
         let outputs = self
             .software
             .cycle(&self.registers, self.world.robot_mut(), now_s);
+        self.watch_motion(now_s);
         samples.clear();
         self.world.advance(period_s, samples);
         if let Some(s) = samples.last() {
@@ -894,7 +985,61 @@ impl Physics {
         self.evse_truth_tx.send_replace(*t);
     }
 
+    /// Whether the script has left the arm driven this cycle.
+    fn driven(&self) -> bool {
+        matches!(self.world.robot().motion(), Motion::Speed { .. })
+    }
+
+    /// Records a change of [`Self::driven`] after a fault, in the cycle it happens.
+    fn watch_motion(&self, now_s: f64) {
+        let moving = self.driven();
+        self.fault_truth_tx.send_if_modified(|t| {
+            let last = t
+                .motion_changes
+                .last()
+                .map_or(t.moving_at_fault, |c| c.moving);
+            if t.fault.is_none()
+                || last == moving
+                || t.motion_changes.len() >= FaultTruth::MAX_CHANGES
+            {
+                return false;
+            }
+            t.motion_changes.push(MotionChange { t_s: now_s, moving });
+            true
+        });
+    }
+
+    /// The sample time of the sensor's last good frame, on whichever transport.
+    fn ft_last_good_sample_s(&self) -> Option<f64> {
+        let serial = self
+            .devices
+            .serial
+            .as_ref()
+            .and_then(|s| s.device().last_valid_frame_t_s());
+        let urcap = self
+            .devices
+            .urcap
+            .as_ref()
+            .and_then(UrcapSim::last_sent_t_s);
+        match (serial, urcap) {
+            (Some(a), Some(b)) => Some(a.max(b)),
+            (a, b) => a.or(b),
+        }
+    }
+
     fn apply(&mut self, fault: Fault) {
+        if fault.is_onset() {
+            let truth = FaultTruth {
+                fault: Some(format!("{fault:?}")),
+                applied_s: self.world.time_s(),
+                ft_last_good_frame_s: self
+                    .ft_last_good_sample_s()
+                    .map(|t| t + self.ft_line_latency_s),
+                moving_at_fault: self.driven(),
+                motion_changes: Vec::new(),
+            };
+            self.fault_truth_tx.send_replace(truth);
+        }
         match fault {
             Fault::FtSilent(silent) => {
                 if let Some(s) = &self.devices.serial {

@@ -270,6 +270,15 @@ async fn a_silent_sensor_stops_the_phase_with_a_stale_fault_and_the_arm_at_rest(
     })
     .await;
     assert!(rest.is_ok(), "the arm did not come to rest");
+    // The station's own record, for the fault campaign: the fault, the sensor's last
+    // good frame before it, and the arm no longer driven after it.
+    let t = c.station.fault_truth().borrow().clone();
+    assert_eq!(t.fault.as_deref(), Some("FtSilent(true)"), "{t:?}");
+    assert!(t.moving_at_fault, "the plug-in was driving the arm: {t:?}");
+    let last_good = t.ft_last_good_frame_s.expect("frames before the fault");
+    assert!(last_good <= t.applied_s + 0.02, "{t:?}");
+    let halt = t.motion_changes.first().expect("a change after the fault");
+    assert!(!halt.moving && halt.t_s >= t.applied_s, "{t:?}");
     c.cancel.cancel();
     c.station.shutdown().await;
 }
@@ -323,6 +332,15 @@ async fn a_dropped_rtde_link_ends_the_phase_at_once_and_a_reconnect_starts_idle(
     assert!(
         at_rest.is_ok(),
         "the arm did not stop after the link dropped"
+    );
+    // Recorded on the controller's clock: no longer driven within the script's own
+    // bounds (10 stale cycles, or the watchdog's 100 ms) of the drop.
+    let t = c.station.fault_truth().borrow().clone();
+    assert_eq!(t.fault.as_deref(), Some("RtdeDrop"), "{t:?}");
+    let halt = t.motion_changes.first().expect("a change after the drop");
+    assert!(
+        !halt.moving && halt.t_s >= t.applied_s && halt.t_s - t.applied_s <= 0.11,
+        "{t:?}"
     );
     // A new connection starts from Idle, sequence 0: no old command is replayed.
     let rtde = timeout(BOUND, c.ur.connect_rtde()).await.unwrap().unwrap();
