@@ -333,6 +333,55 @@ async fn an_estop_or_a_robot_fault_while_charging_cuts_the_power_and_the_next_ca
     }
 }
 
+/// A lost RTDE link while plugging out: the session fails with the plug in the car, the
+/// station locks, and after the acknowledgement the next car's preparing reconnects
+/// every driver and takes the plug out first. The fault campaign found this path
+/// failing once (the recovery's plug-out over its ±120 N side-force limit at −120.4 N):
+/// the new FT driver started unzeroed, so the charger's weight (2 kg, about 20 N across
+/// the plug) read as a side force on top of the real one. The last free-air zero is now
+/// given to the new driver (`ft::tests::a_restored_zero_is_subtracted_as_a_measured_one`);
+/// this path passed here without that too, its side force being smaller.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_link_lost_while_plugging_out_leaves_the_next_car_s_recovery_its_zero() {
+    let _one = crate::common::one_station().await;
+    let bay = start(3600.0).await;
+    let station = bay.service.supervisor().station("sim-1").unwrap().clone();
+    let id = bay
+        .submit(demo_at(50.0), Some(ChargeTarget::EnergyWh(2.0)))
+        .await;
+    bay.wait_for(&id, |s| s == SessionState::PluggingOut).await;
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    bay.inject("rtde drop").await;
+    let (state, _, reason) = bay.finish(&id).await;
+    assert_eq!(
+        (state, reason.as_deref()),
+        (SessionState::Failed, Some("robot_link_lost"))
+    );
+    let t = bay.truth().await;
+    assert_eq!(t["pins"]["pe"], true, "the plug is still in the car: {t}");
+    assert_eq!(station.status().locked_by, Some(id));
+    station.acknowledge().await.unwrap();
+    // The next car: its preparing reconnects the drivers and takes the plug out first.
+    let next = bay
+        .submit(demo_at(50.0), Some(ChargeTarget::EnergyWh(2.0)))
+        .await;
+    let (state, result, reason) = bay.finish(&next).await;
+    let detail = bay
+        .store
+        .get_session(&next)
+        .await
+        .unwrap()
+        .unwrap()
+        .failure_detail;
+    assert_eq!(
+        state,
+        SessionState::Completed,
+        "{reason:?} {detail:?} {result}"
+    );
+    bay.assert_never_under_load("a link lost while plugging out")
+        .await;
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_shutdown_while_charging_cuts_the_power_before_the_simulated_station_goes() {
     let _one = crate::common::one_station().await;

@@ -198,7 +198,14 @@ type ZeroReply = oneshot::Sender<Result<Wrench<Sensor>, FtError>>;
 
 #[derive(Debug)]
 enum Command {
-    Zero { samples: usize, reply: ZeroReply },
+    Zero {
+        samples: usize,
+        reply: ZeroReply,
+    },
+    SetOffset {
+        offset: [f64; 6],
+        reply: oneshot::Sender<()>,
+    },
 }
 
 /// The handle to a running FT driver. Cheap to clone; the driver ends when the last clone
@@ -329,6 +336,24 @@ impl FtHandle {
         rx.await.map_err(|_| FtError::Stopped)?
     }
 
+    /// Takes `offset` as the zero, as if a zeroing had measured it: to give a new driver
+    /// (one started after a lost link) the zero its predecessor measured in free air,
+    /// where zeroing again is not possible (the plug is in the car).
+    ///
+    /// # Errors
+    /// [`FtError::Stopped`] if the driver has stopped.
+    pub async fn restore_zero(&self, offset: Wrench<Sensor>) -> Result<(), FtError> {
+        let (reply, rx) = oneshot::channel();
+        self.commands
+            .send(Command::SetOffset {
+                offset: offset.to_array(),
+                reply,
+            })
+            .await
+            .map_err(|_| FtError::Stopped)?;
+        rx.await.map_err(|_| FtError::Stopped)
+    }
+
     /// Ends the driver (every clone sees `Stopped(None)`).
     pub fn shutdown(&self) {
         self.cancel.cancel();
@@ -445,6 +470,10 @@ impl Core {
                         reply,
                     });
                 }
+            }
+            Command::SetOffset { offset, reply } => {
+                self.offset = offset;
+                let _ = reply.send(());
             }
         }
     }
@@ -701,6 +730,22 @@ mod tests {
             ft.zero().await,
             Err(FtError::Device(DeviceFault::Stale { .. }))
         ));
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn a_restored_zero_is_subtracted_as_a_measured_one() {
+        // A new driver (after a lost link) reads the sensor unzeroed...
+        let (ft, mut pipe) = actor_on_pipe();
+        send(&mut pipe, [250, 0, -1000, 0, 0, 50]).await;
+        let r = ft.latest().unwrap();
+        assert!((r.zeroed.force_n.x - 2.5).abs() < 1e-12, "{r:?}");
+        // ...until it is given the zero its predecessor measured.
+        let offset = Wrench::from_array([2.5, 0.0, -10.0, 0.0, 0.0, 0.05]);
+        ft.restore_zero(offset).await.unwrap();
+        send(&mut pipe, [250, 0, -1000, 0, 0, 50]).await;
+        let r = ft.latest().unwrap();
+        assert!(r.zeroed.force_n.norm() < 1e-12 && r.zeroed.torque_nm.norm() < 1e-12);
+        assert!((r.measured.force_n.x - 2.5).abs() < 1e-12);
     }
 
     #[tokio::test(start_paused = true)]

@@ -72,7 +72,9 @@ use tokio::sync::{broadcast, mpsc, oneshot, watch};
 use tokio::time::{Instant, timeout};
 
 use super::metrics::{LoopMetrics, PublishRecord, StationLabel};
-use super::plug::{KnownTruth, LoopOptions, PhaseError, PhaseLoop, SampleStamp, StationGeometry};
+use super::plug::{
+    FT_GRACE, KnownTruth, LoopOptions, PhaseError, PhaseLoop, SampleStamp, StationGeometry,
+};
 use super::rig::{ConnectError, DEVICE_BOUND, Rig};
 
 mod charging;
@@ -98,7 +100,7 @@ use crate::devices::{ControllerKind, RobotMode, sensor_from_charger};
 use crate::drivers::evse::EvseConfig;
 use crate::drivers::ft::{DeviceFault, FtError};
 use crate::drivers::ur::UrEndpoints;
-use crate::frames::{Base, Charger, Pose, Socket};
+use crate::frames::{Base, Charger, Pose, Sensor, Socket, Wrench};
 use crate::store::{
     Ending, SessionId, SessionSample, SessionState, Store, TelemetrySample, TelemetryTx, now_ms,
 };
@@ -180,6 +182,7 @@ pub(crate) fn spawn(
         simulator,
         sim: None,
         last_estimate: None,
+        last_zero: std::sync::Mutex::new(None),
         network,
     };
     // The station runs on a thread of its own with its own single-threaded runtime: its
@@ -293,6 +296,10 @@ struct StationTask {
     /// The socket estimate of the last session that moved the arm: where the plug may
     /// still be, after a session that ended early.
     last_estimate: Option<Pose<Base, Socket>>,
+    /// The sensor's last zero, measured in free air before the last car: a recovery
+    /// with the plug in that car cannot zero again, and a reconnected FT driver starts
+    /// unzeroed (a lost RTDE link reconnects every driver).
+    last_zero: std::sync::Mutex<Option<Wrench<Sensor>>>,
     /// The charging network, when the station has one: it authorizes each charge and is
     /// told how it goes.
     network: Option<NetworkPort>,

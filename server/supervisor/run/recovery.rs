@@ -34,9 +34,24 @@ impl StationTask {
         tracing::info!(station = %self.config.id, "the charger is at the last car's socket: plugging out before the next car");
         let failed = |e| End::failed_locked(Failure::Recovery(e));
         // No zeroing here: the plug may be touching the car. The last zero, taken in free
-        // air before that car, still holds. Nothing leaves under load.
+        // air before that car, still holds; the driver is given it again, since it may be
+        // a new one (a lost link reconnects every driver, and a new one starts unzeroed:
+        // its raw offsets then read as a side force on the plug). Nothing leaves under load.
+        let last_zero = *self
+            .last_zero
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        if let Some(offset) = last_zero {
+            rig.ft
+                .restore_zero(offset)
+                .await
+                .map_err(|e| failed(PhaseError::Ft(e)))?;
+        }
         self.no_load(rig, None).await?;
         self.script_running(rig, true).await?;
+        // The arm is still: a stream stale for a moment (a driver that has just
+        // connected, a busy machine) is waited for, as zeroing does, before it moves.
+        self.fresh_reading(rig).await.map_err(failed)?;
         phases
             .run(config, Phase::PlugOut, sequence, |_| {})
             .await
@@ -53,6 +68,26 @@ impl StationTask {
             )
             .await
             .map_err(failed)
+    }
+
+    /// Waits for a fresh FT reading, trying again after a stale spell as zeroing does
+    /// (`ZERO_ATTEMPTS`, `ZERO_RETRY_AFTER`); for a recovery, before anything moves.
+    async fn fresh_reading(&self, rig: &Rig) -> Result<(), PhaseError> {
+        let mut attempt = 1;
+        loop {
+            match rig.ft.latest_within(FT_GRACE).await {
+                Ok(_) => return Ok(()),
+                Err(FtError::Device(fault @ DeviceFault::Stale { .. }))
+                    if attempt < ZERO_ATTEMPTS =>
+                {
+                    tracing::warn!(station = %self.config.id, attempt,
+                        "before taking the plug out of the last car: {fault}; waiting");
+                    tokio::time::sleep(ZERO_RETRY_AFTER).await;
+                    attempt += 1;
+                }
+                Err(e) => return Err(PhaseError::Ft(e)),
+            }
+        }
     }
 
     /// Between plug-in attempts: straight back out along the charger's axis to the

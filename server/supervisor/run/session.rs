@@ -311,7 +311,13 @@ impl StationTask {
         let mut attempt = 1;
         loop {
             match rig.ft.zero().await {
-                Ok(_) => return Ok(()),
+                Ok(offset) => {
+                    *self
+                        .last_zero
+                        .lock()
+                        .unwrap_or_else(std::sync::PoisonError::into_inner) = Some(offset);
+                    return Ok(());
+                }
                 Err(FtError::Device(fault @ DeviceFault::Stale { .. }))
                     if attempt < ZERO_ATTEMPTS =>
                 {
