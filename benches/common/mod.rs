@@ -138,6 +138,11 @@ impl Bench {
         Ok(bench)
     }
 
+    /// The simulated stations' addresses (their control ports among them).
+    pub fn service_addresses(&self) -> Vec<teslacharge::simstation::station::Addresses> {
+        self.service.simulated_addresses()
+    }
+
     pub fn station(&self) -> &StationHandle {
         self.supervisor
             .station(STATION)
