@@ -382,6 +382,49 @@ async fn a_link_lost_while_plugging_out_leaves_the_next_car_s_recovery_its_zero(
         .await;
 }
 
+/// Found by the fault campaign: after a protective stop while approaching (the plug not
+/// in, so nothing locks), a session posted at once failed in preparing with
+/// `robot_unavailable`, because a controller refuses to unlock a protective stop for 5 s
+/// after it. Preparing now waits that out (bounded); no sleep here.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_session_posted_just_after_a_protective_stop_waits_out_the_controller_s_5_s_rule() {
+    let _one = crate::common::one_station().await;
+    let bay = start(3600.0).await;
+    let station = bay.service.supervisor().station("sim-1").unwrap().clone();
+    let id = bay
+        .submit(demo_at(50.0), Some(ChargeTarget::EnergyWh(2.0)))
+        .await;
+    bay.wait_for(&id, |s| {
+        !matches!(s, SessionState::Queued | SessionState::Preparing)
+    })
+    .await;
+    bay.inject("protective stop").await;
+    let (state, _, reason) = bay.finish(&id).await;
+    assert_eq!(
+        (state, reason.as_deref()),
+        (SessionState::Failed, Some("robot_stopped"))
+    );
+    if station.status().locked_by.is_some() {
+        station.acknowledge().await.unwrap();
+    }
+    let next = bay
+        .submit(demo_at(50.0), Some(ChargeTarget::EnergyWh(2.0)))
+        .await;
+    let (state, result, reason) = bay.finish(&next).await;
+    let detail = bay
+        .store
+        .get_session(&next)
+        .await
+        .unwrap()
+        .unwrap()
+        .failure_detail;
+    assert_eq!(
+        state,
+        SessionState::Completed,
+        "{reason:?} {detail:?} {result}"
+    );
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_shutdown_while_charging_cuts_the_power_before_the_simulated_station_goes() {
     let _one = crate::common::one_station().await;

@@ -119,6 +119,14 @@ pub const ZERO_RETRY_AFTER: Duration = Duration::from_millis(200);
 /// Where the arm waits between cars: this far in front of the estimated mouth (m).
 pub const RETRACT_STANDOFF_M: f64 = 0.10;
 
+/// How long preparing waits for a protective stop to become unlockable: a controller
+/// refuses the unlock for 5 s after the stop, and a session posted in that time (the
+/// plug was not in, so nothing locked) waits it out rather than failing on the rule.
+pub const PROTECTIVE_UNLOCK_WAIT: Duration = Duration::from_secs(6);
+
+/// How often the unlock is asked again meanwhile.
+pub const PROTECTIVE_UNLOCK_RETRY: Duration = Duration::from_millis(250);
+
 /// Before a new car, the charger must be at least this far in front of the last car's
 /// estimated socket mouth (m), or it is taken out first.
 pub const RECOVERY_CLEARANCE_M: f64 = 0.005;

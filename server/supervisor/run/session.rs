@@ -4,6 +4,7 @@
 
 use super::failure::RobotStepError;
 use super::*;
+use crate::drivers::ur::dashboard::{DashboardError, RefusalKind};
 
 impl StationTask {
     /// The session's stages, from `preparing` to `retracting`; the result to store.
@@ -258,11 +259,28 @@ impl StationTask {
         let state = rig.rtde.latest();
         if state.is_protective_stopped() {
             // The stop was reported by the session it ended; a new car starts afresh. The
-            // controller refuses this for 5 s after the stop (a typed error, reported).
-            dashboard
-                .unlock_protective_stop()
-                .await
-                .map_err(unavailable("Clearing the protective stop"))?;
+            // controller refuses this for 5 s after the stop: waited out, bounded.
+            let deadline = Instant::now() + PROTECTIVE_UNLOCK_WAIT;
+            let mut waiting = false;
+            loop {
+                match dashboard.unlock_protective_stop().await {
+                    Err(DashboardError::Refused {
+                        kind: RefusalKind::UnlockTooEarly,
+                        ..
+                    }) if Instant::now() + PROTECTIVE_UNLOCK_RETRY < deadline => {
+                        if !waiting {
+                            tracing::info!(station = %self.config.id, session = %id,
+                                "the protective stop cannot be unlocked for 5 s after it; waiting");
+                            waiting = true;
+                        }
+                        tokio::time::sleep(PROTECTIVE_UNLOCK_RETRY).await;
+                    }
+                    result => {
+                        result.map_err(unavailable("Clearing the protective stop"))?;
+                        break;
+                    }
+                }
+            }
         }
         let mode = dashboard
             .robot_mode()
