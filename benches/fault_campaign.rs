@@ -403,6 +403,13 @@ async fn run(
     let record = truth(ctl, "fault").await?;
     let evse = truth(ctl, "evse").await?;
     let stop = stop_of(kind, &record)?;
+    if stop == Stop::Never {
+        eprintln!(
+            "  {} in {} (seed {seed}): still driven at the end: {record}",
+            kind.name,
+            at.as_str()
+        );
+    }
     let (ending, no_reason) = ending_of(svc, &id).await?;
     let pins = &evse["pins"];
     let plug_in = ["pp", "cp", "pe", "power"]
@@ -413,10 +420,8 @@ async fn run(
         control(ctl, off).await?;
     }
     if locked {
-        if kind.on == "protective stop" {
-            // A controller refuses to unlock a protective stop for 5 s after it.
-            tokio::time::sleep(Duration::from_millis(5500)).await;
-        }
+        // At once, even after a protective stop, which a controller refuses to unlock
+        // for 5 s: the next session's preparing waits that out.
         let path = format!("/api/v1/stations/{STATION}/ack");
         let (status, body) = http(svc.addr, "POST", &path, &svc.key, "").await?;
         if !(200..300).contains(&status) {
