@@ -6,12 +6,13 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
+use teslacharge::devices::ControllerKind;
 use teslacharge::drivers::ur::rtde::codec::{
     FrameDecoder, ProtocolVersion, RawPackage, Recipe, Reply, Request,
 };
 use teslacharge::drivers::ur::rtde::value::ValueType;
 use teslacharge::simstation::rtde_server::{
-    ControllerKind, ControllerSnapshot, RegisterStore, ServerConfig, Session,
+    ControllerSnapshot, RegisterStore, ServerConfig, Session,
 };
 
 fn idempotent_request(req: &Request, p: ProtocolVersion) {
