@@ -195,6 +195,27 @@ async fn truth(addr: SocketAddr, which: &str) -> Result<Value, Error> {
     )?)
 }
 
+/// The fault record once the arm is no longer driven, or as it is after 1 s: a session's
+/// end is stored as soon as its last stop is sent, and the controller takes that stop
+/// at its next cycle — read at once, a completed session's arm can still look driven.
+async fn settled_record(ctl: SocketAddr) -> Result<Value, Error> {
+    let deadline = Instant::now() + Duration::from_secs(1);
+    loop {
+        let record = truth(ctl, "fault").await?;
+        let driven = record["motion_changes"]
+            .as_array()
+            .and_then(|c| c.last())
+            .map_or(record["moving_at_fault"].as_bool(), |c| {
+                c["moving"].as_bool()
+            })
+            .unwrap_or(false);
+        if !driven || Instant::now() > deadline {
+            return Ok(record);
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}
+
 /// Posts a session of the simulated bay with the scenario's `seed`, charging 2 Wh (the
 /// demo car takes that in under a second: a charging phase to inject into).
 async fn post(svc: &Bench, seed: u64) -> Result<SessionId, Error> {
@@ -400,7 +421,7 @@ async fn run(
         .map_or(phase, |c| c.state);
     control(ctl, kind.on).await?;
     ended(svc, &id).await?;
-    let record = truth(ctl, "fault").await?;
+    let record = settled_record(ctl).await?;
     let evse = truth(ctl, "evse").await?;
     let stop = stop_of(kind, &record)?;
     if stop == Stop::Never {
