@@ -125,6 +125,29 @@ impl Bay {
         (state, s.result.unwrap_or(Value::Null), s.failure_reason)
     }
 
+    /// A short charge of the demo car (2 Wh from 50 %): a session to fault, or the next.
+    async fn submit_short(&self) -> SessionId {
+        self.submit(demo_at(50.0), Some(ChargeTarget::EnergyWh(2.0)))
+            .await
+    }
+
+    /// Runs `id` to its end and asserts that it completed, saying why not.
+    async fn assert_completes(&self, id: &SessionId, after: &str) {
+        let (state, result, reason) = self.finish(id).await;
+        let detail = self
+            .store
+            .get_session(id)
+            .await
+            .unwrap()
+            .unwrap()
+            .failure_detail;
+        assert_eq!(
+            state,
+            SessionState::Completed,
+            "after {after}: {reason:?} {detail:?} {result}"
+        );
+    }
+
     async fn assert_never_under_load(&self, what: &str) {
         let t = self.truth().await;
         assert_eq!(t["broke_under_load"], 0, "{what}: {t}");
@@ -316,19 +339,7 @@ async fn an_estop_or_a_robot_fault_while_charging_cuts_the_power_and_the_next_ca
         }
         // The next car: its preparing takes the plug out of the last one, unloaded.
         let next = bay.submit(demo_at(90.0), None).await;
-        let (state, result, reason) = bay.finish(&next).await;
-        let detail = bay
-            .store
-            .get_session(&next)
-            .await
-            .unwrap()
-            .unwrap()
-            .failure_detail;
-        assert_eq!(
-            state,
-            SessionState::Completed,
-            "after {how}: {reason:?} {detail:?} {result}"
-        );
+        bay.assert_completes(&next, how).await;
         bay.assert_never_under_load(how).await;
     }
 }
@@ -346,9 +357,7 @@ async fn a_link_lost_while_plugging_out_leaves_the_next_car_s_recovery_its_zero(
     let _one = crate::common::one_station().await;
     let bay = start(3600.0).await;
     let station = bay.service.supervisor().station("sim-1").unwrap().clone();
-    let id = bay
-        .submit(demo_at(50.0), Some(ChargeTarget::EnergyWh(2.0)))
-        .await;
+    let id = bay.submit_short().await;
     bay.wait_for(&id, |s| s == SessionState::PluggingOut).await;
     tokio::time::sleep(Duration::from_millis(200)).await;
     bay.inject("rtde drop").await;
@@ -362,22 +371,8 @@ async fn a_link_lost_while_plugging_out_leaves_the_next_car_s_recovery_its_zero(
     assert_eq!(station.status().locked_by, Some(id));
     station.acknowledge().await.unwrap();
     // The next car: its preparing reconnects the drivers and takes the plug out first.
-    let next = bay
-        .submit(demo_at(50.0), Some(ChargeTarget::EnergyWh(2.0)))
-        .await;
-    let (state, result, reason) = bay.finish(&next).await;
-    let detail = bay
-        .store
-        .get_session(&next)
-        .await
-        .unwrap()
-        .unwrap()
-        .failure_detail;
-    assert_eq!(
-        state,
-        SessionState::Completed,
-        "{reason:?} {detail:?} {result}"
-    );
+    let next = bay.submit_short().await;
+    bay.assert_completes(&next, "the fault").await;
     bay.assert_never_under_load("a link lost while plugging out")
         .await;
 }
@@ -391,9 +386,7 @@ async fn a_session_posted_just_after_a_protective_stop_waits_out_the_controller_
     let _one = crate::common::one_station().await;
     let bay = start(3600.0).await;
     let station = bay.service.supervisor().station("sim-1").unwrap().clone();
-    let id = bay
-        .submit(demo_at(50.0), Some(ChargeTarget::EnergyWh(2.0)))
-        .await;
+    let id = bay.submit_short().await;
     bay.wait_for(&id, |s| {
         !matches!(s, SessionState::Queued | SessionState::Preparing)
     })
@@ -407,22 +400,8 @@ async fn a_session_posted_just_after_a_protective_stop_waits_out_the_controller_
     if station.status().locked_by.is_some() {
         station.acknowledge().await.unwrap();
     }
-    let next = bay
-        .submit(demo_at(50.0), Some(ChargeTarget::EnergyWh(2.0)))
-        .await;
-    let (state, result, reason) = bay.finish(&next).await;
-    let detail = bay
-        .store
-        .get_session(&next)
-        .await
-        .unwrap()
-        .unwrap()
-        .failure_detail;
-    assert_eq!(
-        state,
-        SessionState::Completed,
-        "{reason:?} {detail:?} {result}"
-    );
+    let next = bay.submit_short().await;
+    bay.assert_completes(&next, "the fault").await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
