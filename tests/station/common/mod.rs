@@ -4,10 +4,11 @@
 //! ([`serve`]).
 
 pub mod serve;
+#[path = "../../interop/venv.rs"]
+mod venv;
 
 use std::net::{IpAddr, Ipv4Addr};
 use std::path::{Path, PathBuf};
-use std::process::Command;
 use std::time::Duration;
 
 use axum::Router;
@@ -458,45 +459,11 @@ pub fn python_with_requirements() -> PathBuf {
 }
 
 fn find_or_install_python() -> PathBuf {
-    let has_them = |python: &Path| {
-        Command::new(python)
-            .args([
-                "-c",
-                "import pymodbus, serial, rtde_receive, ocpp, websockets, schemathesis",
-            ])
-            .stderr(std::process::Stdio::null())
-            .status()
-            .is_ok_and(|s| s.success())
-    };
-    let system = PathBuf::from("python3");
-    if has_them(&system) {
-        return system;
-    }
-    let venv = Path::new(env!("CARGO_TARGET_TMPDIR")).join("interop-venv");
-    let python = venv.join("bin").join("python3");
-    if !has_them(&python) {
-        let made = Command::new("python3")
-            .args(["-m", "venv"])
-            .arg(&venv)
-            .status()
-            .expect("python3 runs");
-        assert!(
-            made.success(),
-            "cannot create a virtual environment at {venv:?}"
-        );
-        let requirements =
-            Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/interop/requirements.txt");
-        let installed = Command::new(&python)
-            .args(["-m", "pip", "install", "--quiet", "-r"])
-            .arg(&requirements)
-            .status()
-            .expect("pip runs");
-        assert!(
-            installed.success(),
-            "pip install -r {requirements:?} failed"
-        );
-    }
-    python
+    venv::find_or_install(
+        Path::new(env!("CARGO_TARGET_TMPDIR")),
+        Path::new(env!("CARGO_MANIFEST_DIR")),
+    )
+    .unwrap_or_else(|e| panic!("the interop clients: {e}"))
 }
 
 /// What the service logged (the `teslacharge` crate, INFO and above, plain text) from
