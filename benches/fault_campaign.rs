@@ -24,9 +24,10 @@
 //! judgement failed, so a script can tell. A measurement on a shared machine, not a
 //! test.
 //!
-//! Run: `cargo bench --bench fault_campaign` (about 30 cells × 20 seeds × two sessions:
-//! roughly an hour; `FAULT_SEEDS=5` for a quarter of it, `FAULT_ONLY=ft` for the rows
-//! whose fault name contains `ft`).
+//! Run: `cargo bench --bench fault_campaign` (30 cells × 20 seeds, each a faulted and a
+//! clean session of about 8 s: about 3 h on one station, so by default the runs are
+//! shared by `FAULT_STATIONS=2` whole services at once; `FAULT_SEEDS=5` for a quarter of
+//! it, `FAULT_ONLY=ft` for the rows whose fault name contains `ft`).
 
 mod common;
 
@@ -149,8 +150,9 @@ const FAULTS: &[FaultKind] = &[
 
 fn main() {
     let seeds = env_u64("FAULT_SEEDS", 20);
+    let stations = env_u64("FAULT_STATIONS", 2).max(1);
     let only = std::env::var("FAULT_ONLY").ok();
-    match common::runtime().block_on(campaign(seeds, only.as_deref())) {
+    match campaign(seeds, stations, only.as_deref()) {
         Ok(true) => {}
         Ok(false) => std::process::exit(1),
         Err(e) => {
@@ -519,59 +521,130 @@ struct Row {
     not_reached: usize,
 }
 
-async fn campaign(seeds: u64, only: Option<&str>) -> Result<bool, Error> {
+/// What one station ran: each job, and its run (`None`: the phase was not reached).
+type Share = Vec<(Job, Option<Run>)>;
+
+/// One station's share of the campaign: a service of its own, then jobs taken from the
+/// shared list until none is left.
+async fn worker(
+    station: u64,
+    jobs: &[Job],
+    next_job: &std::sync::atomic::AtomicUsize,
+) -> Result<Share, Error> {
     let svc = Bench::start().await?;
     let ctl = svc
         .service_addresses()
         .first()
         .map(|a| a.control)
         .ok_or("no simulated station")?;
-    let period_ms = ControllerKind::ESeries.period().as_secs_f64() * 1e3;
-    let budget_ms = 2.0 * period_ms + 20.0;
     let durations = phase_durations(&svc).await?;
-    println!(
-        "fault_campaign: e-Series at {:.0} Hz, {seeds} seeds per fault and phase; stop budget \
-         2 cycles + 20 ms = {budget_ms:.0} ms after the fault is observable",
-        1e3 / period_ms
-    );
     let phases: Vec<String> = durations
         .iter()
         .map(|(p, s)| format!("{p} {s:.2} s"))
         .collect();
-    println!("  a clean session's phases: {}", phases.join(", "));
-    let started = Instant::now();
-    let mut rows: BTreeMap<(usize, String), Row> = BTreeMap::new();
-    for (k, kind) in FAULTS.iter().enumerate() {
+    println!(
+        "  station {station}: a clean session's phases: {}",
+        phases.join(", ")
+    );
+    let mut out = Vec::new();
+    loop {
+        let i = next_job.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let Some(&job) = jobs.get(i) else { break };
+        let kind = &FAULTS[job.fault];
+        out.push((
+            job,
+            run(&svc, ctl, kind, job.phase, job.seed, &durations).await?,
+        ));
+    }
+    svc.shutdown().await;
+    Ok(out)
+}
+
+/// One run to make: a fault (its index in [`FAULTS`]), the phase to inject it in, a seed.
+#[derive(Clone, Copy)]
+struct Job {
+    fault: usize,
+    phase: SessionState,
+    seed: u64,
+}
+
+/// Runs `jobs` on `stations` services at once, each a whole service with its own
+/// simulated station, its own SQLite file and its own runtime on a thread of its own —
+/// as independent as separate processes, so that the campaign takes a fraction of the
+/// time without one station's runs disturbing another's judgement.
+fn campaign(seeds: u64, stations: u64, only: Option<&str>) -> Result<bool, Error> {
+    let period_ms = ControllerKind::ESeries.period().as_secs_f64() * 1e3;
+    let budget_ms = 2.0 * period_ms + 20.0;
+    let mut jobs = Vec::new();
+    for (fault, kind) in FAULTS.iter().enumerate() {
         if only.is_some_and(|o| !kind.name.contains(o)) {
             continue;
         }
         for &phase in kind.phases {
             for seed in 1..=seeds {
-                let Some(r) = run(&svc, ctl, kind, phase, seed, &durations).await? else {
-                    let row = rows.entry((k, phase.as_str().to_owned())).or_default();
-                    row.runs += 1;
-                    row.not_reached += 1;
-                    continue;
-                };
-                let row = rows.entry((k, r.phase.as_str().to_owned())).or_default();
-                row.runs += 1;
-                *row.endings.entry(r.ending).or_insert(0) += 1;
-                match r.stop {
-                    Stop::After(ms) => {
-                        row.stops_ms.push(ms);
-                        if ms > budget_ms {
-                            row.late += 1;
-                        }
-                    }
-                    Stop::NotDriven => row.not_driven += 1,
-                    Stop::Never => row.never += 1,
-                    Stop::LoopDecided => row.loop_decided += 1,
-                }
-                row.unlocked_plug_in += usize::from(r.unlocked_plug_in);
-                row.locked += usize::from(r.locked);
-                row.next_failed += usize::from(!r.next_completed);
-                row.no_reason += usize::from(r.no_reason);
+                jobs.push(Job { fault, phase, seed });
             }
+        }
+    }
+    println!(
+        "fault_campaign: e-Series at {:.0} Hz, {seeds} seeds per fault and phase ({} runs) on \
+         {stations} stations at once; stop budget 2 cycles + 20 ms = {budget_ms:.0} ms after \
+         the fault is observable",
+        1e3 / period_ms,
+        jobs.len()
+    );
+    let started = Instant::now();
+    let next_job = std::sync::atomic::AtomicUsize::new(0);
+    let results: Vec<Result<Share, String>> = std::thread::scope(|scope| {
+        let workers: Vec<_> = (0..stations)
+            .map(|station| {
+                let (jobs, next_job) = (&jobs, &next_job);
+                scope.spawn(move || {
+                    common::runtime()
+                        .block_on(worker(station, jobs, next_job))
+                        .map_err(|e| format!("station {station}: {e}"))
+                })
+            })
+            .collect();
+        workers
+            .into_iter()
+            .map(|w| {
+                w.join()
+                    .unwrap_or_else(|_| Err("a station's worker panicked".into()))
+            })
+            .collect()
+    });
+    let mut rows: BTreeMap<(usize, String), Row> = BTreeMap::new();
+    for result in results {
+        for (job, run) in result? {
+            let Some(r) = run else {
+                let row = rows
+                    .entry((job.fault, job.phase.as_str().to_owned()))
+                    .or_default();
+                row.runs += 1;
+                row.not_reached += 1;
+                continue;
+            };
+            let row = rows
+                .entry((job.fault, r.phase.as_str().to_owned()))
+                .or_default();
+            row.runs += 1;
+            *row.endings.entry(r.ending).or_insert(0) += 1;
+            match r.stop {
+                Stop::After(ms) => {
+                    row.stops_ms.push(ms);
+                    if ms > budget_ms {
+                        row.late += 1;
+                    }
+                }
+                Stop::NotDriven => row.not_driven += 1,
+                Stop::Never => row.never += 1,
+                Stop::LoopDecided => row.loop_decided += 1,
+            }
+            row.unlocked_plug_in += usize::from(r.unlocked_plug_in);
+            row.locked += usize::from(r.locked);
+            row.next_failed += usize::from(!r.next_completed);
+            row.no_reason += usize::from(r.no_reason);
         }
     }
 
@@ -646,6 +719,5 @@ async fn campaign(seeds: u64, only: Option<&str>) -> Result<bool, Error> {
         total.no_reason,
         total.next_failed
     );
-    svc.shutdown().await;
     Ok(all_good)
 }

@@ -1028,18 +1028,29 @@ impl Physics {
     }
 
     fn apply(&mut self, fault: Fault) {
-        if fault.is_onset() {
+        // The arm's state before the fault acts (a protective stop changes it) ...
+        let onset = fault
+            .is_onset()
+            .then(|| (self.world.time_s(), self.driven()));
+        self.act(fault);
+        // ... and the sensor's last good frame after it: the sensor's server runs on
+        // another thread and may send one more good frame until the fault is in place,
+        // and none once it is. Read before, that frame would put the bound a frame early.
+        if let Some((applied_s, moving_at_fault)) = onset {
             let truth = FaultTruth {
                 fault: Some(format!("{fault:?}")),
-                applied_s: self.world.time_s(),
+                applied_s,
                 ft_last_good_frame_s: self
                     .ft_last_good_sample_s()
                     .map(|t| t + self.ft_line_latency_s),
-                moving_at_fault: self.driven(),
+                moving_at_fault,
                 motion_changes: Vec::new(),
             };
             self.fault_truth_tx.send_replace(truth);
         }
+    }
+
+    fn act(&mut self, fault: Fault) {
         match fault {
             Fault::FtSilent(silent) => {
                 if let Some(s) = &self.devices.serial {
