@@ -29,7 +29,10 @@
 //!   is late for, so a gap may be the simulator falling behind as well as the loop
 //!   (against a real controller only the loop's share would remain); both run on the
 //!   station's thread and its blocking pool, at `SCHED_FIFO` where the process may
-//!   (`server/threads.rs`), which also gives the simulator's sleeps no timer slack.
+//!   (`server/threads.rs`), which also gives the simulator's sleeps no timer slack. So
+//!   the bench splits them: the periods the RTDE driver never received (its own count of
+//!   controller-timestamp gaps, `common::link_missed`) are the simulator's; the rest, the
+//!   packages that arrived while the loop was not ready, the loop's own.
 //!
 //! It also reports the telemetry samples published, written and dropped (the writer's
 //! counters), the clients' `lagged` messages and the samples they were told they missed,
@@ -42,7 +45,9 @@ mod common;
 
 use std::time::Duration;
 
-use common::{Bench, env_f64, env_u64, lagged, next_text, process_cpu_s, row_us, ws_connect};
+use common::{
+    Bench, env_f64, env_u64, lagged, machine_steal_s, next_text, process_cpu_s, row_us, ws_connect,
+};
 use teslacharge::supervisor::LoopMetrics;
 use teslacharge::supervisor::metrics::CycleRecord;
 use tokio::time::Instant;
@@ -96,6 +101,8 @@ async fn follow(mut ws: common::Ws, stop: CancellationToken) -> ClientStats {
 struct Totals {
     wall: Duration,
     cpu_s: Option<f64>,
+    /// The machine's steal time over the windows (`common::machine_steal_s`).
+    steal_s: Option<f64>,
     cycle_time: Vec<Duration>,
     from_receipt: Vec<Duration>,
     period: Vec<Duration>,
@@ -107,6 +114,8 @@ struct Totals {
     missed: u64,
     missed_events: usize,
     missed_counter: u64,
+    /// Of `missed`, the periods the link never delivered (`common::link_missed`).
+    link_missed: u64,
     published: usize,
     written: u64,
     dropped: u64,
@@ -151,6 +160,7 @@ async fn life(
     let missed0 = svc.metrics.missed_cycles.get_or_create(&label).get();
     let cycles0 = svc.metrics.cycles.get_or_create(&label).get();
     let cpu0 = process_cpu_s();
+    let steal0 = machine_steal_s();
     let start = Instant::now();
     let window_over = CancellationToken::new();
     let timer = {
@@ -164,6 +174,9 @@ async fn life(
     timer.abort();
     window_over.cancel();
     totals.wall += start.elapsed();
+    if let Some(s) = steal0.zip(machine_steal_s()).map(|(a, b)| b - a) {
+        *totals.steal_s.get_or_insert(0.0) += s;
+    }
     let cpu = cpu0.zip(process_cpu_s()).map(|(a, b)| b - a);
     totals.cpu_s = match (totals.cpu_s, cpu) {
         (Some(t), Some(c)) => Some(t + c),
@@ -214,6 +227,7 @@ async fn life(
     totals.cycles += cycles.len();
     totals.missed += cycles.iter().map(|c| c.missed).sum::<u64>();
     totals.missed_events += cycles.iter().filter(|c| c.missed > 0).count();
+    totals.link_missed += common::link_missed(&cycles);
     let (phases, motion_s) = common::motion(&cycles);
     totals.phases += phases;
     totals.motion_s += motion_s;
@@ -302,6 +316,12 @@ async fn bench(secs: u64, clients: u64, charge_wh: f64) -> Result<(), Box<dyn st
         percent(t.missed, t.cycles as u64 + t.missed)
     );
     println!(
+        "  of them never delivered by the RTDE link (the simulated controller's late ticks): \
+         {}; the loop's own (a package arrived, the loop was not ready): {}",
+        t.link_missed,
+        t.missed - t.link_missed.min(t.missed)
+    );
+    println!(
         "telemetry: {} samples published, {} written, {} dropped, {} failed, in {} \
          transactions (written lags published by up to one batch interval)",
         t.published, t.written, t.dropped, t.failed, t.batches,
@@ -325,6 +345,17 @@ async fn bench(secs: u64, clients: u64, charge_wh: f64) -> Result<(), Box<dyn st
              station, clients)",
             t.wall.as_secs_f64(),
             cpu / t.wall.as_secs_f64()
+        );
+    }
+    if let Some(steal) = t.steal_s {
+        #[allow(clippy::cast_precision_loss)]
+        let cpu_seconds = std::thread::available_parallelism().map_or(1, usize::from) as f64
+            * t.wall.as_secs_f64();
+        println!(
+            "the machine's steal time meanwhile: {steal:.2} s over its CPUs ({:.2} % of \
+             {cpu_seconds:.0} CPU-seconds): the hypervisor's, during which the threads it \
+             holds wait, real-time ones included",
+            100.0 * steal / cpu_seconds,
         );
     }
     if t.overflowed > 0 {

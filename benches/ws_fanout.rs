@@ -174,6 +174,8 @@ struct Fanout {
     motion_s: f64,
     cycles: usize,
     missed_cycles: u64,
+    /// Of `missed_cycles`, the periods the link never delivered (`common::link_missed`).
+    link_missed: u64,
     connect_s: f64,
     overflowed: u64,
     /// How long after connecting each life's never-reading clients were dropped.
@@ -294,6 +296,7 @@ async fn fanout_life(
     f.motion_s += common::motion(&cycles).1;
     f.cycles += cycles.len();
     f.missed_cycles += cycles.iter().map(|c| c.missed).sum::<u64>();
+    f.link_missed += common::link_missed(&cycles);
     Ok(stuck)
 }
 
@@ -402,8 +405,14 @@ async fn bench(
         _ => println!("CPU: /proc/self/stat not readable"),
     }
     println!(
-        "control loop meanwhile: {} cycles, {} missed periods; telemetry: {} written, {} dropped",
-        f.cycles, f.missed_cycles, f.written, f.dropped
+        "control loop meanwhile: {} cycles, {} missed periods ({} never delivered by the RTDE \
+         link, {} the loop's own); telemetry: {} written, {} dropped",
+        f.cycles,
+        f.missed_cycles,
+        f.link_missed,
+        f.missed_cycles - f.link_missed.min(f.missed_cycles),
+        f.written,
+        f.dropped
     );
     for (name, s) in [("baseline", &baseline), ("with clients", &span)] {
         println!(

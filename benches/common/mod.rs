@@ -374,6 +374,24 @@ pub fn motion(cycles: &[CycleRecord]) -> (usize, f64) {
     (phases, seconds)
 }
 
+/// Of the controller periods the loop missed among `cycles`, how many the RTDE link
+/// never delivered — the simulated controller's late ticks (its physics catches up and
+/// sends only the newest state) or its RTDE server's — rather than packages that
+/// arrived while the loop was not ready: between consecutive cycles of one phase, the
+/// increase of the driver's own count, up to what the loop missed there. A phase's first
+/// cycle has no predecessor and stays the loop's.
+pub fn link_missed(cycles: &[CycleRecord]) -> u64 {
+    cycles
+        .windows(2)
+        .filter(|w| w[0].run == w[1].run)
+        .map(|w| {
+            w[1].link_missed_total
+                .saturating_sub(w[0].link_missed_total)
+                .min(w[1].missed)
+        })
+        .sum()
+}
+
 /// The nearest-rank percentile `p` (0–100) of sorted values.
 pub fn percentile<T: Copy + Default>(sorted: &[T], p: f64) -> T {
     if sorted.is_empty() {
@@ -425,6 +443,18 @@ pub fn process_cpu_s() -> Option<f64> {
     let stime: u64 = fields.get(12)?.parse().ok()?;
     #[allow(clippy::cast_precision_loss)]
     Some((utime + stime) as f64 / 100.0)
+}
+
+/// The machine's steal time so far, summed over its CPUs (s): time a virtual machine's
+/// CPUs were ready to run but the hypervisor ran something else (`/proc/stat`, the
+/// `cpu` line's eighth value, in `USER_HZ` ticks). Every thread stalls together then,
+/// real-time ones included; no scheduling inside the machine can hide it.
+pub fn machine_steal_s() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/stat").ok()?;
+    let line = stat.lines().find(|l| l.starts_with("cpu "))?;
+    let steal: u64 = line.split_whitespace().nth(8)?.parse().ok()?;
+    #[allow(clippy::cast_precision_loss)]
+    Some(steal as f64 / 100.0)
 }
 
 /// The soft limit on open files (`/proc/self/limits`), if it can be read.

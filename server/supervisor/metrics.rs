@@ -106,6 +106,13 @@ pub struct CycleRecord {
     pub controller_dt_s: f64,
     /// Controller periods skipped before this package (what `missed_cycles` adds).
     pub missed: u64,
+    /// The RTDE driver's count of packages the link never delivered, so far
+    /// ([`RtdeStats::missed`]): between two cycles its increase is the share of
+    /// [`Self::missed`] that the controller (or the network) never sent, the rest the
+    /// loop's own — packages that arrived while the loop was still busy or asleep.
+    ///
+    /// [`RtdeStats::missed`]: crate::drivers::ur::rtde::RtdeStats::missed
+    pub link_missed_total: u64,
 }
 
 /// One live sample, stamped as it is published on the station's broadcast.
@@ -224,6 +231,7 @@ mod tests {
             written_at: now,
             controller_dt_s: 0.002,
             missed: 0,
+            link_missed_total: 0,
         }
     }
 

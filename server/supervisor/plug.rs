@@ -453,6 +453,8 @@ impl PhaseLoop<'_> {
             }
             let arrived = tokio::time::Instant::now();
             let state = states.borrow_and_update().clone();
+            // Read with the state: the driver counts a package's gap before publishing it.
+            let link_missed_total = recorder.map_or(0, |_| rtde.stats().missed);
             if let Some(why) = why_stopped(&state) {
                 return Err(PhaseError::RobotStopped(why));
             }
@@ -504,6 +506,7 @@ impl PhaseLoop<'_> {
                         written_at: written,
                         controller_dt_s: dt_s,
                         missed,
+                        link_missed_total,
                     });
                 }
             }
