@@ -17,17 +17,17 @@
 //!
 //! Run: `cargo bench --bench rtde_receive` (10 s; `RTDE_BENCH_SECS=N` to change).
 
+#[path = "../tests/interop/standard_ports.rs"]
+mod standard_ports;
 #[path = "../tests/interop/venv.rs"]
 mod venv;
 
-use std::net::Ipv4Addr;
 use std::path::Path;
 use std::time::Duration;
 
 use serde_json::Value;
-use teslacharge::devices::{ControllerKind, FtTransport};
+use teslacharge::devices::ControllerKind;
 use teslacharge::drivers::ur::rtde::{RtdeConfig, connect};
-use teslacharge::simstation::station::{Ports, SimStation, SimStationConfig};
 
 fn percentile(sorted: &[Duration], p: f64) -> Duration {
     if sorted.is_empty() {
@@ -57,27 +57,6 @@ fn jitter_line(who: &str, gaps: &mut [Duration]) -> Duration {
     p99
 }
 
-/// The station on the standard ports of a free 127.x.y.z address (a few tried).
-async fn station_on_standard_ports() -> Option<(Ipv4Addr, SimStation)> {
-    let pid = std::process::id();
-    for attempt in 0..8_u32 {
-        let n = pid.wrapping_add(attempt.wrapping_mul(7919));
-        let byte = |v: u32| u8::try_from(v).unwrap_or(1);
-        let host = Ipv4Addr::new(127, byte(100 + n % 100), byte((n / 100) % 250 + 1), 17);
-        let mut cfg = SimStationConfig::ephemeral(ControllerKind::ESeries);
-        cfg.host = host.into();
-        cfg.ports = Ports {
-            control: 0,
-            ..Ports::STANDARD
-        };
-        cfg.ft = FtTransport::Serial;
-        if let Ok(s) = SimStation::start(cfg).await {
-            return Some((host, s));
-        }
-    }
-    None
-}
-
 fn main() {
     let secs: u64 = std::env::var("RTDE_BENCH_SECS")
         .ok()
@@ -93,7 +72,7 @@ fn main() {
         .build()
         .expect("a tokio runtime");
     rt.block_on(async move {
-        let (host, station) = station_on_standard_ports()
+        let (host, station) = standard_ports::station_on_standard_ports(ControllerKind::ESeries, 17)
             .await
             .expect("a 127.x.y.z address with the standard ports free");
         let addr = station.addresses().rtde;

@@ -17,7 +17,7 @@ use std::time::Duration;
 use teslacharge::bay::{CarProfile, ParkedCar, Scenario};
 use teslacharge::devices::{ControllerKind, FtTransport};
 use teslacharge::service::{Service, ServiceOptions};
-use teslacharge::simstation::station::{Ports, SimStation, SimStationConfig};
+use teslacharge::simstation::station::{SimStation, SimStationConfig};
 use teslacharge::store::{SessionState, Store};
 use teslacharge::supervisor::{StationConfig, StationId};
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
@@ -65,27 +65,11 @@ async fn a_standard_modbus_client_reads_the_sensor_and_starts_its_stream() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_third_party_rtde_client_streams_an_e_series_recipe_at_500_hz() {
     let _one = crate::common::one_station().await;
-    // ur_rtde only knows port 30004: serve the standard ports on an address of our own,
-    // trying a few in case one is taken.
-    let pid = std::process::id();
-    let mut station = None;
-    for attempt in 0..8_u32 {
-        let n = pid.wrapping_add(attempt.wrapping_mul(7919));
-        let byte = |v: u32| u8::try_from(v).unwrap_or(1);
-        let host = std::net::Ipv4Addr::new(127, byte(100 + n % 100), byte((n / 100) % 250 + 1), 9);
-        let mut cfg = SimStationConfig::ephemeral(ControllerKind::ESeries);
-        cfg.host = host.into();
-        cfg.ports = Ports {
-            control: 0,
-            ..Ports::STANDARD
-        };
-        cfg.ft = FtTransport::Serial;
-        if let Ok(s) = SimStation::start(cfg).await {
-            station = Some((host, s));
-            break;
-        }
-    }
-    let (host, station) = station.expect("a 127.x.y.z address with the standard ports free");
+    // ur_rtde only knows port 30004: the standard ports on an address of our own.
+    let (host, station) =
+        crate::common::standard_ports::station_on_standard_ports(ControllerKind::ESeries, 9)
+            .await
+            .expect("a 127.x.y.z address with the standard ports free");
     let v = run_client("ur_rtde_receive.py", host.to_string().as_ref()).await;
     station.shutdown().await;
     assert_eq!(v["robot_mode"], 7, "RUNNING: {v}");

@@ -4,6 +4,8 @@
 //! ([`serve`]).
 
 pub mod serve;
+#[path = "../../interop/standard_ports.rs"]
+pub mod standard_ports;
 #[path = "../../interop/venv.rs"]
 mod venv;
 
