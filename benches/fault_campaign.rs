@@ -1,8 +1,9 @@
 //! The fault campaign (issue 18): every fault the simulated station can inject, at a
-//! random moment of every phase it matters in, `FAULT_SEEDS` (20) times, on the whole
-//! service in this process (as the other service benches: temporary SQLite file, the
-//! telemetry writer, one simulated e-Series station at 500 Hz through the real drivers,
-//! the API on 127.0.0.1 port 0). For each run it judges, from the simulated station's
+//! random moment of every phase it matters in, `FAULT_SEEDS` (20) times, on whole
+//! services in this process (`FAULT_STATIONS` of them sharing the runs, each as the other
+//! service benches: temporary SQLite file, the telemetry writer, one simulated e-Series
+//! station at 500 Hz through the real drivers, the API on 127.0.0.1 port 0). For each
+//! run it judges, from the simulated station's
 //! own record of what the arm did (`fault truth` on its control port) and of what is
 //! electrically true (`evse truth`):
 //!
