@@ -18,15 +18,14 @@ use libfuzzer_sys::fuzz_target;
 use teslacharge::api::ApiError;
 use teslacharge::api::bounds::text_ok;
 use teslacharge::api::dto::{
-    CreateCalibration, CreateSession, ParamsReportDto, PutControllerParams, SettleRuleDto,
-    StatisticDto,
+    CreateCalibration, CreateSession, ParamsReportDto, PutControllerParams,
 };
 use teslacharge::api::extract::from_json_bytes;
-use teslacharge::api::params::MAX_NAME_CHARS;
+use teslacharge::api::params::{self, MAX_NAME_CHARS};
 use teslacharge::api::sessions::{self, MAX_VEHICLE_ID_CHARS};
-use teslacharge::calibration::{self, DesignOptions, SourceText, Statistic};
+use teslacharge::calibration::{self, DesignOptions, SourceText};
 use teslacharge::config::{Env, ServiceConfig};
-use teslacharge::control::{ControllerConfig, Mode, Phase, PlugController, SettleRule};
+use teslacharge::control::{ControllerConfig, Mode, Phase, PlugController};
 use teslacharge::devices::ControllerKind;
 use teslacharge::supervisor::network::id_tag_ok;
 use teslacharge::supervisor::station::{StationConfig, StationId};
@@ -118,29 +117,6 @@ fn put_params(body: &PutControllerParams) {
     }
 }
 
-/// `params::options` (private): the design options from the body, paper defaults.
-fn options(body: &CreateCalibration) -> Result<DesignOptions, ApiError> {
-    let paper = DesignOptions::paper();
-    let depth_mm = body.depth_mm.unwrap_or(paper.depth_m.get() * 1000.0);
-    DesignOptions::new(
-        body.settle_time_s.unwrap_or(paper.settle_time_s.get()),
-        body.zeta.unwrap_or(paper.zeta.get()),
-        depth_mm / 1000.0,
-        match body.settle_rule.unwrap_or_default() {
-            SettleRuleDto::Paper => SettleRule::Paper,
-            SettleRuleDto::Exact => SettleRule::Exact,
-        },
-        match body.statistic.unwrap_or_default() {
-            StatisticDto::Mean => Statistic::Mean,
-            StatisticDto::Max => Statistic::Max,
-        },
-    )
-    .map_err(|e| ApiError::InvalidValue {
-        field: "options".to_owned(),
-        message: e.to_string(),
-    })
-}
-
 /// What a calibration the API stores is made of.
 fn calibrated(c: &calibration::Calibration) {
     let report = c.report();
@@ -163,7 +139,7 @@ fn calibration_error(field: &str, error: calibration::CalibrationError) {
 /// `params::calibrate` and `params::derive` (private) up to the store.
 fn create_calibration(body: &CreateCalibration) {
     let _ = text_ok(&body.name, MAX_NAME_CHARS);
-    let Some(options) = check(options(body)) else {
+    let Some(options) = check(params::design_options(body)) else {
         return;
     };
     match (&body.table1_csv, &body.recordings) {

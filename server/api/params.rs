@@ -143,7 +143,12 @@ pub async fn put(
     Ok(AxumJson(params_json(&state).await?))
 }
 
-fn options(body: &CreateCalibration) -> Result<DesignOptions, ApiError> {
+/// The design options of a `POST /calibrations` body, the paper's where a field is left
+/// out. Public for the `api_bodies` fuzz target, which runs the handler's checks.
+///
+/// # Errors
+/// [`ApiError::InvalidValue`] naming the body's field (`depth_mm`, not `depth_m`).
+pub fn design_options(body: &CreateCalibration) -> Result<DesignOptions, ApiError> {
     let paper = DesignOptions::paper();
     let depth_mm = body.depth_mm.unwrap_or(paper.depth_m.get() * 1000.0);
     DesignOptions::new(
@@ -271,7 +276,7 @@ pub async fn calibrate(
 ) -> Result<Response, ApiError> {
     auth.require_operator()?;
     name("name", &body.name)?;
-    let options = options(&body)?;
+    let options = design_options(&body)?;
     // Recordings are analysed sample by sample (resampling, correlation): off the
     // async threads.
     let body = std::sync::Arc::new(body);
