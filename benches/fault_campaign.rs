@@ -21,6 +21,11 @@
 //! * **next**: the fault cleared and the lock (if any) acknowledged as an operator
 //!   would, the next session completes.
 //!
+//! Over each next session it also reads the simulated station's `timing truth` (its
+//! physics thread's latest tick, its sensor line's longest gap between frames): a next
+//! session that fails is printed with it and the machine's steal time over it, and the
+//! totals end with the longest of each over every next session.
+//!
 //! It prints one row per fault and phase, then the totals; the exit code is 1 when any
 //! judgement failed, so a script can tell. A measurement on a shared machine, not a
 //! test.
@@ -340,6 +345,33 @@ struct Run {
     next_completed: bool,
     /// No machine-readable reason for a session that did not simply complete.
     no_reason: bool,
+    /// The simulated station's punctuality over the next session.
+    next_timing: Timing,
+}
+
+/// The figures of a station's `timing truth` the summary keeps (ms).
+#[derive(Clone, Copy, Default)]
+struct Timing {
+    /// The physics thread's latest tick.
+    physics_late_ms: f64,
+    /// The sensor line's longest gap between two frames.
+    line_gap_ms: f64,
+}
+
+impl Timing {
+    fn of(truth: &Value) -> Self {
+        Self {
+            physics_late_ms: truth["physics"]["longest_late_ms"].as_f64().unwrap_or(0.0),
+            line_gap_ms: truth["line"]["longest_gap_ms"].as_f64().unwrap_or(0.0),
+        }
+    }
+
+    fn max(self, other: Self) -> Self {
+        Self {
+            physics_late_ms: self.physics_late_ms.max(other.physics_late_ms),
+            line_gap_ms: self.line_gap_ms.max(other.line_gap_ms),
+        }
+    }
 }
 
 /// How a session ended: `state:reason`, with the charge's ending when it charged.
@@ -452,16 +484,24 @@ async fn run(
             return Err(format!("acknowledging: {status} {body}").into());
         }
     }
+    // Read (and so cleared) first: the station's timing then covers the next session alone.
+    truth(ctl, "timing").await?;
+    let steal_before = common::machine_steal_s();
     let next = post(svc, seed + 10_000).await?;
     let next_completed = ended(svc, &next).await? == SessionState::Completed;
+    let next_timing = truth(ctl, "timing").await?;
     if !next_completed {
         let row = svc
             .store
             .get_session(&next)
             .await?
             .ok_or("the session vanished")?;
+        let steal = common::machine_steal_s()
+            .zip(steal_before)
+            .map_or_else(|| "unknown".to_owned(), |(b, a)| format!("{:.2} s", b - a));
         eprintln!(
-            "  {} in {} (seed {seed}): the next session ended {}: {}",
+            "  {} in {} (seed {seed}): the next session ended {}: {}; the station's timing \
+             over it: {next_timing}; the machine's steal time over it: {steal}",
             kind.name,
             at.as_str(),
             ending_of(svc, &next).await?.0,
@@ -484,6 +524,7 @@ async fn run(
         locked,
         next_completed,
         no_reason,
+        next_timing: Timing::of(&next_timing),
     }))
 }
 
@@ -616,6 +657,7 @@ fn campaign(seeds: u64, stations: u64, only: Option<&str>) -> Result<bool, Error
             .collect()
     });
     let mut rows: BTreeMap<(usize, String), Row> = BTreeMap::new();
+    let mut next_timing = Timing::default();
     for result in results {
         for (job, run) in result? {
             let Some(r) = run else {
@@ -646,6 +688,7 @@ fn campaign(seeds: u64, stations: u64, only: Option<&str>) -> Result<bool, Error
             row.locked += usize::from(r.locked);
             row.next_failed += usize::from(!r.next_completed);
             row.no_reason += usize::from(r.no_reason);
+            next_timing = next_timing.max(r.next_timing);
         }
     }
 
@@ -719,6 +762,11 @@ fn campaign(seeds: u64, stations: u64, only: Option<&str>) -> Result<bool, Error
         total.unlocked_plug_in,
         total.no_reason,
         total.next_failed
+    );
+    println!(
+        "  over the next sessions, the simulated station's latest physics tick was {:.1} ms \
+         late and its sensor line's longest gap between frames {:.1} ms (frames every 10 ms)",
+        next_timing.physics_late_ms, next_timing.line_gap_ms
     );
     Ok(all_good)
 }

@@ -86,6 +86,40 @@ fn crossplatform_for_nice(nice: i8) -> u8 {
         .unwrap_or(0)
 }
 
+/// What the kernel counts of one thread's scheduling (`/proc/thread-self/schedstat`):
+/// how long it has run, and how long it has waited runnable for a core.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SchedStat {
+    /// Time on a core.
+    pub running: std::time::Duration,
+    /// Time runnable but waiting for a core (the run queue's delay).
+    pub runnable: std::time::Duration,
+}
+
+impl SchedStat {
+    /// The calling thread's counts; `None` where the kernel does not keep them.
+    #[must_use]
+    pub fn current_thread() -> Option<Self> {
+        let text = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+        let mut fields = text.split_whitespace().map(str::parse::<u64>);
+        let running = fields.next()?.ok()?;
+        let runnable = fields.next()?.ok()?;
+        Some(Self {
+            running: std::time::Duration::from_nanos(running),
+            runnable: std::time::Duration::from_nanos(runnable),
+        })
+    }
+
+    /// What was counted from `earlier` to `self`.
+    #[must_use]
+    pub fn since(self, earlier: Self) -> Self {
+        Self {
+            running: self.running.saturating_sub(earlier.running),
+            runnable: self.runnable.saturating_sub(earlier.runnable),
+        }
+    }
+}
+
 /// A multi-threaded tokio runtime whose threads run as [`Role::Background`] (the thread
 /// that calls `block_on` keeps its own scheduling, so station threads started from it do
 /// not inherit the lower priority).

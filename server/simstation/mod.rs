@@ -20,6 +20,9 @@
 //! * [`evse`] — the EVSE (its pilot, contactor and meter, from [`crate::sim::evse`])
 //!   and its Modbus TCP server (502) with the ESP32-EVSE register map.
 //!
+//! * [`timing`] — how punctual the station's own threads were (its physics ticks, its
+//!   sensor line), for telling a slow service from a stalled station.
+//!
 //! Samples come from the physics loop through a `tokio::sync::watch` of
 //! [`crate::sim::ft::FtSample`] published at 100 Hz.
 
@@ -31,3 +34,4 @@ pub mod ft_serve;
 pub mod primary_server;
 pub mod rtde_server;
 pub mod station;
+pub mod timing;

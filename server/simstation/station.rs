@@ -45,6 +45,7 @@ use super::ft_serve::{SerialSim, UrcapSim, serve_serial, serve_urcap};
 use super::ft150::{Ft150, Ft150Config};
 use super::primary_server::primary_serve;
 use super::rtde_server::{self, ControllerSnapshot, RegisterStore, ServerConfig};
+use super::timing::{LineWatch, TimingRecord, TimingTruth};
 use crate::bay::{ParkedCar, Scenario, estimated_socket, start_pose, true_socket};
 use crate::devices::CpState;
 use crate::devices::{ControllerKind, FT_FRAME_TIME_S, FtTransport};
@@ -379,7 +380,13 @@ impl SimStation {
             raw: [0; 6],
         });
         let (ft_tx, ft_rx) = watch::channel(first_sample);
-        let ft_rx = sensor_line(ft_rx, cfg.ft_line_latency, cancel.child_token());
+        let timing = Arc::new(TimingRecord::default());
+        let ft_rx = sensor_line(
+            ft_rx,
+            cfg.ft_line_latency,
+            Arc::clone(&timing),
+            cancel.child_token(),
+        );
         let (truth_tx, truth_rx) = watch::channel(world.truth());
         let (requests_tx, requests_rx) = mpsc::channel(64);
         let (faults_tx, faults_rx) = mpsc::unbounded_channel();
@@ -494,6 +501,7 @@ impl SimStation {
             Questions {
                 evse: evse_truth_rx.clone(),
                 fault: fault_truth_rx.clone(),
+                timing: Arc::clone(&timing),
             },
             cancel.child_token(),
         )));
@@ -522,6 +530,7 @@ impl SimStation {
             deepest_loaded_m: None,
             ft_line_latency_s: cfg.ft_line_latency.as_secs_f64(),
             fault_truth_tx,
+            timing,
         };
         let physics_cancel = cancel.clone();
         tasks.push(controller_thread("sim-physics", move || {
@@ -629,10 +638,12 @@ impl Drop for SimStation {
 
 /// The FT-150's serial line: each sample published by the physics reaches the servers
 /// `latency` later, in order (at 100 Hz and 8.3 ms at most one is on the line; a late
-/// physics tick can put two there). Zero latency is the physics' own channel.
+/// physics tick can put two there). Zero latency is the physics' own channel. Each
+/// hand-over is recorded in `timing` ([`super::timing`]).
 fn sensor_line(
     mut sent: watch::Receiver<FtSample>,
     latency: Duration,
+    timing: Arc<TimingRecord>,
     cancel: CancellationToken,
 ) -> watch::Receiver<FtSample> {
     if latency.is_zero() {
@@ -642,6 +653,7 @@ fn sensor_line(
     tokio::spawn(async move {
         let mut on_line: VecDeque<(tokio::time::Instant, FtSample)> = VecDeque::new();
         let mut open = true;
+        let mut watch = LineWatch::new();
         loop {
             let next_due = on_line.front().map(|(due, _)| *due);
             tokio::select! {
@@ -655,8 +667,10 @@ fn sensor_line(
                     }
                 }
                 () = tokio::time::sleep_until(next_due.unwrap_or_else(tokio::time::Instant::now)), if next_due.is_some() => {
-                    if let Some((_, sample)) = on_line.pop_front() {
+                    if let Some((due, sample)) = on_line.pop_front() {
                         arrived_tx.send_replace(sample);
+                        let late = tokio::time::Instant::now().saturating_duration_since(due);
+                        watch.handed_over(&timing, sample.t_s, late);
                     }
                 }
             }
@@ -675,6 +689,7 @@ fn sensor_line(
 struct Questions {
     evse: watch::Receiver<EvseTruth>,
     fault: watch::Receiver<FaultTruth>,
+    timing: Arc<TimingRecord>,
 }
 
 impl Questions {
@@ -683,6 +698,8 @@ impl Questions {
         let json = match line.split_whitespace().collect::<Vec<_>>().as_slice() {
             ["evse", "truth"] => serde_json::to_string(&*self.evse.borrow()),
             ["fault", "truth"] => serde_json::to_string(&*self.fault.borrow()),
+            // Read and cleared: the next answer covers the time since this one.
+            ["timing", "truth"] => serde_json::to_string::<TimingTruth>(&self.timing.take()),
             _ => return None,
         };
         Some(json.map_or_else(|e| format!("error: {e}\n"), |json| format!("{json}\n")))
@@ -690,9 +707,10 @@ impl Questions {
 }
 
 /// The fault-injection port: one command per line ([`Fault::parse`]), answered `ok` or
-/// with the error; and two questions, `evse truth` and `fault truth`, answered with the
-/// [`EvseTruth`] or the [`FaultTruth`] as one JSON line (for tests and the fault
-/// campaign across a process boundary).
+/// with the error; and three questions, `evse truth`, `fault truth` and `timing truth`,
+/// answered with the [`EvseTruth`], the [`FaultTruth`] or the [`TimingTruth`] since the
+/// last `timing truth` as one JSON line (for tests and the fault campaign across a
+/// process boundary).
 async fn control_serve(
     listener: TcpListener,
     faults: mpsc::UnboundedSender<Fault>,
@@ -872,6 +890,7 @@ struct Physics {
     /// The sensor line's latency (s), from a sample's time to its frame leaving.
     ft_line_latency_s: f64,
     fault_truth_tx: watch::Sender<FaultTruth>,
+    timing: Arc<TimingRecord>,
 }
 
 impl Physics {
@@ -892,6 +911,8 @@ impl Physics {
             if next > now {
                 std::thread::sleep(next - now);
             }
+            let woke = std::time::Instant::now();
+            let began_s = self.world.time_s();
             #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
             let due = (start.elapsed().as_secs_f64() / period_s) as u64 + 1;
             let n = due.saturating_sub(cycle).clamp(1, MAX_CATCH_UP_CYCLES);
@@ -902,6 +923,12 @@ impl Physics {
                     .send_replace(snapshot(&self.world, cycle, &outputs));
             }
             self.truth_tx.send_replace(self.world.truth());
+            self.timing.physics_tick(
+                began_s,
+                woke.saturating_duration_since(next),
+                n,
+                woke.elapsed(),
+            );
             // The next tick on the wall clock's grid (a late one is caught up above).
             #[allow(clippy::cast_possible_truncation)]
             let ticks = (start.elapsed().as_secs_f64() / period_s) as u32 + 1;
@@ -1162,7 +1189,8 @@ mod tests {
         let latency = Duration::from_secs_f64(FT_FRAME_TIME_S);
         let (tx, rx) = watch::channel(sample(0.0));
         let cancel = CancellationToken::new();
-        let mut arrived = sensor_line(rx, latency, cancel.clone());
+        let timing = Arc::new(TimingRecord::default());
+        let mut arrived = sensor_line(rx, latency, Arc::clone(&timing), cancel.clone());
         let start = tokio::time::Instant::now();
         // Two samples on the line at once (a late physics tick): both arrive, in order.
         tx.send_replace(sample(0.01));
@@ -1178,12 +1206,16 @@ mod tests {
         arrived.changed().await.unwrap();
         assert!((arrived.borrow_and_update().t_s - 0.02).abs() < 1e-12);
         assert!(start.elapsed() >= latency + Duration::from_millis(1));
+        // Each hand-over is in the station's timing record.
+        let line = timing.take().line;
+        assert_eq!(line.frames, 2, "{line:?}");
+        assert!((line.longest_gap_at_s - 0.02).abs() < 1e-12, "{line:?}");
         // The physics stopping closes the line once it is empty.
         drop(tx);
         assert!(arrived.changed().await.is_err());
         // Zero latency is the physics' own channel.
         let (tx, rx) = watch::channel(sample(0.0));
-        let direct = sensor_line(rx, Duration::ZERO, cancel);
+        let direct = sensor_line(rx, Duration::ZERO, timing, cancel);
         tx.send_replace(sample(0.5));
         assert!(direct.has_changed().unwrap());
     }

@@ -396,3 +396,51 @@ async fn after_a_protective_stop_is_unlocked_the_script_is_uploaded_again_and_th
     c.cancel.cancel();
     c.station.shutdown().await;
 }
+
+/// One question to the station's control port; its answer as JSON.
+async fn ask(station: &SimStation, question: &str) -> serde_json::Value {
+    use tokio::io::{AsyncBufReadExt as _, AsyncWriteExt as _};
+    let stream = tokio::net::TcpStream::connect(station.addresses().control)
+        .await
+        .unwrap();
+    let (rd, mut wr) = stream.into_split();
+    wr.write_all(format!("{question}\n").as_bytes())
+        .await
+        .unwrap();
+    let mut answer = String::new();
+    timeout(BOUND, tokio::io::BufReader::new(rd).read_line(&mut answer))
+        .await
+        .unwrap()
+        .unwrap();
+    serde_json::from_str(&answer).unwrap_or_else(|e| panic!("{answer:?}: {e}"))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_timing_record_covers_the_station_s_threads_since_it_was_last_read() {
+    let _one = crate::common::one_station().await;
+    let station = timeout(
+        BOUND,
+        SimStation::start(SimStationConfig::ephemeral(ControllerKind::ESeries)),
+    )
+    .await
+    .unwrap()
+    .unwrap();
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let first = ask(&station, "timing truth").await;
+    let second = ask(&station, "timing truth").await;
+    let cycles = |t: &serde_json::Value| {
+        t["physics"]["ticks"].as_u64().unwrap() + t["physics"]["caught_up_cycles"].as_u64().unwrap()
+    };
+    // 300 ms at 500 Hz is 150 cycles, however the ticks fell; the second answer covers
+    // only the moment between the two questions.
+    assert!(cycles(&first) >= 150, "{first}");
+    assert!(cycles(&second) < cycles(&first), "{first} then {second}");
+    // The sensor line handed frames over, 10 ms apart at the least at some point.
+    let line = &first["line"];
+    assert!(line["frames"].as_u64().unwrap() >= 20, "{first}");
+    assert!(line["longest_gap_ms"].as_f64().unwrap() >= 5.0, "{first}");
+    if cfg!(target_os = "linux") {
+        assert!(line["gap_runnable_ms"].is_number(), "{first}");
+    }
+    station.shutdown().await;
+}
