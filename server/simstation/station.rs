@@ -381,9 +381,13 @@ impl SimStation {
         });
         let (ft_tx, ft_rx) = watch::channel(first_sample);
         let timing = Arc::new(TimingRecord::default());
+        // Simulated time 0 on the wall clock: the physics paces its cycles from here, and
+        // the sensor line sends each sample after its own time.
+        let origin = tokio::time::Instant::now();
         let ft_rx = sensor_line(
             ft_rx,
             cfg.ft_line_latency,
+            origin,
             Arc::clone(&timing),
             cancel.child_token(),
         );
@@ -531,6 +535,7 @@ impl SimStation {
             ft_line_latency_s: cfg.ft_line_latency.as_secs_f64(),
             fault_truth_tx,
             timing,
+            origin: origin.into_std(),
         };
         let physics_cancel = cancel.clone();
         tasks.push(controller_thread("sim-physics", move || {
@@ -637,12 +642,17 @@ impl Drop for SimStation {
 }
 
 /// The FT-150's serial line: each sample published by the physics reaches the servers
-/// `latency` later, in order (at 100 Hz and 8.3 ms at most one is on the line; a late
-/// physics tick can put two there). Zero latency is the physics' own channel. Each
-/// hand-over is recorded in `timing` ([`super::timing`]).
+/// `latency` after its own time, in order (at 100 Hz and 8.3 ms at most one is on the
+/// line; a late physics tick can put two there). A sample's time is simulated time,
+/// which started at `origin` on the wall clock and follows it: the physics computes a
+/// cycle's samples at the cycle's start (up to one controller cycle, 8 ms on a CB3,
+/// before their time), or late when its thread was, and neither moves when the sensor
+/// sent them — a real sensor is a device of its own. Zero latency is the physics' own
+/// channel. Each hand-over is recorded in `timing` ([`super::timing`]).
 fn sensor_line(
     mut sent: watch::Receiver<FtSample>,
     latency: Duration,
+    origin: tokio::time::Instant,
     timing: Arc<TimingRecord>,
     cancel: CancellationToken,
 ) -> watch::Receiver<FtSample> {
@@ -661,7 +671,9 @@ fn sensor_line(
                 changed = sent.changed(), if open => {
                     if changed.is_ok() {
                         let sample = *sent.borrow_and_update();
-                        on_line.push_back((tokio::time::Instant::now() + latency, sample));
+                        // A time the physics could not have produced is sent at once.
+                        let taken = Duration::try_from_secs_f64(sample.t_s).unwrap_or_default();
+                        on_line.push_back((origin + taken + latency, sample));
                     } else {
                         open = false;
                     }
@@ -669,8 +681,9 @@ fn sensor_line(
                 () = tokio::time::sleep_until(next_due.unwrap_or_else(tokio::time::Instant::now)), if next_due.is_some() => {
                     if let Some((due, sample)) = on_line.pop_front() {
                         arrived_tx.send_replace(sample);
-                        let late = tokio::time::Instant::now().saturating_duration_since(due);
-                        watch.handed_over(&timing, sample.t_s, late);
+                        let now = tokio::time::Instant::now();
+                        let late = now.saturating_duration_since(due);
+                        watch.handed_over(&timing, sample.t_s, now.into_std(), late);
                     }
                 }
             }
@@ -891,6 +904,8 @@ struct Physics {
     ft_line_latency_s: f64,
     fault_truth_tx: watch::Sender<FaultTruth>,
     timing: Arc<TimingRecord>,
+    /// Simulated time 0 on the wall clock.
+    origin: std::time::Instant,
 }
 
 impl Physics {
@@ -902,7 +917,7 @@ impl Physics {
     fn run(mut self, cancel: &CancellationToken) {
         let period = self.kind.period();
         let period_s = period.as_secs_f64();
-        let start = std::time::Instant::now();
+        let start = self.origin;
         let mut next = start + period;
         let mut cycle: u64 = 0;
         let mut samples = Vec::new();
@@ -1185,37 +1200,56 @@ mod tests {
     }
 
     #[tokio::test(start_paused = true)]
-    async fn the_sensor_line_delivers_each_sample_one_frame_later_in_order() {
+    async fn the_sensor_line_sends_each_sample_one_frame_after_its_own_time_in_order() {
         let latency = Duration::from_secs_f64(FT_FRAME_TIME_S);
+        let ms = Duration::from_millis;
         let (tx, rx) = watch::channel(sample(0.0));
         let cancel = CancellationToken::new();
         let timing = Arc::new(TimingRecord::default());
-        let mut arrived = sensor_line(rx, latency, Arc::clone(&timing), cancel.clone());
-        let start = tokio::time::Instant::now();
-        // Two samples on the line at once (a late physics tick): both arrive, in order.
-        tx.send_replace(sample(0.01));
-        tokio::time::sleep(Duration::from_millis(1)).await;
-        tx.send_replace(sample(0.02));
+        let origin = tokio::time::Instant::now();
+        let mut arrived = sensor_line(rx, latency, origin, Arc::clone(&timing), cancel.clone());
+        // Computed ahead of its time (a cycle's samples come at the cycle's start), a
+        // sample still leaves one frame after its time; two on the line both arrive, in
+        // order.
+        tx.send_replace(sample(0.010));
+        tokio::time::sleep(ms(1)).await;
+        tx.send_replace(sample(0.011));
         arrived.changed().await.unwrap();
-        assert!((arrived.borrow_and_update().t_s - 0.01).abs() < 1e-12);
-        let first = start.elapsed();
+        assert!((arrived.borrow_and_update().t_s - 0.010).abs() < 1e-12);
+        let first = origin.elapsed();
         assert!(
-            first >= latency && first < latency + Duration::from_millis(1),
+            first >= ms(10) + latency && first < ms(11) + latency,
             "{first:?}"
         );
         arrived.changed().await.unwrap();
-        assert!((arrived.borrow_and_update().t_s - 0.02).abs() < 1e-12);
-        assert!(start.elapsed() >= latency + Duration::from_millis(1));
-        // Each hand-over is in the station's timing record.
+        assert!((arrived.borrow_and_update().t_s - 0.011).abs() < 1e-12);
+        assert!(origin.elapsed() >= ms(11) + latency);
+        // Published late (the physics' thread was), a sample whose time plus the
+        // latency has passed leaves at once: the physics' lag is not the sensor's.
+        tokio::time::sleep_until(origin + ms(100)).await;
+        tx.send_replace(sample(0.060));
+        arrived.changed().await.unwrap();
+        assert!((arrived.borrow_and_update().t_s - 0.060).abs() < 1e-12);
+        assert!(origin.elapsed() < ms(101), "{:?}", origin.elapsed());
+        // Each hand-over is in the station's timing record, the late one as late.
         let line = timing.take().line;
-        assert_eq!(line.frames, 2, "{line:?}");
-        assert!((line.longest_gap_at_s - 0.02).abs() < 1e-12, "{line:?}");
+        assert_eq!(line.frames, 3, "{line:?}");
+        assert!((line.longest_gap_at_s - 0.060).abs() < 1e-12, "{line:?}");
+        // (tokio's timers fire on whole milliseconds)
+        assert!(
+            (line.longest_gap_ms - (100.0 - 11.0 - 8.333)).abs() <= 1.0,
+            "{line:?}"
+        );
+        assert!(
+            (line.longest_late_ms - (100.0 - 60.0 - 8.333)).abs() < 0.01,
+            "{line:?}"
+        );
         // The physics stopping closes the line once it is empty.
         drop(tx);
         assert!(arrived.changed().await.is_err());
         // Zero latency is the physics' own channel.
         let (tx, rx) = watch::channel(sample(0.0));
-        let direct = sensor_line(rx, Duration::ZERO, timing, cancel);
+        let direct = sensor_line(rx, Duration::ZERO, origin, timing, cancel);
         tx.send_replace(sample(0.5));
         assert!(direct.has_changed().unwrap());
     }

@@ -117,9 +117,9 @@ impl LineWatch {
         Self { previous: None }
     }
 
-    /// A sample of time `t_s` handed over now, `late` after it was due.
-    pub fn handed_over(&mut self, record: &TimingRecord, t_s: f64, late: Duration) {
-        let now = Instant::now();
+    /// A sample of time `t_s` handed over at `now` (the caller's clock, so that a test
+    /// on a paused clock sees its own gaps), `late` after it was due.
+    pub fn handed_over(&mut self, record: &TimingRecord, t_s: f64, now: Instant, late: Duration) {
         let stat = SchedStat::current_thread();
         let mut truth = record.lock();
         let line = &mut truth.line;
@@ -178,15 +178,15 @@ mod tests {
     fn the_line_records_its_longest_gap_and_the_threads_share_of_it() {
         let record = TimingRecord::default();
         let mut watch = LineWatch::new();
-        watch.handed_over(&record, 0.01, Duration::ZERO);
+        watch.handed_over(&record, 0.01, Instant::now(), Duration::ZERO);
         std::thread::sleep(Duration::from_millis(5));
-        watch.handed_over(&record, 0.02, Duration::from_millis(2));
+        watch.handed_over(&record, 0.02, Instant::now(), Duration::from_millis(2));
         // A gap the thread spends busy: its running time covers most of it.
         let busy_until = Instant::now() + Duration::from_millis(30);
         while Instant::now() < busy_until {
             std::hint::spin_loop();
         }
-        watch.handed_over(&record, 0.03, Duration::ZERO);
+        watch.handed_over(&record, 0.03, Instant::now(), Duration::ZERO);
         let line = record.take().line;
         assert_eq!(line.frames, 3);
         assert!(line.longest_gap_ms >= 30.0, "{line:?}");
