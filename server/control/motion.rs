@@ -12,7 +12,7 @@
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
-use crate::frames::{Base, Charger, Pose, Socket, Twist};
+use crate::frames::{Base, Charger, Pose, Socket, Twist, Wrench};
 
 /// How a free-space move goes.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -86,6 +86,70 @@ pub fn servo_step(
         arrived,
         distance_m,
         angle_rad,
+    }
+}
+
+/// How the arm gives way to a load it was left holding: a stop against a plug that stuck
+/// (a move that met its force limit pulling a jammed plug stops with the arm's spring
+/// stretched, and holds that force on the car). From there no force-limited law can
+/// start — its first reading is over the limit — so the arm first yields to the load, a
+/// pure admittance along the wrench the charger meets, `v = F/D`, `ω = τ/D_r` (the
+/// reaction opposes the arm: yielding moves with it), until every component is down to
+/// the relieved level.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct YieldLimits {
+    /// Relieved once every force component is at most this (N).
+    pub relieved_n: f64,
+    /// …and every torque component at most this (N·m).
+    pub relieved_nm: f64,
+    /// The linear damping `D` (N·s/m).
+    pub damping_n_s_m: f64,
+    /// The angular damping `D_r` (N·m·s/rad).
+    pub damping_nm_s_rad: f64,
+    /// Largest |v| (m/s).
+    pub max_linear_m_s: f64,
+    /// Largest |ω| (rad/s).
+    pub max_angular_rad_s: f64,
+}
+
+impl YieldLimits {
+    /// Relieved at half the controller's limits (the plug-out then starts well inside
+    /// them). The dampings make the unloading slow against the arm's own give (about
+    /// 11 N/mm and 1100 N·m/rad on a UR10 with the charger: time constants of 0.4 s and
+    /// 0.2 s, far above the 10–20 ms the sensor's readings lag), capped at 10 mm/s and
+    /// 0.05 rad/s.
+    #[must_use]
+    pub fn half_of(max_force_n: f64, max_torque_nm: f64) -> Self {
+        Self {
+            relieved_n: 0.5 * max_force_n,
+            relieved_nm: 0.5 * max_torque_nm,
+            damping_n_s_m: 5_000.0,
+            damping_nm_s_rad: 200.0,
+            max_linear_m_s: 0.01,
+            max_angular_rad_s: 0.05,
+        }
+    }
+
+    /// Whether `wrench_c` is down to the relieved level.
+    #[must_use]
+    pub fn relieved(&self, wrench_c: &Wrench<Charger>) -> bool {
+        wrench_c.force_n.abs().max() <= self.relieved_n
+            && wrench_c.torque_nm.abs().max() <= self.relieved_nm
+    }
+
+    /// The twist (charger frame) that yields to `wrench_c`; zero once relieved.
+    #[must_use]
+    pub fn step(&self, wrench_c: &Wrench<Charger>) -> Twist<Charger> {
+        if self.relieved(wrench_c) {
+            return Twist::zero();
+        }
+        Twist::new(
+            clamp_norm(wrench_c.force_n / self.damping_n_s_m, self.max_linear_m_s),
+            clamp_norm(
+                wrench_c.torque_nm / self.damping_nm_s_rad,
+                self.max_angular_rad_s,
+            ),
+        )
     }
 }
 
@@ -182,6 +246,40 @@ pub fn retry_pose(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn yielding_moves_with_the_load_until_it_is_relieved_and_not_past_it() {
+        let limits = YieldLimits::half_of(120.0, 10.0);
+        // A plug held back with 132 N by an arm of 11.4 N/mm: the TCP must go 11.6 mm
+        // towards the socket (+z) to let go of it. The loop sees each reading 20 ms late.
+        let k_n_m = 11_400.0;
+        let mut to_go_m = 132.0 / k_n_m;
+        let dt_s = 0.002;
+        let mut readings = std::collections::VecDeque::from(vec![132.0; 10]);
+        let mut t_s = 0.0;
+        loop {
+            let fz = readings.pop_front().unwrap();
+            let w = Wrench::<Charger>::new(Vector3::new(0.0, 0.0, fz), Vector3::zeros());
+            if limits.relieved(&w) {
+                break;
+            }
+            let v = limits.step(&w);
+            assert!(v.linear_m_s.z > 0.0, "yields towards the socket: {v:?}");
+            assert!(v.linear_m_s.norm() <= limits.max_linear_m_s + 1e-12);
+            to_go_m -= v.linear_m_s.z * dt_s;
+            readings.push_back(k_n_m * to_go_m);
+            t_s += dt_s;
+            assert!(t_s < 3.0, "still {fz:.1} N after 3 s");
+        }
+        // Relieved at 60 N, and the arm did not push the plug back in on the way.
+        assert!(to_go_m > 0.0 && k_n_m * to_go_m <= 60.0, "{to_go_m}");
+        assert!(t_s > 0.3, "{t_s}: faster than the cap allows for 6 mm");
+        // A twist about the axis yields the same way; a relieved wrench commands nothing.
+        let twist = limits.step(&Wrench::new(Vector3::zeros(), Vector3::new(0.0, -8.0, 0.0)));
+        assert!(twist.angular_rad_s.y < 0.0 && twist.linear_m_s == Vector3::zeros());
+        let quiet = Wrench::<Charger>::new(Vector3::new(59.0, -59.0, 59.0), Vector3::zeros());
+        assert_eq!(limits.step(&quiet), Twist::zero());
+    }
     use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 
     fn pose(x: f64, y: f64, z: f64, rz: f64) -> Pose<Base, Charger> {

@@ -20,7 +20,7 @@
 use nalgebra::Vector3;
 use thiserror::Error;
 
-use crate::control::motion::{MoveLimits, servo_step};
+use crate::control::motion::{MoveLimits, YieldLimits, servo_step};
 use crate::control::plug::{
     ControlFault, ControlInput, ControllerConfig, Phase, PhaseStatus, PlugController,
 };
@@ -140,6 +140,19 @@ pub enum PhaseError {
         /// The limit (N).
         limit_n: f64,
     },
+    /// Giving way to a load did not bring it down in its time budget.
+    #[error(
+        "the arm still held {force_n:.1} N after giving way for {timeout_s} s \
+         (relieved at {relieved_n:.1} N)"
+    )]
+    StillLoaded {
+        /// The largest force component at the end (N).
+        force_n: f64,
+        /// What would have been relieved (N).
+        relieved_n: f64,
+        /// The budget (s).
+        timeout_s: f64,
+    },
     /// A free-space move did not arrive in its time budget.
     #[error("the move did not arrive within {timeout_s} s ({remaining_mm:.1} mm to go)")]
     MoveTimeout {
@@ -167,6 +180,7 @@ impl PhaseError {
             Self::BadPose(_) => "bad_robot_state",
             Self::Collision { .. } => "collision",
             Self::MoveTimeout { .. } => "move_timeout",
+            Self::StillLoaded { .. } => "still_loaded",
         }
     }
 }
@@ -405,6 +419,60 @@ impl PhaseLoop<'_> {
             } else {
                 Step::Move(step.twist_b)
             })
+        })
+        .await
+    }
+
+    /// Gives way to the load the charger meets until it is relieved ([`YieldLimits`]):
+    /// for a start from a stop that left the arm holding a stuck plug. Returns at once
+    /// when the load is already within the relieved level. A load that grows 10 N past
+    /// the larger of where it started and `max_force_n` is a [`PhaseError::Collision`]
+    /// (yielding made it worse: something else holds the charger); one still over the
+    /// relieved level after `timeout_s` is [`PhaseError::StillLoaded`].
+    ///
+    /// # Errors
+    /// [`PhaseError`]: what stopped it (the arm has been asked to stop).
+    pub async fn give_way(
+        &self,
+        limits: &YieldLimits,
+        max_force_n: f64,
+        timeout_s: f64,
+        sequence: &mut i32,
+        mut on_cycle: impl FnMut(&TelemetrySample),
+    ) -> Result<(), PhaseError> {
+        let geometry = self.geometry;
+        let mut ceiling_n: Option<f64> = None;
+        self.cycles(sequence, |c: Cycle<'_>| {
+            let wrench_c = geometry
+                .charger_from_sensor
+                .transform_wrench(&c.reading.zeroed);
+            let force_n = wrench_c.force_n.abs().max();
+            let ceiling = *ceiling_n.get_or_insert(force_n.max(max_force_n) + 10.0);
+            if force_n > ceiling {
+                return Err(PhaseError::Collision {
+                    force_n,
+                    limit_n: ceiling,
+                });
+            }
+            if limits.relieved(&wrench_c) {
+                return Ok(Step::Done(()));
+            }
+            if c.elapsed_s > timeout_s {
+                return Err(PhaseError::StillLoaded {
+                    force_n,
+                    relieved_n: limits.relieved_n,
+                    timeout_s,
+                });
+            }
+            let twist_c = limits.step(&wrench_c);
+            on_cycle(&self.sample(
+                c.state.controller_time_s,
+                &wrench_c,
+                geometry.depth_m(&c.tcp),
+                &c.tcp,
+                &twist_c,
+            ));
+            Ok(Step::Move(twist_charger_to_base(&twist_c, &c.tcp)))
         })
         .await
     }

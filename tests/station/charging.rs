@@ -13,7 +13,7 @@ use serde_json::Value;
 use teslacharge::bay::{CarProfile, ParkedCar, Scenario};
 use teslacharge::service::{Service, ServiceOptions};
 use teslacharge::store::{SessionId, SessionState, Store};
-use teslacharge::supervisor::station::StationLimits;
+use teslacharge::supervisor::station::{LiveMessage, StationLimits};
 use teslacharge::supervisor::{ChargeTarget, StationConfig, StationId};
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
 use tokio::net::TcpStream;
@@ -402,6 +402,72 @@ async fn a_session_posted_just_after_a_protective_stop_waits_out_the_controller_
     }
     let next = bay.submit_short().await;
     bay.assert_completes(&next, "the fault").await;
+}
+
+/// Found by the fault campaign: a socket jammed late in a plug-in (every friction ×4)
+/// made the plug-in stop on no progress, and the back-off after it stopped on its force
+/// limit, pulling the stuck plug: the arm stayed stretched, holding more than the 120 N
+/// limit on the car. After the jam cleared and the lock was acknowledged, the next car's
+/// recovery plug-out faulted on its first reading (`force_limit`), and the next car
+/// never charged. The recovery now gives way to that load first.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_plug_left_stuck_under_the_arm_s_pull_is_let_go_of_before_the_recovery_plug_out() {
+    let _one = crate::common::one_station().await;
+    let bay = start(3600.0).await;
+    let station = bay.service.supervisor().station("sim-1").unwrap().clone();
+    let id = bay.submit_short().await;
+    // Deep in, short of seated (34.8 mm): jammed from 30.5 mm, the plug sticks about
+    // 33 mm in, where the campaign's did (from 20 mm it sticks shallow enough to back
+    // out; from 31 mm it seats).
+    let mut live = station.subscribe();
+    timeout(BOUND, async {
+        loop {
+            match live.recv().await {
+                Ok(LiveMessage::Sample(s))
+                    if s.session_id == id
+                        && s.sample.phase == SessionState::PluggingIn
+                        && s.sample.depth_m > 0.0305 =>
+                {
+                    return;
+                }
+                Ok(_) | Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => {}
+                Err(e) => panic!("{e}"),
+            }
+        }
+    })
+    .await
+    .expect("the plug goes in");
+    bay.inject("friction 4").await;
+    let (state, _, reason) = bay.finish(&id).await;
+    let detail = bay
+        .store
+        .get_session(&id)
+        .await
+        .unwrap()
+        .unwrap()
+        .failure_detail;
+    assert_eq!(state, SessionState::Failed);
+    assert!(
+        detail
+            .as_deref()
+            .is_some_and(|d| d.contains("Backing off") && d.contains("on a free-space move")),
+        "the back-off stops on its force limit: {reason:?} {detail:?}"
+    );
+    assert_eq!(
+        station.status().locked_by,
+        Some(id),
+        "{reason:?} {detail:?}"
+    );
+    // In the campaign the jam cleared 5 ms before the recovery's first reading, too
+    // soon for the plug to slide; here it clears a second after the recovery starts,
+    // which is the same for that reading: the arm still holds more than the limit.
+    station.acknowledge().await.unwrap();
+    let next = bay.submit_short().await;
+    bay.wait_for(&next, |s| s != SessionState::Queued).await;
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    bay.inject("friction 1").await;
+    bay.assert_completes(&next, "a jam that left the arm pulling")
+        .await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

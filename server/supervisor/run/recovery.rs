@@ -9,7 +9,12 @@ use super::super::plug::{PhaseError, PhaseLoop};
 use super::super::station::Control;
 use super::failure::BackOut;
 use super::*;
-use crate::control::motion::{MoveLimits, back_off_pose, retry_pose};
+use crate::control::motion::{MoveLimits, YieldLimits, back_off_pose, retry_pose};
+
+/// How long the arm may take to give way to a load it was left holding before a
+/// recovery's plug-out (s): at the 10 mm/s cap, 20 mm of travel, far more than the arm's
+/// own give under the 120 N limit (about 11 mm).
+const GIVE_WAY_TIMEOUT_S: f64 = 5.0;
 
 impl StationTask {
     /// After a session that ended early (a fault, an e-stop, an acknowledged lock) the
@@ -52,6 +57,21 @@ impl StationTask {
         // The arm is still: a stream stale for a moment (a driver that has just
         // connected, a busy machine) is waited for, as zeroing does, before it moves.
         self.fresh_reading(rig).await.map_err(failed)?;
+        // A session that stopped against a stuck plug (a back-off that met its force
+        // limit) leaves the arm pulling on it with more than the limit: the plug-out's
+        // first reading would fault. The arm gives way first; at once if it holds less.
+        let limits = &config.limits;
+        let relief = YieldLimits::half_of(limits.max_force_n.get(), limits.max_torque_nm.get());
+        phases
+            .give_way(
+                &relief,
+                limits.max_force_n.get(),
+                GIVE_WAY_TIMEOUT_S,
+                sequence,
+                |_| {},
+            )
+            .await
+            .map_err(failed)?;
         phases
             .run(config, Phase::PlugOut, sequence, |_| {})
             .await
