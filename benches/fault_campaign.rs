@@ -496,9 +496,10 @@ async fn run(
             .get_session(&next)
             .await?
             .ok_or("the session vanished")?;
-        let steal = common::machine_steal_s()
-            .zip(steal_before)
-            .map_or_else(|| "unknown".to_owned(), |(b, a)| format!("{:.2} s", b - a));
+        let steal = common::machine_steal_s().zip(steal_before).map_or_else(
+            || "unknown".to_owned(),
+            |(after, before)| format!("{:.2} s", after - before),
+        );
         eprintln!(
             "  {} in {} (seed {seed}): the next session ended {}: {}; the station's timing \
              over it: {next_timing}; the machine's steal time over it: {steal}",

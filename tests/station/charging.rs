@@ -417,8 +417,10 @@ async fn a_plug_left_stuck_under_the_arm_s_pull_is_let_go_of_before_the_recovery
     let station = bay.service.supervisor().station("sim-1").unwrap().clone();
     let id = bay.submit_short().await;
     // Deep in, short of seated (34.8 mm): jammed from 30.5 mm, the plug sticks about
-    // 33 mm in, where the campaign's did (from 20 mm it sticks shallow enough to back
-    // out; from 31 mm it seats).
+    // 33 mm in, where the campaign's did and the latch holds it against the arm's pull.
+    // Jammed earlier it sticks shallower and slides under the limit before the recovery
+    // reads it (from 29 mm this test passes even without the fix; from 20 mm the plug
+    // backs out); from 31 mm it seats.
     let mut live = station.subscribe();
     timeout(BOUND, async {
         loop {
