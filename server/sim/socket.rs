@@ -334,8 +334,10 @@ impl ContactModel {
         let rot_t = rot.transpose();
         let (rim_clear, edge_clear) = self.clear_of_walls(&rot, &face_centre);
         if !rim_clear {
+            // The rim lies in the face plane (z_c = 0): two columns of the rotation do.
+            let (x_axis, y_axis) = (rot.column(0), rot.column(1));
             for (i, p_c) in self.rim_c.iter().enumerate() {
-                let p_s = Point3::from(rot * p_c.coords + face_centre);
+                let p_s = Point3::from(x_axis * p_c.x + y_axis * p_c.y + face_centre);
                 if let Some((normal_s, depth_m)) = self.rim_against_cavity(&p_s) {
                     out.push(Contact {
                         feature: ContactFeature::Rim(index_u8(i)),
@@ -362,7 +364,7 @@ impl ContactModel {
             }
         }
         for (i, (pin, engaged)) in g.pins.iter().zip(engaged_m.iter_mut()).enumerate() {
-            *engaged = self.pin_contacts(index_u8(i), pin, &rot_t, &face_centre, out);
+            *engaged = self.pin_contacts(index_u8(i), pin, (&rot, &rot_t), &face_centre, out);
         }
     }
 
@@ -468,13 +470,13 @@ impl ContactModel {
     }
 
     /// The pin's tip against its sleeve, and the sleeve's mouth against the pin's body;
-    /// returns the pin's engaged length (m). `rot_t` and `face_centre` are the charger's
-    /// pose in the socket frame (inverse rotation, translation).
+    /// returns the pin's engaged length (m). `rot` (and its transpose `rot_t`) and
+    /// `face_centre` are the charger's pose in the socket frame.
     fn pin_contacts(
         &self,
         i: u8,
         pin: &Pin,
-        rot_t: &Matrix3<f64>,
+        (rot, rot_t): (&Matrix3<f64>, &Matrix3<f64>),
         face_centre: &Vector3<f64>,
         out: &mut Vec<Contact>,
     ) -> f64 {
@@ -485,7 +487,6 @@ impl ContactModel {
         if face_centre.z + lead < tip_depth_s {
             return 0.0;
         }
-        let rot = rot_t.transpose();
         let tip_s = Point3::new(pin.xy_m[0], pin.xy_m[1], tip_depth_s);
         let tip_c = Point3::from(rot_t * (tip_s.coords - face_centre));
         let engaged = (-tip_c.z - g.sleeve_chamfer_m).max(0.0);

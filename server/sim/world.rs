@@ -427,6 +427,8 @@ pub struct World {
     /// Which contacts were made at the last step.
     last_pins_made: PinsMade,
     inertia_inv_c: Matrix3<f64>,
+    /// `cfg.sensor_from_charger` inverted once: every step needs it three times.
+    charger_from_sensor: Pose<Charger, Sensor>,
     /// The robot moves once per controller cycle (as its servo loop does); the physics
     /// steps in between see its TCP interpolated over the cycle: from `tcp_from` to
     /// `tcp_to` at the constant `tcp_twist`.
@@ -482,6 +484,16 @@ impl ImplicitSystem {
         self.iso_d_rrt += dr * lever.transpose();
     }
 
+    /// Adds `other`, in the same frame.
+    fn add(&mut self, other: &Self) {
+        let (d_vv, d_vw, d_ww) = other.damping_blocks();
+        self.force += other.force;
+        self.torque += other.torque;
+        self.d_vv += d_vv;
+        self.d_vw += d_vw;
+        self.d_ww += d_ww;
+    }
+
     /// Adds `other`, which is in a frame rotated by `r` from this one.
     fn add_rotated(&mut self, other: &Self, r: &Matrix3<f64>) {
         let (d_vv, d_vw, d_ww) = other.damping_blocks();
@@ -520,37 +532,48 @@ struct MountTerms {
 /// lower triangle becomes the factor and `b` the solution. Only the lower triangle is
 /// read. False (and `b` unspecified) when `a` is not positive definite, NaN included.
 /// Plain arrays rather than nalgebra's generic decomposition: at 12×12, every physics
-/// step while plug and inlet touch, the loops' fixed bounds let the compiler unroll.
+/// step while plug and inlet touch. Right-looking (each column, once found, is taken out
+/// of everything after it) rather than dot products: the updates are independent of one
+/// another, where a dot product's sum is one chain of dependent additions, so the
+/// processor overlaps them. The whole `sim batch` ran about 8 % faster for it
+/// (`docs/simulator-model.md`, "Speed"). Each entry below the diagonal still subtracts
+/// its terms in the dot product's order.
 fn solve_spd<const N: usize>(a: &mut [[f64; N]; N], b: &mut [f64; N]) -> bool {
     for j in 0..N {
-        let d = a[j][j] - a[j][..j].iter().map(|x| x * x).sum::<f64>();
+        let d = a[j][j];
         if d.is_nan() || d <= 0.0 {
             return false;
         }
         let d = d.sqrt();
         a[j][j] = d;
-        let (row_j, inv_d) = (a[j], 1.0 / d);
-        for row_i in &mut a[j + 1..] {
-            let mut v = row_i[j];
-            for k in 0..j {
-                v -= row_i[k] * row_j[k];
+        let inv_d = 1.0 / d;
+        // Column j of the factor, contiguous, so the update below runs along rows.
+        let mut col = [0.0; N];
+        for i in j + 1..N {
+            a[i][j] *= inv_d;
+            col[i] = a[i][j];
+        }
+        for i in j + 1..N {
+            let l_i = col[i];
+            for (x, l_k) in a[i][j + 1..=i].iter_mut().zip(&col[j + 1..=i]) {
+                *x -= l_i * l_k;
             }
-            row_i[j] = v * inv_d;
         }
     }
-    for i in 0..N {
-        let mut v = b[i];
-        for k in 0..i {
-            v -= a[i][k] * b[k];
+    // L·y = b by columns, then Lᵀ·x = y by rows of L.
+    for k in 0..N {
+        b[k] /= a[k][k];
+        let y_k = b[k];
+        for i in k + 1..N {
+            b[i] -= a[i][k] * y_k;
         }
-        b[i] = v / a[i][i];
     }
     for i in (0..N).rev() {
-        let mut v = b[i];
-        for k in i + 1..N {
-            v -= a[k][i] * b[k];
+        b[i] /= a[i][i];
+        let x_i = b[i];
+        for (b_k, l) in b[..i].iter_mut().zip(&a[i][..i]) {
+            *b_k -= l * x_i;
         }
-        b[i] = v / a[i][i];
     }
     true
 }
@@ -663,6 +686,7 @@ impl World {
             last_pins_engaged: 0,
             last_pins_made: PinsMade::default(),
             inertia_inv_c: Matrix3::from_diagonal(&cfg.body.inertia_c_kg_m2.map(|i| 1.0 / i)),
+            charger_from_sensor: cfg.sensor_from_charger.inverse(),
             robot_cycle: RobotCycle {
                 steps: 1,
                 index: 0,
@@ -726,7 +750,7 @@ impl World {
             .transform_point(&Point3::from(self.cfg.body.com_c_m))
             .coords
             + drop_b;
-        let sensor_b = (tcp_b * self.cfg.sensor_from_charger.inverse().isometry())
+        let sensor_b = (tcp_b * self.charger_from_sensor.isometry())
             .translation
             .vector
             + drop_b;
@@ -782,8 +806,8 @@ impl World {
     /// The fixed transform from the sensor's frame to the charger's, as the host
     /// configures it (to move measured wrenches into the charger frame).
     #[must_use]
-    pub fn charger_from_sensor(&self) -> Pose<Charger, Sensor> {
-        self.cfg.sensor_from_charger.inverse()
+    pub const fn charger_from_sensor(&self) -> Pose<Charger, Sensor> {
+        self.charger_from_sensor
     }
 
     /// Advances by `duration_s` in whole physics steps (at least one), appending every FT
@@ -828,7 +852,7 @@ impl World {
         }
 
         let pose_b = self.body_pose_b();
-        let sensor_b = pose_b * self.cfg.sensor_from_charger.inverse().isometry();
+        let sensor_b = pose_b * self.charger_from_sensor.isometry();
         let (arm_force, arm_torque) = self.arm_wrench(&tcp, &tcp_twist, &sensor_b);
         let arm = (arm_force, arm_torque);
         match self.cfg.integrator {
@@ -951,7 +975,10 @@ impl World {
             Matrix3::identity() * (arm.angular_nm_rad * dt_s + arm.angular_damping_nm_s_rad);
         let contacts_s = self.contact_system(pose_b, dt_s);
         let socket_rot = self.inlet.pose_b.rotation.to_rotation_matrix().into_inner();
-        sys.add_rotated(&contacts_s, &socket_rot);
+        // Turned into the base frame once: the plug's rows and the coupled solve use it.
+        let mut contacts_b = ImplicitSystem::default();
+        contacts_b.add_rotated(&contacts_s, &socket_rot);
+        sys.add(&contacts_b);
 
         // (M + dt·D)·u′ = M·u + dt·F, with u = (v, ω) and D the velocity-proportional
         // part of the arm's and the contacts' forces: D is symmetric positive
@@ -965,8 +992,6 @@ impl World {
         if let Some(mount) = self.cfg.inlet {
             let touching = !self.contacts.is_empty() || self.last_pins_engaged > 0;
             if touching {
-                let mut contacts_b = ImplicitSystem::default();
-                contacts_b.add_rotated(&contacts_s, &socket_rot);
                 let plug = [[p, q], [q.transpose(), r]];
                 self.solve_coupled(&mount, plug, (linear, angular), &contacts_b, dt_s);
                 self.update_bristles(dt_s);
@@ -1032,13 +1057,14 @@ impl World {
                 }
             }
         };
+        // `solve_spd` reads only the lower triangle: the blocks above it are left out.
         for p in 0..2 {
             for q in 0..2 {
-                add(p, q, &plug[p][q]);
-                let coupling = dct[p][q] * -dt_s;
-                add(p, 2 + q, &coupling);
-                add(2 + q, p, &coupling.transpose());
-                add(2 + p, 2 + q, &(tdct[p][q] * dt_s));
+                if p >= q {
+                    add(p, q, &plug[p][q]);
+                    add(2 + p, 2 + q, &(tdct[p][q] * dt_s));
+                }
+                add(2 + q, p, &(dct[p][q] * -dt_s).transpose());
             }
         }
         // The inlet's mass and its mount, on the diagonal.
@@ -1083,7 +1109,6 @@ impl World {
         let k_s = Vector3::new(mount.lateral_n_m, mount.lateral_n_m, mount.axial_n_m);
         let c_s = k_s.map(|k| mount.damping(k, mount.mass_kg));
         let d_s = k_s * dt_s + c_s;
-        let k_b = r0 * Matrix3::from_diagonal(&k_s) * r0.transpose();
         let k_r = mount.angular_nm_rad;
         let c_r = mount.damping(k_r, mount.inertia_kg_m2);
         let offset = self.inlet.pose_b.translation.vector - rest.translation.vector;
@@ -1091,7 +1116,8 @@ impl World {
         MountTerms {
             d_linear: r0 * Matrix3::from_diagonal(&d_s) * r0.transpose(),
             d_angular: k_r * dt_s + c_r,
-            force: -(k_b * offset),
+            // −R₀·K_s·R₀ᵀ·offset, without forming the matrix.
+            force: -(r0 * k_s.component_mul(&(r0.transpose() * offset))),
             torque: -k_r * turn,
         }
     }
@@ -1345,7 +1371,7 @@ impl World {
         tcp: &Isometry3<f64>,
         tcp_twist: &Twist<Base>,
     ) -> (Vector3<f64>, Vector3<f64>) {
-        let target = tcp * self.cfg.sensor_from_charger.inverse().isometry();
+        let target = tcp * self.charger_from_sensor.isometry();
         let linear = tcp_twist.linear_m_s
             + tcp_twist
                 .angular_rad_s
@@ -1363,7 +1389,7 @@ impl World {
         sensor_b: &Isometry3<f64>,
     ) -> (Vector3<f64>, Vector3<f64>) {
         let a = &self.cfg.arm;
-        let target = tcp * self.cfg.sensor_from_charger.inverse().isometry();
+        let target = tcp * self.charger_from_sensor.isometry();
         let target_point = target.translation.vector;
         let target_velocity = tcp_twist.linear_m_s
             + tcp_twist
