@@ -8,10 +8,10 @@ use plotters::prelude::*;
 
 use teslacharge::bay::Scenario;
 use teslacharge::control::Mode;
+use teslacharge::evaluation::batch::DrawnModel;
 use teslacharge::evaluation::batch::Envelope;
 use teslacharge::evaluation::run::TracePhase;
 use teslacharge::evaluation::{RunConfig, RunResult, run};
-use teslacharge::sim::model::SocketModel;
 
 /// One mode's trials, for the report.
 #[derive(Debug)]
@@ -25,7 +25,7 @@ pub struct ModeRuns<'a> {
     /// Their results, in the same order.
     pub results: &'a [RunResult],
     /// Each trial's physical model, when the batch spread them (same order).
-    pub models: Option<&'a [SocketModel]>,
+    pub models: Option<&'a [DrawnModel]>,
 }
 
 /// How many trials get their F_z trace drawn.
@@ -104,8 +104,8 @@ fn draw_traces<DB: DrawingBackend>(
         let mut trace = Vec::new();
         // The trial as it ran: on its own model when the batch spread them.
         let mut config = runs.config.clone();
-        if let Some(model) = runs.models.and_then(|m| m.get(i)) {
-            model.apply(&mut config.world);
+        if let Some(drawn) = runs.models.and_then(|m| m.get(i)) {
+            drawn.model.apply(&mut config.world);
         }
         run(s, &config, Some(&mut trace)).map_err(|e| e.to_string())?;
         traces.push(trace);

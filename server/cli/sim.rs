@@ -8,12 +8,14 @@ use std::process::ExitCode;
 use teslacharge::bay::Scenario;
 use teslacharge::control::{DEFAULT_PIVOT_M, Mode, NonNegative};
 use teslacharge::evaluation::batch::{
-    BatchSummary, Envelope, Spread, Throughput, draw_models, draw_scenarios, summarize,
+    BatchSummary, Envelope, ModelDraw, Spread, Throughput, TrialModels, draw_model, draw_scenarios,
+    summarize,
 };
 use teslacharge::evaluation::identify::Refinement;
 use teslacharge::evaluation::{FT_FRAME_TIME_S, PhaseReport, RunConfig, RunResult, TraceRow, run};
 use teslacharge::sim::model::SocketModel;
 use teslacharge::sim::robot::UrModel;
+use teslacharge::sim::world::Integrator;
 
 /// `teslacharge sim` subcommands.
 #[derive(Debug, clap::Subcommand)]
@@ -152,6 +154,8 @@ pub struct BatchArgs {
     pub dwell_s: f64,
     #[command(flatten)]
     pub ft_latency: FtLatencyArg,
+    #[command(flatten)]
+    pub physics: PhysicsArg,
     /// Print the summary as JSON (an object per mode, keyed by mode when several).
     #[arg(long)]
     pub json: bool,
@@ -159,14 +163,42 @@ pub struct BatchArgs {
     pub model: ModelArg,
     /// Run each trial on its own physical model, drawn uniformly in every parameter's
     /// plausible range (seeded; trial i's model is the same whatever the count). The JSON
-    /// lists each failed trial's model.
-    #[arg(long, conflicts_with = "model")]
-    pub model_spread: bool,
+    /// lists each failed trial's model and how its socket pushes and pulls straight.
+    /// `plausible` (the default) keeps only sockets that Table I's people could have
+    /// plugged and unplugged (pulled straight 49.8-90.1 N, pushed at most 103.7 N);
+    /// `independent` keeps every draw.
+    #[arg(
+        long,
+        value_enum,
+        num_args = 0..=1,
+        require_equals = false,
+        default_missing_value = "plausible",
+        conflicts_with = "model"
+    )]
+    pub model_spread: Option<ModelDrawArg>,
     /// Draw an SVG report: success over the (angle, offset) plane, and F_z traces.
     #[arg(long)]
     pub report: Option<PathBuf>,
     #[command(flatten)]
     pub pivot: PivotArg,
+}
+
+/// How `--model-spread` draws the trials' models.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub enum ModelDrawArg {
+    /// Only sockets Table I's people could have plugged and unplugged.
+    Plausible,
+    /// Every parameter in its range, independently of the others.
+    Independent,
+}
+
+impl ModelDrawArg {
+    fn rule(self) -> ModelDraw {
+        match self {
+            Self::Plausible => ModelDraw::Plausible,
+            Self::Independent => ModelDraw::Independent,
+        }
+    }
 }
 
 /// The controller law on the insertion axis.
@@ -226,6 +258,8 @@ pub struct RunArgs {
     pub dwell_s: f64,
     #[command(flatten)]
     pub ft_latency: FtLatencyArg,
+    #[command(flatten)]
+    pub physics: PhysicsArg,
     /// Write the trace (one row per control cycle) to this CSV file.
     #[arg(long)]
     pub csv: Option<PathBuf>,
@@ -325,6 +359,47 @@ impl FtLatencyArg {
                 self.ms
             ))
         }
+    }
+}
+
+/// `--physics-step-ms` and `--explicit`, of `sim run` and `sim batch`: to check that a
+/// result does not depend on the integration step.
+#[derive(Debug, clap::Args)]
+pub struct PhysicsArg {
+    /// The physics step (ms): 1 by default; halve it to see whether a result holds.
+    #[arg(long = "physics-step-ms", default_value_t = 1.0)]
+    pub step_ms: f64,
+    /// Integrate with explicit (symplectic) Euler, the reference the default linearly
+    /// implicit step is checked against; it needs a step of 0.2 ms or less to be stable.
+    #[arg(long)]
+    pub explicit: bool,
+}
+
+impl PhysicsArg {
+    /// Sets the world's integrator and step.
+    ///
+    /// # Errors
+    /// A step outside (0, 2] ms implicit or (0, 1] ms explicit.
+    pub fn apply(&self, cfg: &mut RunConfig) -> Result<(), String> {
+        let (integrator, max_ms) = if self.explicit {
+            (Integrator::SemiImplicitEuler, 1.0)
+        } else {
+            (Integrator::LinearlyImplicitEuler, 2.0)
+        };
+        if !(self.step_ms.is_finite() && self.step_ms > 0.0 && self.step_ms <= max_ms) {
+            return Err(format!(
+                "--physics-step-ms must be in (0, {max_ms}]{}, got {}",
+                if self.explicit {
+                    " with --explicit"
+                } else {
+                    ""
+                },
+                self.step_ms
+            ));
+        }
+        cfg.world.integrator = integrator;
+        cfg.world.physics_dt_s = self.step_ms * 1e-3;
+        Ok(())
     }
 }
 
@@ -465,16 +540,16 @@ fn identify_table(report: &teslacharge::evaluation::identify::IdentifyReport) ->
         "{:<12} {:>12}  pulled straight out at {:.0} mm/s: peak within {:.1}..{:.1} N (Table I); over the models {pull_lo:.1}..{pull_hi:.1} N",
         "pull_out",
         format!("{}/{}", report.human_met[0], report.tried),
-        h.speed_m_s * 1e3,
-        h.pull_band_n[0],
-        h.pull_band_n[1]
+        h.bounds.speed_m_s * 1e3,
+        h.bounds.pull_band_n[0],
+        h.bounds.pull_band_n[1]
     );
     let _ = writeln!(
         out,
         "{:<12} {:>12}  pushed straight in: peak at most {:.1} N (Table I); over the models {push_lo:.1}..{push_hi:.1} N",
         "push_in",
         format!("{}/{}", report.human_met[1], report.tried),
-        h.push_max_n
+        h.bounds.push_max_n
     );
     let _ = writeln!(
         out,
@@ -576,6 +651,9 @@ fn sim_run(args: &RunArgs) -> ExitCode {
     let mut cfg = run_config(args.mode, args.controller, &model, pivot);
     cfg.dwell_s = args.dwell_s;
     cfg.ft_latency_s = ft_latency_s;
+    if let Err(e) = args.physics.apply(&mut cfg) {
+        return usage_error(&e);
+    }
     let mut trace = Vec::new();
     let result = match run(&scenario, &cfg, args.csv.is_some().then_some(&mut trace)) {
         Ok(r) => r,
@@ -658,15 +736,31 @@ fn sim_batch(args: &BatchArgs) -> ExitCode {
     };
     let scenarios = draw_scenarios(args.trials, &envelope, args.seed);
     // With --model-spread, trial i runs on its own model (the same whatever the count).
-    let models = args
-        .model_spread
-        .then(|| draw_models(args.trials, args.seed));
+    let rule = args.model_spread.map(ModelDrawArg::rule);
+    let models = match rule
+        .map(|rule| {
+            (0..args.trials)
+                .into_par_iter()
+                .map(|i| draw_model(i, args.seed, rule))
+                .collect::<Result<Vec<_>, _>>()
+        })
+        .transpose()
+    {
+        Ok(m) => m,
+        Err(e) => return usage_error(&format!("cannot draw the models: {e}")),
+    };
+    let trial_models = rule
+        .zip(models.as_deref())
+        .map(|(rule, drawn)| TrialModels { rule, drawn });
     let mut summaries = Vec::new();
     let mut all_results = Vec::new();
     for mode in &modes {
         let mut cfg = run_config(*mode, args.controller, &model, pivot);
         cfg.dwell_s = args.dwell_s;
         cfg.ft_latency_s = ft_latency_s;
+        if let Err(e) = args.physics.apply(&mut cfg) {
+            return usage_error(&e);
+        }
         let bar = ProgressBar::new(scenarios.len() as u64).with_style(
             ProgressStyle::with_template("{prefix:>9} [{bar:40}] {pos}/{len} trials, {eta} left")
                 .unwrap_or_else(|_| ProgressStyle::default_bar())
@@ -679,9 +773,9 @@ fn sim_batch(args: &BatchArgs) -> ExitCode {
             .enumerate()
             .progress_with(bar.clone())
             .map(|(i, s)| match models.as_ref().and_then(|m| m.get(i)) {
-                Some(trial_model) => {
+                Some(drawn) => {
                     let mut trial_cfg = cfg.clone();
-                    trial_model.apply(&mut trial_cfg.world);
+                    drawn.model.apply(&mut trial_cfg.world);
                     run(s, &trial_cfg, None)
                 }
                 None => run(s, &cfg, None),
@@ -693,7 +787,7 @@ fn sim_batch(args: &BatchArgs) -> ExitCode {
             Ok(r) => r,
             Err(e) => return usage_error(&format!("cannot set up the simulation: {e}")),
         };
-        let mut summary = summarize(mode.mode(), envelope, &results, models.as_deref());
+        let mut summary = summarize(mode.mode(), envelope, &results, trial_models);
         summary.throughput = Some(Throughput::new(
             summary.sim_time_s,
             wall_s,
@@ -746,10 +840,15 @@ fn batch_table(summaries: &[BatchSummary]) -> String {
         || format!("θx, θy within ±{}°", e.max_angle_deg),
         |t| format!("tilted {t}° in any direction"),
     );
-    let models = if first.model_spread {
-        "; each on a model drawn in the plausible ranges"
-    } else {
-        ""
+    let models = match (first.model_draw, first.models_drawn) {
+        (Some(ModelDraw::Plausible), Some(drawn)) => format!(
+            "; each on a plausible socket drawn in the ranges ({drawn} drawn for {} kept)",
+            first.trials
+        ),
+        (Some(ModelDraw::Independent), _) => {
+            "; each on a model drawn in the ranges, every parameter independently".to_owned()
+        }
+        _ => String::new(),
     };
     let _ = writeln!(
         s,

@@ -1,7 +1,8 @@
 //! Many simulated charges: scenarios drawn uniformly in an error envelope from one seed,
 //! and the statistics over their results (`teslacharge sim batch`). Running them (on
-//! all cores) is the caller's business; this module only draws and summarises, so the
-//! same seed always means the same trials.
+//! all cores) is the caller's business; this module only draws (a spread's models are
+//! judged by pushing and pulling their sockets straight, [`draw_model`]) and summarises,
+//! so the same seed always means the same trials.
 
 use std::collections::BTreeMap;
 
@@ -9,11 +10,13 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
+use super::identify::{PLAUSIBLE_SOCKET, Strokes};
 use super::run::RunResult;
 use crate::bay::Scenario;
 use crate::control::Mode;
 use crate::frames::angles_for_tilt_deg;
 use crate::sim::model::SocketModel;
+use crate::sim::world::WorldError;
 use crate::stats::percentile;
 
 /// The camera's error envelope: every error is drawn uniformly in `±max`.
@@ -70,22 +73,102 @@ pub fn draw_scenarios(n: usize, envelope: &Envelope, seed: u64) -> Vec<Scenario>
         .collect()
 }
 
-/// `n` physical models drawn uniformly in the plausible ranges from `seed` (`sim batch
-/// --model-spread`): trial `i`'s model is the same whatever `n` is, and independent of
-/// its scenario's draw.
-#[must_use]
-pub fn draw_models(n: usize, seed: u64) -> Vec<SocketModel> {
-    (0..n)
-        .map(|i| {
-            // One generator per trial, so that trial i does not depend on n.
-            let mut rng = ChaCha8Rng::seed_from_u64(
-                seed.wrapping_mul(0xD1B5_4A32_D192_ED03)
-                    .wrapping_add(i as u64)
-                    .rotate_left(17),
-            );
-            SocketModel::drawn(&mut rng)
-        })
-        .collect()
+/// How `sim batch --model-spread` draws each trial's physical model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ModelDraw {
+    /// Every parameter uniformly in its range, and the socket this makes kept only when
+    /// pushed and pulled straight it is one that Table I's people could have plugged
+    /// and unplugged ([`PLAUSIBLE_SOCKET`]); otherwise the trial draws again.
+    Plausible,
+    /// Every parameter uniformly in its range, each independently of the others,
+    /// whatever the socket then takes to plug and unplug (up to about 250 N to pull out).
+    Independent,
+}
+
+/// One trial's drawn model, its straight strokes, and how many models were drawn to
+/// find it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct DrawnModel {
+    /// The model (a model file is its `key = value` lines).
+    pub model: SocketModel,
+    /// Its socket pushed and pulled straight at a human's pace.
+    pub strokes: Strokes,
+    /// Models drawn for this trial, this one included (1 for [`ModelDraw::Independent`]).
+    pub candidates: usize,
+}
+
+/// How many models a trial may draw before [`ModelDraw::Plausible`] gives up. About a
+/// third of the draws are plausible, so this is never reached by chance; it bounds the
+/// loop should a range change make plausible sockets impossible.
+pub const MAX_CANDIDATES: usize = 10_000;
+
+/// Why a trial's model could not be drawn.
+#[derive(Debug, thiserror::Error)]
+pub enum DrawError {
+    /// A drawn model's world could not be built.
+    #[error("trial {trial}: {source}")]
+    World {
+        /// The trial.
+        trial: usize,
+        /// Why.
+        source: WorldError,
+    },
+    /// No plausible socket in [`MAX_CANDIDATES`] draws.
+    #[error(
+        "trial {trial}: none of {MAX_CANDIDATES} models drawn in the ranges is a plausible \
+         socket (pulled straight {:.1}..{:.1} N, pushed at most {:.1} N)",
+        PLAUSIBLE_SOCKET.pull_band_n[0],
+        PLAUSIBLE_SOCKET.pull_band_n[1],
+        PLAUSIBLE_SOCKET.push_max_n
+    )]
+    NonePlausible {
+        /// The trial.
+        trial: usize,
+    },
+}
+
+/// Trial `trial`'s physical model for a batch of `seed` (`sim batch --model-spread`):
+/// the same whatever the batch's count, and independent of its scenario's draw. The
+/// plausible draw tries the same sequence of models as the independent one and keeps
+/// the first plausible one, so where the independent draw's model is plausible, both
+/// draws give the trial that model. Pure; the CLI draws the trials on all cores.
+///
+/// # Errors
+/// [`DrawError`] when a drawn model's world cannot be built, or no plausible one is
+/// found.
+pub fn draw_model(trial: usize, seed: u64, rule: ModelDraw) -> Result<DrawnModel, DrawError> {
+    // One generator per trial, so that trial i does not depend on n.
+    let mut rng = ChaCha8Rng::seed_from_u64(
+        seed.wrapping_mul(0xD1B5_4A32_D192_ED03)
+            .wrapping_add(trial as u64)
+            .rotate_left(17),
+    );
+    let limit = match rule {
+        ModelDraw::Plausible => MAX_CANDIDATES,
+        ModelDraw::Independent => 1,
+    };
+    for candidates in 1..=limit {
+        let model = SocketModel::drawn(&mut rng);
+        let strokes = Strokes::of(&model, PLAUSIBLE_SOCKET.speed_m_s)
+            .map_err(|source| DrawError::World { trial, source })?;
+        if rule == ModelDraw::Independent || strokes.within(&PLAUSIBLE_SOCKET) {
+            return Ok(DrawnModel {
+                model,
+                strokes,
+                candidates,
+            });
+        }
+    }
+    Err(DrawError::NonePlausible { trial })
+}
+
+/// The models of trials `0..n`, one after the other ([`draw_model`]).
+///
+/// # Errors
+/// As [`draw_model`].
+pub fn draw_models(n: usize, seed: u64, rule: ModelDraw) -> Result<Vec<DrawnModel>, DrawError> {
+    (0..n).map(|i| draw_model(i, seed, rule)).collect()
 }
 
 /// Median, 95th percentile and maximum.
@@ -141,7 +224,15 @@ pub struct BatchSummary {
     pub sim_time_s: f64,
     /// Each trial ran on its own physical model, drawn in the plausible ranges.
     pub model_spread: bool,
-    /// The first failed trials (at most [`FAILED_LISTED`]), to rerun one with `sim run`.
+    /// How the models were drawn, when they were spread.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub model_draw: Option<ModelDraw>,
+    /// Models drawn to find the trials' ones (the trials' count for the independent
+    /// draw; for the plausible one, how many it drew and judged).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub models_drawn: Option<usize>,
+    /// Every failed trial, in the trials' order, to rerun one with `sim run` (with
+    /// `--model` too when the batch spread the models).
     pub failed_trials: Vec<FailedTrial>,
     /// How fast the batch ran, when it was timed (the command times it; this module has
     /// no clock).
@@ -174,9 +265,6 @@ impl Throughput {
     }
 }
 
-/// How many failed trials a summary lists.
-pub const FAILED_LISTED: usize = 20;
-
 /// A failed trial: which one, its scenario (the `sim run` flags), and why.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct FailedTrial {
@@ -190,16 +278,29 @@ pub struct FailedTrial {
     /// is its `key = value` lines).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub model: Option<SocketModel>,
+    /// That model's socket pushed and pulled straight (N).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub strokes: Option<Strokes>,
+}
+
+/// The models a spread batch ran its trials on, in the trials' order, and how they
+/// were drawn.
+#[derive(Debug, Clone, Copy)]
+pub struct TrialModels<'a> {
+    /// The draw's rule.
+    pub rule: ModelDraw,
+    /// Trial i's model.
+    pub drawn: &'a [DrawnModel],
 }
 
 /// Summarises the results of one mode's trials; `models`, when the batch spread them, is
-/// each trial's physical model, in the trials' order.
+/// each trial's physical model.
 #[must_use]
 pub fn summarize(
     mode: Mode,
     envelope: Envelope,
     results: &[RunResult],
-    models: Option<&[SocketModel]>,
+    models: Option<TrialModels<'_>>,
 ) -> BatchSummary {
     let ok: Vec<&RunResult> = results.iter().filter(|r| r.success).collect();
     let mut failures = BTreeMap::new();
@@ -243,18 +344,21 @@ pub fn summarize(
         })),
         sim_time_s: results.iter().map(|r| r.sim_time_s).sum(),
         model_spread: models.is_some(),
+        model_draw: models.map(|m| m.rule),
+        models_drawn: models.map(|m| m.drawn.iter().map(|d| d.candidates).sum()),
         failed_trials: results
             .iter()
             .enumerate()
             .filter_map(|(trial, r)| {
+                let drawn = models.and_then(|m| m.drawn.get(trial));
                 r.failure.map(|f| FailedTrial {
                     trial,
                     scenario: r.scenario,
                     reason: f.as_str(),
-                    model: models.and_then(|m| m.get(trial)).copied(),
+                    model: drawn.map(|d| d.model),
+                    strokes: drawn.map(|d| d.strokes),
                 })
             })
-            .take(FAILED_LISTED)
             .collect(),
         throughput: None,
     }
@@ -266,15 +370,50 @@ mod tests {
 
     #[test]
     fn a_trial_s_model_is_the_same_whatever_the_count_and_the_models_differ() {
-        let few = draw_models(4, 9);
-        let many = draw_models(50, 9);
+        let draw = |n, seed| draw_models(n, seed, ModelDraw::Independent).expect("drawn");
+        let few = draw(4, 9);
+        let many = draw(50, 9);
         assert_eq!(few[..], many[..4]);
-        assert_ne!(few[0], few[1]);
-        assert_ne!(draw_models(1, 10)[0], few[0], "the seed matters");
+        assert_ne!(few[0].model, few[1].model);
+        assert_ne!(draw(1, 10)[0], few[0], "the seed matters");
         // Every drawn model is a valid one (in range, the pins in their make order).
         for m in &many {
-            assert_eq!(SocketModel::new(*m.values()), Ok(*m));
+            assert_eq!(SocketModel::new(*m.model.values()), Ok(m.model));
+            assert_eq!(m.candidates, 1);
         }
+    }
+
+    #[test]
+    fn a_plausible_draw_keeps_only_sockets_table_i_s_people_could_plug_and_unplug() {
+        let independent = draw_models(40, 9, ModelDraw::Independent).expect("drawn");
+        let plausible = draw_models(40, 9, ModelDraw::Plausible).expect("drawn");
+        // The independent draw makes sockets outside Table I (the reason for the rule)...
+        assert!(
+            independent
+                .iter()
+                .any(|d| d.strokes.pull_n > PLAUSIBLE_SOCKET.pull_band_n[1]),
+            "{independent:?}"
+        );
+        for (i, (ind, pl)) in independent.iter().zip(&plausible).enumerate() {
+            // ...the plausible draw none, and each of its strokes is the model's own.
+            assert!(pl.strokes.within(&PLAUSIBLE_SOCKET), "trial {i}: {pl:?}");
+            assert_eq!(
+                Strokes::of(&pl.model, PLAUSIBLE_SOCKET.speed_m_s).expect("strokes"),
+                pl.strokes
+            );
+            // Both start from the same model: a plausible one is kept by both.
+            if ind.strokes.within(&PLAUSIBLE_SOCKET) {
+                assert_eq!(ind.model, pl.model, "trial {i}");
+                assert_eq!(pl.candidates, 1);
+            } else {
+                assert!(pl.candidates > 1, "trial {i}");
+            }
+        }
+        // A trial's plausible model does not depend on the count either.
+        assert_eq!(
+            draw_models(3, 9, ModelDraw::Plausible).expect("drawn")[..],
+            plausible[..3]
+        );
     }
 
     #[test]

@@ -229,9 +229,11 @@ pub fn judge(model: &SocketModel, pivot: NonNegative) -> Result<ModelJudgement, 
             run(&target_scenario(start, seed), &cfg, None).map(|r| judge_run(start, seed, &r))
         })
         .collect::<Result<Vec<_>, _>>()?;
-    let h = &HUMAN_STUDY;
-    let pull_peak_n = straight_stroke(model, true, h.speed_m_s)?;
-    let push_peak_n = straight_stroke(model, false, h.speed_m_s)?;
+    let h = &HUMAN_STUDY.bounds;
+    let Strokes {
+        pull_n: pull_peak_n,
+        push_n: push_peak_n,
+    } = Strokes::of(model, h.speed_m_s)?;
     let [lo, hi] = h.pull_band_n;
     let human_met = [
         (lo..=hi).contains(&pull_peak_n),
@@ -260,12 +262,9 @@ pub fn judge(model: &SocketModel, pivot: NonNegative) -> Result<ModelJudgement, 
 /// they pulled with.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct HumanStudyTarget {
-    /// The straight motion's speed (m/s).
-    pub speed_m_s: f64,
-    /// Pulling out: the peak force must lie in this band (N).
-    pub pull_band_n: [f64; 2],
-    /// Pushing in: the peak force must not exceed this (N).
-    pub push_max_n: f64,
+    /// The straight strokes' pace and bounds.
+    #[serde(flatten)]
+    pub bounds: SocketBounds,
     /// The paper's sentence.
     pub sentence: &'static str,
 }
@@ -281,12 +280,71 @@ pub struct HumanStudyTarget {
 /// second. The resistance is mostly Coulomb friction and the latch, which do not depend
 /// on the speed.
 pub const HUMAN_STUDY: HumanStudyTarget = HumanStudyTarget {
-    speed_m_s: 0.03,
-    pull_band_n: [75.6 - 8.6, 75.6],
-    push_max_n: 103.7,
+    bounds: SocketBounds {
+        speed_m_s: 0.03,
+        pull_band_n: [75.6 - 8.6, 75.6],
+        push_max_n: 103.7,
+    },
     sentence: "We can see that the absolute value of the force to plug in the charger is \
                higher than the force required to plug it out.",
 };
+
+/// What Table I allows of *any* car's socket, not only the paper's: the bounds a model
+/// drawn for `sim batch --model-spread` must meet, pushed and pulled straight as in
+/// [`HUMAN_STUDY`]. The grip's range already comes from this sentence of its source
+/// (`grip_power_n`: "five such sleeves, two signal sleeves and the latch hold between
+/// about 50 N and 90.1 N"), but each parameter drawn in its own range independently of
+/// the others makes sockets that hold far more: about 60 % of such draws need more than
+/// the 90.1 N that the strongest of the 23 people pulled with, a third more than 120 N.
+/// No one in the study could have unplugged those, so they are not plausible sockets.
+/// The band is that source's: from the people's mean pull less 3σ (49.8 N) to their
+/// strongest pull (90.1 N); the push no higher than their strongest push (103.7 N).
+pub const PLAUSIBLE_SOCKET: SocketBounds = SocketBounds {
+    speed_m_s: 0.03,
+    pull_band_n: [75.6 - 3.0 * 8.6, 90.1],
+    push_max_n: 103.7,
+};
+
+/// The straight strokes' bounds on a socket (N), at a human's pace.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct SocketBounds {
+    /// The straight motion's speed (m/s).
+    pub speed_m_s: f64,
+    /// Pulling out: the peak force must lie in this band (N).
+    pub pull_band_n: [f64; 2],
+    /// Pushing in: the peak force must not exceed this (N).
+    pub push_max_n: f64,
+}
+
+/// The peak forces (N, magnitudes) of a socket pushed straight in and pulled straight
+/// out ([`straight_stroke`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Strokes {
+    /// Pulling a seated plug straight out.
+    pub pull_n: f64,
+    /// Pushing an aligned plug straight in.
+    pub push_n: f64,
+}
+
+impl Strokes {
+    /// Both strokes of `model` at `speed_m_s`.
+    ///
+    /// # Errors
+    /// The world cannot be built for this model.
+    pub fn of(model: &SocketModel, speed_m_s: f64) -> Result<Self, WorldError> {
+        Ok(Self {
+            pull_n: straight_stroke(model, true, speed_m_s)?,
+            push_n: straight_stroke(model, false, speed_m_s)?,
+        })
+    }
+
+    /// Whether both lie within `bounds`.
+    #[must_use]
+    pub fn within(&self, bounds: &SocketBounds) -> bool {
+        (bounds.pull_band_n[0]..=bounds.pull_band_n[1]).contains(&self.pull_n)
+            && self.push_n <= bounds.push_max_n
+    }
+}
 
 /// The peak axial force (N, a magnitude) a stiff arm needs to push an aligned plug from
 /// the mouth to full depth (`pull == false`) or to pull a seated one out (`pull ==
@@ -666,11 +724,11 @@ mod tests {
         assert!((67.0..=84.2).contains(&judged.pull_peak_n), "{judged:?}");
         assert!(judged.human_met[1], "{judged:?}");
         assert!(
-            judged.pull_peak_n > HUMAN_STUDY.pull_band_n[1],
+            judged.pull_peak_n > HUMAN_STUDY.bounds.pull_band_n[1],
             "{judged:?}"
         );
         assert!(
-            judged.pull_peak_n < HUMAN_STUDY.pull_band_n[1] + 1.0,
+            judged.pull_peak_n < HUMAN_STUDY.bounds.pull_band_n[1] + 1.0,
             "{judged:?}"
         );
         // With the rotations centred on the sensor instead, the same model does not seat

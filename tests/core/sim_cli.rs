@@ -459,12 +459,42 @@ fn batch_with_a_model_spread_says_so_and_lists_a_failed_trial_s_model() {
     );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
     assert_eq!(v["model_spread"], true);
+    // Plausible sockets by default: each failed trial's socket pulls and pushes within
+    // Table I's bounds, and the draw says how many models it judged to find them.
+    assert_eq!(v["model_draw"], "plausible");
+    assert!(v["models_drawn"].as_u64().is_some_and(|n| n >= 3), "{v}");
     let failed = v["failed_trials"].as_array().expect("failed trials");
-    assert!(!failed.is_empty(), "{v}");
+    assert_eq!(failed.len(), 3, "every failed trial is listed: {v}");
     for f in failed {
         let shell = f["model"]["mu_shell"].as_f64().expect("the trial's model");
         assert!((0.05..=0.5).contains(&shell), "{f}");
+        let pull = f["strokes"]["pull_n"].as_f64().expect("its straight pull");
+        let push = f["strokes"]["push_n"].as_f64().expect("its straight push");
+        assert!((49.8..=90.1).contains(&pull) && push <= 103.7, "{f}");
     }
+    // The independent draw keeps every model.
+    let out = teslacharge()
+        .args([
+            "sim",
+            "batch",
+            "--trials",
+            "3",
+            "--tilt-deg",
+            "15",
+            "--mode",
+            "paper",
+            "--model-spread",
+            "independent",
+            "--json",
+        ])
+        .output()
+        .expect("run");
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    assert_eq!(
+        (v["model_draw"].as_str(), v["models_drawn"].as_u64()),
+        (Some("independent"), Some(3)),
+        "{v}"
+    );
     // A spread and one model file are exclusive.
     teslacharge()
         .args([
@@ -478,4 +508,36 @@ fn batch_with_a_model_spread_says_so_and_lists_a_failed_trial_s_model() {
         ])
         .assert()
         .code(2);
+}
+
+#[test]
+fn the_physics_step_can_be_halved_and_a_bad_one_is_refused_by_name() {
+    // Half the default step, and the explicit reference at its stable step: both run.
+    for args in [
+        &["--physics-step-ms", "0.5"][..],
+        &["--explicit", "--physics-step-ms", "0.2"][..],
+    ] {
+        teslacharge()
+            .args(["sim", "run", "--angle-x-deg", "0", "--angle-y-deg", "0"])
+            .args(args)
+            .assert()
+            .code(predicates::ord::lt(2));
+    }
+    for (args, says) in [
+        (&["--physics-step-ms", "3"][..], "(0, 2]"),
+        (&["--physics-step-ms", "0"][..], "(0, 2]"),
+        (
+            &["--explicit", "--physics-step-ms", "1.5"][..],
+            "(0, 1] with --explicit",
+        ),
+    ] {
+        teslacharge()
+            .args(["sim", "batch", "--trials", "1"])
+            .args(args)
+            .assert()
+            .code(2)
+            .stderr(predicates::str::contains(format!(
+                "--physics-step-ms must be in {says}"
+            )));
+    }
 }
