@@ -186,22 +186,39 @@ fn improved_mode_settles_against_a_stiff_arm_and_car_without_ringing() {
     let mut trace = Vec::new();
     let r = run(&Scenario::default(), &cfg, Some(&mut trace)).unwrap();
     assert!(r.success && r.plug_in.attempts == 1, "{r:?}");
-    // The last 0.3 s of plug-in hold F_ref within 10 %.
-    let plug_in: Vec<_> = trace
+    // Plug-in ends with the seating press (up to 90.1 N) and its return to F_ref. From
+    // the press's peak on, the force falls back without ringing — a ring about F_ref
+    // swings past it to the light side (±9 N before the seated z law yielded more
+    // slowly) — and its last 0.05 s hold F_ref within 10 %.
+    let plug_in: Vec<(f64, f64)> = trace
         .iter()
         .filter(|row| row.phase == TracePhase::PlugIn)
+        .map(|row| (row.t_s, row.wrench_c[2]))
         .collect();
-    let end_s = plug_in.last().unwrap().t_s;
+    let (peak_at, &(_, peak_n)) = plug_in
+        .iter()
+        .enumerate()
+        .min_by(|a, b| a.1.1.total_cmp(&b.1.1))
+        .unwrap();
+    assert!(
+        (-100.0..-82.0).contains(&peak_n),
+        "pressed with {peak_n:.1} N"
+    );
+    let after: Vec<f64> = plug_in[peak_at..].iter().map(|&(_, f)| f).collect();
+    let lightest = after.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    assert!(
+        lightest <= -0.9 * 75.6,
+        "rang after the press: up to {lightest:.1} N"
+    );
+    let end_s = plug_in.last().unwrap().0;
     let last: Vec<f64> = plug_in
         .iter()
-        .filter(|row| row.t_s > end_s - 0.3)
-        .map(|row| row.wrench_c[2])
+        .filter(|&&(t, _)| t > end_s - 0.05)
+        .map(|&(_, f)| f)
         .collect();
     assert!(
         last.iter().all(|f| (f + 75.6).abs() <= 7.56),
-        "F_z over the last 0.3 s: {:.1}..{:.1} N",
-        last.iter().copied().fold(f64::INFINITY, f64::min),
-        last.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+        "F_z over the last 0.05 s: {last:.1?} N"
     );
 }
 

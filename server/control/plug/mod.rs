@@ -254,11 +254,17 @@ pub struct PlugController {
     /// had gone `IMPROVED.no_progress.min_gain_m` deeper (m) — and how long ago that was (s).
     progress_depth_m: f64,
     since_progress_s: f64,
-    /// Improved mode, plug-out: the same outwards (`IMPROVED.stuck_pull.min_gain_m`
-    /// shallower), and how much harder than `F_ref` the stuck plug is pulled (N).
-    out_progress_depth_m: f64,
-    since_out_progress_s: f64,
-    pull_boost_n: f64,
+    /// Improved mode: the measured depth at the last step of progress for pushing or
+    /// pulling harder (`IMPROVED.seating_press.min_gain_m` deeper plugging in,
+    /// `IMPROVED.stuck_pull.min_gain_m` shallower plugging out) and how long ago it was
+    /// (s), and how much harder than `F_ref` the stuck plug is pushed or pulled (N).
+    stuck_depth_m: f64,
+    since_stuck_progress_s: f64,
+    boost_n: f64,
+    /// Improved mode, plug-in: how long the seating press has held its force (s), and
+    /// whether it is done (the end condition waits for it).
+    pressed_for_s: f64,
+    pressed: bool,
 }
 
 impl PlugController {
@@ -295,9 +301,11 @@ impl PlugController {
             contact_felt: false,
             progress_depth_m: depth_m,
             since_progress_s: 0.0,
-            out_progress_depth_m: depth_m,
-            since_out_progress_s: 0.0,
-            pull_boost_n: 0.0,
+            stuck_depth_m: depth_m,
+            since_stuck_progress_s: 0.0,
+            boost_n: 0.0,
+            pressed_for_s: 0.0,
+            pressed: false,
             last_vz_m_s: 0.0,
             last_lateral_m_s: Vector3::zeros(),
         })
@@ -344,7 +352,7 @@ impl PlugController {
         // chamfer is not rammed home.
         let target = search
             .push_n
-            .unwrap_or(cfg.params.f_ref_n.get() + self.pull_boost_n);
+            .unwrap_or(cfg.params.f_ref_n.get() + self.boost_n);
         self.track_force_n = if target < self.track_force_n {
             target
         } else {
@@ -404,8 +412,8 @@ impl PlugController {
         } else {
             self.since_progress_s += dt_s;
         }
-        if improved && self.phase == Phase::PlugOut {
-            self.pull_harder_if_stuck(input.depth_m, dt_s);
+        if improved {
+            self.harder_if_stuck(input.depth_m, dt_s);
         }
         let end_condition = self.end_condition(input);
         self.held_s = if end_condition {
@@ -578,20 +586,61 @@ impl PlugController {
         (omega_c, v_z_c, lateral_c)
     }
 
-    /// Improved mode, plug-out: while the plug has not come `IMPROVED.stuck_pull.min_gain_m`
-    /// further out for `after_s`, the pull rises towards `max_n`; it stays where it got to
-    /// (a plug that moved once may stick again on the latch).
-    fn pull_harder_if_stuck(&mut self, depth_m: f64, dt_s: f64) {
-        let stuck = IMPROVED.stuck_pull;
-        if depth_m < self.out_progress_depth_m - stuck.min_gain_m {
-            self.out_progress_depth_m = depth_m;
-            self.since_out_progress_s = 0.0;
+    /// Improved mode: a plug that has stopped is pushed or pulled harder.
+    ///
+    /// Plugging out, while the plug has not come `IMPROVED.stuck_pull.min_gain_m` further
+    /// out for `after_s`, the pull rises towards `max_n`; it stays where it got to (a plug
+    /// that moved once may stick again on the latch).
+    ///
+    /// Plugging in, once the plug has stopped within `IMPROVED.search_not_near_seated_m`
+    /// of full depth (measured), the push rises to `IMPROVED.seating_press.max_n`, holds
+    /// there for `hold_s` and falls back to `F_ref` at the rate it rose, once per
+    /// attempt; the end condition waits until it is back (a phase that ended pressed
+    /// would start plugging out from the press). The measured depth cannot tell a plug
+    /// at the floor from one held a few millimetres short by its grips or latch: the arm
+    /// gives by `F/k` under the push (up to 7.5 mm at 75.6 N on the softest plausible
+    /// arm), so both read as seated. Pressed once, a plug that was held short goes home,
+    /// and one that was home stays there.
+    fn harder_if_stuck(&mut self, depth_m: f64, dt_s: f64) {
+        let (after_s, min_gain_m, ramp_n_s, max_n) = match self.phase {
+            Phase::PlugIn => {
+                let p = IMPROVED.seating_press;
+                (p.after_s, p.min_gain_m, p.ramp_n_s, p.max_n)
+            }
+            Phase::PlugOut => {
+                let p = IMPROVED.stuck_pull;
+                (p.after_s, p.min_gain_m, p.ramp_n_s, p.max_n)
+            }
+        };
+        let inwards = match self.phase {
+            Phase::PlugIn => 1.0,
+            Phase::PlugOut => -1.0,
+        };
+        if inwards * (depth_m - self.stuck_depth_m) > min_gain_m {
+            self.stuck_depth_m = depth_m;
+            self.since_stuck_progress_s = 0.0;
         } else {
-            self.since_out_progress_s += dt_s;
+            self.since_stuck_progress_s += dt_s;
         }
-        if self.since_out_progress_s >= stuck.after_s && depth_m > 0.0 {
-            let most = (stuck.max_n - self.config.params.f_ref_n.get()).max(0.0);
-            self.pull_boost_n = (self.pull_boost_n + stuck.ramp_n_s * dt_s).min(most);
+        if self.pressed {
+            // Back to `F_ref` as gently as it rose: a step down would ring a stiff arm
+            // pressed against the floor.
+            self.boost_n = (self.boost_n - ramp_n_s * dt_s).max(0.0);
+            return;
+        }
+        let full_m = self.config.params.depth_m.get();
+        let applies = match self.phase {
+            Phase::PlugIn => depth_m >= full_m - IMPROVED.search_not_near_seated_m,
+            Phase::PlugOut => depth_m > 0.0,
+        };
+        if self.since_stuck_progress_s < after_s || !applies {
+            return;
+        }
+        let most = (max_n - self.config.params.f_ref_n.get()).max(0.0);
+        self.boost_n = (self.boost_n + ramp_n_s * dt_s).min(most);
+        if self.phase == Phase::PlugIn && self.boost_n >= most {
+            self.pressed_for_s += dt_s;
+            self.pressed = self.pressed_for_s >= IMPROVED.seating_press.hold_s;
         }
     }
 
@@ -617,7 +666,10 @@ impl PlugController {
                     && (f_z - self.f_ref_z_n()).abs()
                         <= t.force_tolerance_fraction.get() * p.f_ref_n.get()
                     && (self.config.mode != Mode::Improved
-                        || input.wrench_c.torque_nm.xy().norm() <= t.settled_tilt_torque_nm.get())
+                        || (self.pressed
+                            && self.boost_n == 0.0
+                            && input.wrench_c.torque_nm.xy().norm()
+                                <= t.settled_tilt_torque_nm.get()))
                     && self.last_vz_m_s.abs() <= t.seated_speed_m_s.get()
             }
             Phase::PlugOut => {

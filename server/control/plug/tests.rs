@@ -368,8 +368,9 @@ fn improved_plug_in_ends_only_once_the_tilt_torque_has_settled() {
         wrench_c: wrench([0.0, 0.0, -75.6], torque_nm),
         depth_m: depth,
     };
+    // A second: long enough for the seating press (about 0.6 s) and the hold.
     let steps = |ctl: &mut PlugController, input: &ControlInput| {
-        (0..100).any(|_| ctl.step(input, 0.002).unwrap().status == PhaseStatus::Done)
+        (0..500).any(|_| ctl.step(input, 0.002).unwrap().status == PhaseStatus::Done)
     };
     // Seated at the reference force but still pressed over 0.5 N·m: keep turning.
     let mut ctl = PlugController::new(cfg, Phase::PlugIn, depth).unwrap();
@@ -381,6 +382,39 @@ fn improved_plug_in_ends_only_once_the_tilt_torque_has_settled() {
     let mut paper =
         PlugController::new(ControllerConfig::paper(Mode::Paper), Phase::PlugIn, depth).unwrap();
     assert!(steps(&mut paper, &seated([0.5, 0.0, 0.0])));
+}
+
+#[test]
+fn an_improved_plug_in_presses_a_plug_held_short_home_before_it_ends() {
+    // A socket that takes 82 N to push, more than F_ref (75.6 N) and less than the
+    // press (90.1 N), with the plug 4 mm short of full depth. At F_ref the arm's give
+    // (3.8 mm on the toy's 20 N/mm) puts the flange within the depth tolerance, so the
+    // measured depth says seated either way.
+    let full_m = 0.0348;
+    let start_m = full_m - 0.004;
+    let mut socket = ToySocket::new(start_m, 82.0);
+    let (done, _, depth_m) = run_phase(Mode::Paper, Phase::PlugIn, &mut socket, 125.0);
+    assert!(done, "the paper's mode ends on the measured depth");
+    assert!(
+        depth_m < full_m - 0.003,
+        "and leaves the plug short: {depth_m}"
+    );
+
+    let mut socket = ToySocket::new(start_m, 82.0);
+    let (done, forces, depth_m) = run_phase(Mode::Improved, Phase::PlugIn, &mut socket, 125.0);
+    assert!(done, "improved plug-in did not finish");
+    assert!(
+        (depth_m - full_m).abs() < 1e-9,
+        "not pressed home: {depth_m}"
+    );
+    let peak_n = forces.iter().copied().fold(0.0_f64, |m, f| m.max(f.abs()));
+    assert!(
+        (82.0..100.0).contains(&peak_n),
+        "pressed with {peak_n} N, to beat 82 N and below 100 N"
+    );
+    // It ends back at the reference force, not pressed.
+    let last_n = *forces.last().unwrap();
+    assert!((last_n + 75.6).abs() < 0.15 * 75.6, "ends at {last_n} N");
 }
 
 #[test]

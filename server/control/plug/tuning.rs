@@ -61,6 +61,21 @@ pub(super) struct StuckPull {
     pub max_n: f64,
 }
 
+/// How a plug that has stopped near full depth is pressed home once.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct SeatingPress {
+    /// No gain of [`Self::min_gain_m`] inwards for this long (s)…
+    pub after_s: f64,
+    /// …counts as stopped (m)…
+    pub min_gain_m: f64,
+    /// …and the push rises at this rate (N/s)…
+    pub ramp_n_s: f64,
+    /// …up to this (N)…
+    pub max_n: f64,
+    /// …holds it this long (s) and falls back to `F_ref` at the same rate.
+    pub hold_s: f64,
+}
+
 /// Every constant of the improved mode.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(super) struct ImprovedTuning {
@@ -111,6 +126,13 @@ pub(super) struct ImprovedTuning {
     /// pulls with exactly 75.6 N, the people's mean; a socket that needs more — the
     /// identified model needs about 84 N pulled straight — never comes out.
     pub stuck_pull: StuckPull,
+    /// Plug-in: a plug that stopped near full depth is pressed harder once before the
+    /// phase may end, as people push harder than the robot's `F_ref` (Table I: 81.6 N on
+    /// average, up to 103.7 N). Some plausible sockets need more than 75.6 N pushed
+    /// straight (their grips and latch), and a plug held short by them reads as seated
+    /// through the arm's give. Up to the same 90.1 N as the stuck pull, so the peak
+    /// stays below the 100 N the improved mode is held to.
+    pub seating_press: SeatingPress,
 }
 
 /// The improved mode's tuning.
@@ -150,5 +172,12 @@ pub(super) const IMPROVED: ImprovedTuning = ImprovedTuning {
         min_gain_m: 0.0005,
         ramp_n_s: 20.0,
         max_n: 90.1,
+    },
+    seating_press: SeatingPress {
+        after_s: 0.2,
+        min_gain_m: 0.0005,
+        ramp_n_s: 50.0,
+        max_n: 90.1,
+        hold_s: 0.1,
     },
 };
