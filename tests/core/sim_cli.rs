@@ -437,27 +437,22 @@ fn sim_identify_reports_what_it_tried_and_writes_a_model_that_loads() {
 fn batch_with_a_model_spread_says_so_and_lists_a_failed_trial_s_model() {
     // Tilted 15° with the paper's controller: the trials fail, and each failed one
     // carries the model it ran on.
-    let out = teslacharge()
-        .args([
-            "sim",
-            "batch",
-            "--trials",
-            "3",
-            "--tilt-deg",
-            "15",
-            "--mode",
-            "paper",
-            "--model-spread",
-            "--json",
-        ])
-        .output()
-        .expect("run");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    let spread = |draw: &[&str]| {
+        let out = teslacharge()
+            .args(["sim", "batch", "--trials", "3", "--tilt-deg", "15"])
+            .args(["--mode", "paper", "--model-spread"])
+            .args(draw)
+            .arg("--json")
+            .output()
+            .expect("run");
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        serde_json::from_slice::<serde_json::Value>(&out.stdout).expect("JSON")
+    };
+    let v = spread(&[]);
     assert_eq!(v["model_spread"], true);
     // Plausible sockets by default: each failed trial's socket pulls and pushes within
     // Table I's bounds, and the draw says how many models it judged to find them.
@@ -473,23 +468,7 @@ fn batch_with_a_model_spread_says_so_and_lists_a_failed_trial_s_model() {
         assert!((49.8..=90.1).contains(&pull) && push <= 103.7, "{f}");
     }
     // The independent draw keeps every model.
-    let out = teslacharge()
-        .args([
-            "sim",
-            "batch",
-            "--trials",
-            "3",
-            "--tilt-deg",
-            "15",
-            "--mode",
-            "paper",
-            "--model-spread",
-            "independent",
-            "--json",
-        ])
-        .output()
-        .expect("run");
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    let v = spread(&["independent"]);
     assert_eq!(
         (v["model_draw"].as_str(), v["models_drawn"].as_u64()),
         (Some("independent"), Some(3)),
