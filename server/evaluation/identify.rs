@@ -712,6 +712,9 @@ mod tests {
     /// 2°, holds both plateaus within 10 % of ∓75.6 N and plugs out; the socket pulls out
     /// within one σ of Table I's mean and pushes in below its strongest push. What it
     /// misses is the stricter cap on the pull (at most the robot's own 75.6 N): by 0.7 N.
+    /// This is the result at the simulator's 1 ms step, where the identification ran; at
+    /// half the step the plug-out trips the torque limit instead (`docs/simulator-model.md`,
+    /// "Not converged in the step"), so the identification is to be rerun there.
     #[test]
     fn the_default_model_reproduces_the_papers_robot_run() {
         let judged = judge(&SocketModel::default(), pivot(DEFAULT_PIVOT_M)).unwrap();
