@@ -15,7 +15,7 @@ use teslacharge::evaluation::identify::Refinement;
 use teslacharge::evaluation::{FT_FRAME_TIME_S, PhaseReport, RunConfig, RunResult, TraceRow, run};
 use teslacharge::sim::model::SocketModel;
 use teslacharge::sim::robot::UrModel;
-use teslacharge::sim::world::Integrator;
+use teslacharge::sim::world::{Integrator, PhysicsStep};
 
 /// `teslacharge sim` subcommands.
 #[derive(Debug, clap::Subcommand)]
@@ -64,6 +64,8 @@ pub struct IdentifyArgs {
     pub refine_starts: usize,
     #[command(flatten)]
     pub pivot: PivotArg,
+    #[command(flatten)]
+    pub physics: PhysicsArg,
 }
 
 /// Where the paper's rotations are centred.
@@ -362,8 +364,8 @@ impl FtLatencyArg {
     }
 }
 
-/// `--physics-step-ms` and `--explicit`, of `sim run` and `sim batch`: to check that a
-/// result does not depend on the integration step.
+/// `--physics-step-ms` and `--explicit`, of `sim run`, `sim batch` and `sim identify`: to
+/// check that a result does not depend on the integration step.
 #[derive(Debug, clap::Args)]
 pub struct PhysicsArg {
     /// The physics step (ms): 1 by default; halve it to see whether a result holds.
@@ -379,8 +381,17 @@ impl PhysicsArg {
     /// Sets the world's integrator and step.
     ///
     /// # Errors
-    /// A step outside (0, 2] ms implicit or (0, 1] ms explicit.
+    /// As [`Self::step`].
     pub fn apply(&self, cfg: &mut RunConfig) -> Result<(), String> {
+        self.step()?.apply(&mut cfg.world);
+        Ok(())
+    }
+
+    /// The integrator and step asked for.
+    ///
+    /// # Errors
+    /// A step outside (0, 2] ms implicit or (0, 1] ms explicit.
+    pub fn step(&self) -> Result<PhysicsStep, String> {
         let (integrator, max_ms) = if self.explicit {
             (Integrator::SemiImplicitEuler, 1.0)
         } else {
@@ -397,9 +408,10 @@ impl PhysicsArg {
                 self.step_ms
             ));
         }
-        cfg.world.integrator = integrator;
-        cfg.world.physics_dt_s = self.step_ms * 1e-3;
-        Ok(())
+        Ok(PhysicsStep {
+            integrator,
+            dt_s: self.step_ms * 1e-3,
+        })
     }
 }
 
@@ -435,6 +447,10 @@ fn sim_identify(args: &IdentifyArgs) -> ExitCode {
         Ok(p) => p,
         Err(e) => return usage_error(&e),
     };
+    let step = match args.physics.step() {
+        Ok(s) => s,
+        Err(e) => return usage_error(&e),
+    };
     let models = match identify::design(args.samples, args.seed) {
         Ok(m) => m,
         Err(e) => return usage_error(&format!("the design is invalid: {e}")),
@@ -442,7 +458,7 @@ fn sim_identify(args: &IdentifyArgs) -> ExitCode {
     let judge_all = |models: &[SocketModel]| -> Result<Vec<ModelJudgement>, _> {
         models
             .par_iter()
-            .map(|m| identify::judge(m, pivot))
+            .map(|m| identify::judge(m, pivot, step))
             .collect()
     };
     if !(1..=256).contains(&args.refine_starts) {

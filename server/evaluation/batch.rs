@@ -16,7 +16,7 @@ use crate::bay::Scenario;
 use crate::control::Mode;
 use crate::frames::angles_for_tilt_deg;
 use crate::sim::model::SocketModel;
-use crate::sim::world::WorldError;
+use crate::sim::world::{PhysicsStep, WorldError};
 use crate::stats::percentile;
 
 /// The camera's error envelope: every error is drawn uniformly in `±max`.
@@ -150,7 +150,9 @@ pub fn draw_model(trial: usize, seed: u64, rule: ModelDraw) -> Result<DrawnModel
     };
     for candidates in 1..=limit {
         let model = SocketModel::drawn(&mut rng);
-        let strokes = Strokes::of(&model, PLAUSIBLE_SOCKET.speed_m_s)
+        // At the simulator's default step, whatever step the batch runs at, so that a
+        // batch at half the step runs on the same sockets.
+        let strokes = Strokes::of(&model, PLAUSIBLE_SOCKET.speed_m_s, PhysicsStep::default())
             .map_err(|source| DrawError::World { trial, source })?;
         if rule == ModelDraw::Independent || strokes.within(&PLAUSIBLE_SOCKET) {
             return Ok(DrawnModel {
@@ -398,7 +400,12 @@ mod tests {
             // ...the plausible draw none, and each of its strokes is the model's own.
             assert!(pl.strokes.within(&PLAUSIBLE_SOCKET), "trial {i}: {pl:?}");
             assert_eq!(
-                Strokes::of(&pl.model, PLAUSIBLE_SOCKET.speed_m_s).expect("strokes"),
+                Strokes::of(
+                    &pl.model,
+                    PLAUSIBLE_SOCKET.speed_m_s,
+                    PhysicsStep::default()
+                )
+                .expect("strokes"),
                 pl.strokes
             );
             // Both start from the same model: a plausible one is kept by both.

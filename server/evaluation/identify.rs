@@ -24,7 +24,7 @@ use crate::control::Mode;
 use crate::control::params::NonNegative;
 use crate::sim::model::{ModelError, PARAMETERS, SocketModel};
 use crate::sim::robot::UrModel;
-use crate::sim::world::WorldError;
+use crate::sim::world::{PhysicsStep, WorldError};
 
 use super::run::{FT_FRAME_TIME_S, FailureReason, RunConfig, RunResult, run};
 
@@ -189,14 +189,16 @@ pub fn judge_run(start_deg: f64, seed: u64, r: &RunResult) -> RunJudgement {
 }
 
 /// The run configuration of the target on `model`, the paper's rotations centred
-/// `pivot` behind the plug face (the paper does not say where its TCP was).
+/// `pivot` behind the plug face (the paper does not say where its TCP was), integrated
+/// at `step`.
 #[must_use]
-pub fn target_config(model: &SocketModel, pivot: NonNegative) -> RunConfig {
+pub fn target_config(model: &SocketModel, pivot: NonNegative, step: PhysicsStep) -> RunConfig {
     let mut cfg = RunConfig::new(Mode::Paper);
     cfg.world.robot = UrModel::Cb3Ur10;
     cfg.ft_latency_s = FT_FRAME_TIME_S;
     cfg.controller.pivot_behind_face_m = pivot;
     model.apply(&mut cfg.world);
+    step.apply(&mut cfg.world);
     cfg
 }
 
@@ -213,12 +215,16 @@ pub const fn target_scenario(start_deg: f64, seed: u64) -> Scenario {
 }
 
 /// Runs [`ROBOT_RUN`] on `model` (rotations centred `pivot` behind the face), every
-/// seed, and [`HUMAN_STUDY`]'s two strokes.
+/// seed, and [`HUMAN_STUDY`]'s two strokes, all integrated at `step`.
 ///
 /// # Errors
 /// The world cannot be built for this model.
-pub fn judge(model: &SocketModel, pivot: NonNegative) -> Result<ModelJudgement, WorldError> {
-    let cfg = target_config(model, pivot);
+pub fn judge(
+    model: &SocketModel,
+    pivot: NonNegative,
+    step: PhysicsStep,
+) -> Result<ModelJudgement, WorldError> {
+    let cfg = target_config(model, pivot, step);
     let t = &ROBOT_RUN;
     let runs = t
         .seeds
@@ -233,7 +239,7 @@ pub fn judge(model: &SocketModel, pivot: NonNegative) -> Result<ModelJudgement, 
     let Strokes {
         pull_n: pull_peak_n,
         push_n: push_peak_n,
-    } = Strokes::of(model, h.speed_m_s)?;
+    } = Strokes::of(model, h.speed_m_s, step)?;
     let [lo, hi] = h.pull_band_n;
     let human_met = [
         (lo..=hi).contains(&pull_peak_n),
@@ -327,14 +333,14 @@ pub struct Strokes {
 }
 
 impl Strokes {
-    /// Both strokes of `model` at `speed_m_s`.
+    /// Both strokes of `model` at `speed_m_s`, integrated at `step`.
     ///
     /// # Errors
     /// The world cannot be built for this model.
-    pub fn of(model: &SocketModel, speed_m_s: f64) -> Result<Self, WorldError> {
+    pub fn of(model: &SocketModel, speed_m_s: f64, step: PhysicsStep) -> Result<Self, WorldError> {
         Ok(Self {
-            pull_n: straight_stroke(model, true, speed_m_s)?,
-            push_n: straight_stroke(model, false, speed_m_s)?,
+            pull_n: straight_stroke(model, true, speed_m_s, step)?,
+            push_n: straight_stroke(model, false, speed_m_s, step)?,
         })
     }
 
@@ -353,7 +359,12 @@ impl Strokes {
 ///
 /// # Errors
 /// The world cannot be built for this model.
-pub fn straight_stroke(model: &SocketModel, pull: bool, speed_m_s: f64) -> Result<f64, WorldError> {
+pub fn straight_stroke(
+    model: &SocketModel,
+    pull: bool,
+    speed_m_s: f64,
+    step: PhysicsStep,
+) -> Result<f64, WorldError> {
     use crate::bay::{estimated_socket, start_pose};
     use crate::frames::{Base, Twist};
     use crate::sim::world::World;
@@ -364,6 +375,7 @@ pub fn straight_stroke(model: &SocketModel, pull: bool, speed_m_s: f64) -> Resul
         ..Default::default()
     };
     model.apply(&mut world_cfg);
+    step.apply(&mut world_cfg);
     // A hand, not the robot: the stroke measures the socket's resistance, however large,
     // instead of stopping at the arm's force limit.
     world_cfg.protective_stop_force_n = f64::INFINITY;
@@ -697,7 +709,12 @@ mod tests {
 
     #[test]
     fn the_assumed_model_misses_the_robot_run_and_the_report_says_where() {
-        let judged = judge(&SocketModel::nominal(), pivot(DEFAULT_PIVOT_M)).unwrap();
+        let judged = judge(
+            &SocketModel::nominal(),
+            pivot(DEFAULT_PIVOT_M),
+            PhysicsStep::default(),
+        )
+        .unwrap();
         assert!(!judged.feasible);
         assert!(judged.shortfall > 0.0);
         // On the assumptions the paper's controller wedges: not seated.
@@ -717,7 +734,12 @@ mod tests {
     /// "Not converged in the step"), so the identification is to be rerun there.
     #[test]
     fn the_default_model_reproduces_the_papers_robot_run() {
-        let judged = judge(&SocketModel::default(), pivot(DEFAULT_PIVOT_M)).unwrap();
+        let judged = judge(
+            &SocketModel::default(),
+            pivot(DEFAULT_PIVOT_M),
+            PhysicsStep::default(),
+        )
+        .unwrap();
         assert_eq!(judged.runs.len(), 4);
         for r in &judged.runs {
             assert_eq!(r.met, [true; 4], "{r:?}");
@@ -736,7 +758,8 @@ mod tests {
         );
         // With the rotations centred on the sensor instead, the same model does not seat
         // the plug from 4° (from aligned it does: there is nothing to turn).
-        let at_sensor = judge(&SocketModel::default(), pivot(0.16)).unwrap();
+        let at_sensor =
+            judge(&SocketModel::default(), pivot(0.16), PhysicsStep::default()).unwrap();
         assert!(
             at_sensor
                 .runs
@@ -752,7 +775,7 @@ mod tests {
         let design: Vec<ModelJudgement> = design(4, 1)
             .unwrap()
             .iter()
-            .map(|m| judge(m, pivot(DEFAULT_PIVOT_M)).unwrap())
+            .map(|m| judge(m, pivot(DEFAULT_PIVOT_M), PhysicsStep::default()).unwrap())
             .collect();
         let plan = Refinement {
             starts: 2,
@@ -762,7 +785,7 @@ mod tests {
         };
         let judge_all = |ms: &[SocketModel]| -> Result<Vec<ModelJudgement>, WorldError> {
             ms.iter()
-                .map(|m| judge(m, pivot(DEFAULT_PIVOT_M)))
+                .map(|m| judge(m, pivot(DEFAULT_PIVOT_M), PhysicsStep::default()))
                 .collect()
         };
         let tried = refine(&design, &plan, judge_all).unwrap();

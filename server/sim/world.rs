@@ -251,6 +251,34 @@ pub enum Integrator {
     LinearlyImplicitEuler,
 }
 
+/// How a world integrates: its integrator and step. The default is the simulator's, the
+/// linearly implicit 1 ms step; a result that matters is checked at half of it and
+/// against the explicit reference (`sim run --physics-step-ms`, `--explicit`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PhysicsStep {
+    /// The integrator.
+    pub integrator: Integrator,
+    /// Its step (s).
+    pub dt_s: f64,
+}
+
+impl Default for PhysicsStep {
+    fn default() -> Self {
+        Self {
+            integrator: Integrator::LinearlyImplicitEuler,
+            dt_s: 1.0e-3,
+        }
+    }
+}
+
+impl PhysicsStep {
+    /// Sets `world`'s integrator and step to this one.
+    pub const fn apply(self, world: &mut WorldConfig) {
+        world.integrator = self.integrator;
+        world.physics_dt_s = self.dt_s;
+    }
+}
+
 /// Everything fixed about a simulated station.
 #[derive(Debug, Clone)]
 pub struct WorldConfig {

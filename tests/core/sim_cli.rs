@@ -518,5 +518,13 @@ fn the_physics_step_can_be_halved_and_a_bad_one_is_refused_by_name() {
             .stderr(predicates::str::contains(format!(
                 "--physics-step-ms must be in {says}"
             )));
+        teslacharge()
+            .args(["sim", "identify", "--samples", "1"])
+            .args(args)
+            .assert()
+            .code(2)
+            .stderr(predicates::str::contains(format!(
+                "--physics-step-ms must be in {says}"
+            )));
     }
 }
