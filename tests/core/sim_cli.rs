@@ -510,21 +510,18 @@ fn the_physics_step_can_be_halved_and_a_bad_one_is_refused_by_name() {
             "(0, 1] with --explicit",
         ),
     ] {
-        teslacharge()
-            .args(["sim", "batch", "--trials", "1"])
-            .args(args)
-            .assert()
-            .code(2)
-            .stderr(predicates::str::contains(format!(
-                "--physics-step-ms must be in {says}"
-            )));
-        teslacharge()
-            .args(["sim", "identify", "--samples", "1"])
-            .args(args)
-            .assert()
-            .code(2)
-            .stderr(predicates::str::contains(format!(
-                "--physics-step-ms must be in {says}"
-            )));
+        for command in [
+            &["sim", "batch", "--trials", "1"][..],
+            &["sim", "identify", "--samples", "1"][..],
+        ] {
+            teslacharge()
+                .args(command)
+                .args(args)
+                .assert()
+                .code(2)
+                .stderr(predicates::str::contains(format!(
+                    "--physics-step-ms must be in {says}"
+                )));
+        }
     }
 }
