@@ -378,15 +378,6 @@ pub struct PhysicsArg {
 }
 
 impl PhysicsArg {
-    /// Sets the world's integrator and step.
-    ///
-    /// # Errors
-    /// As [`Self::step`].
-    pub fn apply(&self, cfg: &mut RunConfig) -> Result<(), String> {
-        self.step()?.apply(&mut cfg.world);
-        Ok(())
-    }
-
     /// The integrator and step asked for.
     ///
     /// # Errors
@@ -656,6 +647,10 @@ fn sim_run(args: &RunArgs) -> ExitCode {
         Ok(s) => s,
         Err(e) => return usage_error(&e),
     };
+    let step = match args.physics.step() {
+        Ok(s) => s,
+        Err(e) => return usage_error(&e),
+    };
     let model = match args.model.load() {
         Ok(m) => m,
         Err(e) => return usage_error(&e),
@@ -667,9 +662,7 @@ fn sim_run(args: &RunArgs) -> ExitCode {
     let mut cfg = run_config(args.mode, args.controller, &model, pivot);
     cfg.dwell_s = args.dwell_s;
     cfg.ft_latency_s = ft_latency_s;
-    if let Err(e) = args.physics.apply(&mut cfg) {
-        return usage_error(&e);
-    }
+    step.apply(&mut cfg.world);
     let mut trace = Vec::new();
     let result = match run(&scenario, &cfg, args.csv.is_some().then_some(&mut trace)) {
         Ok(r) => r,
@@ -724,6 +717,10 @@ fn sim_batch(args: &BatchArgs) -> ExitCode {
         Ok(s) => s,
         Err(e) => return usage_error(&e),
     };
+    let step = match args.physics.step() {
+        Ok(s) => s,
+        Err(e) => return usage_error(&e),
+    };
     // Each mode once, in the order given.
     let mut modes: Vec<ModeArg> = Vec::new();
     for m in &args.mode {
@@ -774,9 +771,7 @@ fn sim_batch(args: &BatchArgs) -> ExitCode {
         let mut cfg = run_config(*mode, args.controller, &model, pivot);
         cfg.dwell_s = args.dwell_s;
         cfg.ft_latency_s = ft_latency_s;
-        if let Err(e) = args.physics.apply(&mut cfg) {
-            return usage_error(&e);
-        }
+        step.apply(&mut cfg.world);
         let bar = ProgressBar::new(scenarios.len() as u64).with_style(
             ProgressStyle::with_template("{prefix:>9} [{bar:40}] {pos}/{len} trials, {eta} left")
                 .unwrap_or_else(|_| ProgressStyle::default_bar())

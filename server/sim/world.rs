@@ -345,8 +345,8 @@ impl WorldConfig {
             gravity_b_m_s2: Vector3::new(0.0, 0.0, -9.81),
             // UR's default force limit in the safety configuration.
             protective_stop_force_n: 150.0,
-            physics_dt_s: 1.0e-3,
-            integrator: Integrator::LinearlyImplicitEuler,
+            physics_dt_s: PhysicsStep::default().dt_s,
+            integrator: PhysicsStep::default().integrator,
             friction_scale: 1.0,
             latch_present: true,
         }
