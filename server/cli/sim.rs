@@ -378,10 +378,24 @@ pub struct PhysicsArg {
 }
 
 impl PhysicsArg {
+    /// The flags as given, for a command line that reproduces a result; empty for the
+    /// default step.
+    fn flags(&self) -> String {
+        let mut flags = String::new();
+        if self.explicit {
+            flags.push_str(" --explicit");
+        }
+        if self.explicit || (self.step_ms - 1.0).abs() > f64::EPSILON {
+            flags.push_str(&format!(" --physics-step-ms {}", self.step_ms));
+        }
+        flags
+    }
+
     /// The integrator and step asked for.
     ///
     /// # Errors
-    /// A step outside (0, 2] ms implicit or (0, 1] ms explicit.
+    /// A step outside (0, 2] ms implicit or (0, 1] ms explicit, or one that does not
+    /// divide the controller's cycle.
     pub fn step(&self) -> Result<PhysicsStep, String> {
         let (integrator, max_ms) = if self.explicit {
             (Integrator::SemiImplicitEuler, 1.0)
@@ -396,6 +410,14 @@ impl PhysicsArg {
                 } else {
                     ""
                 },
+                self.step_ms
+            ));
+        }
+        // Whole steps per controller cycle: the e-Series' 2 ms, and so the CB3's 8 ms.
+        let per_cycle = 2.0 / self.step_ms;
+        if (per_cycle - per_cycle.round()).abs() > 1e-6 * per_cycle {
+            return Err(format!(
+                "--physics-step-ms must divide the robot's 2 ms cycle (2, 1, 0.5, 0.4, …), got {}",
                 self.step_ms
             ));
         }
@@ -485,13 +507,14 @@ fn sim_identify(args: &IdentifyArgs) -> ExitCode {
     if let Some(path) = &args.out {
         let header = format!(
             "# Chosen by `teslacharge sim identify --samples {} --seed {} --refine-rounds {} \
-             --refine-starts {} --pivot-mm {}`: {} of {} models met every target (the robot \
+             --refine-starts {} --pivot-mm {}{}`: {} of {} models met every target (the robot \
              run and Table I){}.\n",
             args.samples,
             args.seed,
             args.refine_rounds,
             args.refine_starts,
             args.pivot.pivot_mm,
+            args.physics.flags(),
             report.feasible,
             report.tried,
             if report.feasible == 0 {

@@ -728,10 +728,9 @@ mod tests {
     /// started 4° off on both axes (seeds 1–3) and aligned, seats the plug, ends below
     /// 2°, holds both plateaus within 10 % of ∓75.6 N and plugs out; the socket pulls out
     /// within one σ of Table I's mean and pushes in below its strongest push. What it
-    /// misses is the stricter cap on the pull (at most the robot's own 75.6 N): by 0.7 N.
-    /// This is the result at the simulator's 1 ms step, where the identification ran; at
-    /// half the step the plug-out trips the torque limit instead (`docs/simulator-model.md`,
-    /// "Not converged in the step"), so the identification is to be rerun there.
+    /// misses is the stricter cap on the pull (at most the robot's own 75.6 N): by 4.4 N.
+    /// From 4° the result is the step's limit: at half the step it is the same
+    /// (`docs/simulator-model.md`, "Converged in the step").
     #[test]
     fn the_default_model_reproduces_the_papers_robot_run() {
         let judged = judge(
@@ -748,14 +747,29 @@ mod tests {
         }
         assert!((67.0..=84.2).contains(&judged.pull_peak_n), "{judged:?}");
         assert!(judged.human_met[1], "{judged:?}");
+        let cap = HUMAN_STUDY.bounds.pull_band_n[1];
         assert!(
-            judged.pull_peak_n > HUMAN_STUDY.bounds.pull_band_n[1],
+            (cap + 4.0..cap + 5.0).contains(&judged.pull_peak_n),
             "{judged:?}"
         );
-        assert!(
-            judged.pull_peak_n < HUMAN_STUDY.bounds.pull_band_n[1] + 1.0,
-            "{judged:?}"
-        );
+        // At half the step the runs from 4° meet every part again, ending within 0.05° of
+        // the 1 ms angles.
+        let half = PhysicsStep {
+            dt_s: PhysicsStep::default().dt_s / 2.0,
+            ..PhysicsStep::default()
+        };
+        let fine = judge(&SocketModel::default(), pivot(DEFAULT_PIVOT_M), half).unwrap();
+        for (r, f) in judged.runs.iter().zip(&fine.runs) {
+            if r.start_deg == 0.0 {
+                continue; // from aligned, see the docs
+            }
+            assert_eq!(f.met, [true; 4], "{f:?}");
+            let ([x, y], [fx, fy]) = (r.final_deg.unwrap(), f.final_deg.unwrap());
+            assert!(
+                (x - fx).abs() < 0.05 && (y - fy).abs() < 0.05,
+                "{r:?}\n{f:?}"
+            );
+        }
         // With the rotations centred on the sensor instead, the same model does not seat
         // the plug from 4° (from aligned it does: there is nothing to turn).
         let at_sensor =

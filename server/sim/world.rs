@@ -59,10 +59,19 @@
 //! matrix is positive definite and the step is stable at any `dt` for the linear part;
 //! the contact modes faster than `1/dt` are damped instead of resolved — they are three
 //! orders above the 100 Hz sensor and the 125 Hz controller, which only ever see the slow
-//! quasi-static motion. Friction is predicted to stick or slip from the start-of-step
-//! velocity: a sticking bristle is one of the springs above (`k_b` on its deflection); a
-//! slipping one pushes `μ·F_n` explicitly, a bounded force with no stiffness to be
-//! unstable with.
+//! quasi-static motion.
+//!
+//! **Friction.** A sticking bristle is one of the springs above (`k_b` on its
+//! deflection). A slipping one pushes `μ·F_n` along its trial force, and the direction of
+//! that force turns with the velocity across it: linearised, a damping
+//! `μ·F_n·(k_b·dt + c_b)/|trial|` across the slip, so the solve itself can turn or stop a
+//! slip. Pushed explicitly in its start-of-step direction instead, a slip that the step
+//! reverses is pushed on the wrong way for a whole step: the plug and inlet chattered
+//! sideways at half the step's rate, and a plug pulled out at a tilt slid where the
+//! converged physics wedges it. Stick or slip is predicted from the start-of-step velocity
+//! and checked against the solved one ([`World::revise_friction`]); where they disagree —
+//! a stick past its cone, a slip the step brought within it — the law is changed and the
+//! step solved again (about one step in twenty, at most three times).
 //!
 //! **Converged.** The test `halving_the_physics_step_changes_little` (`tests/core/sim_run.rs`,
 //! on the assumed socket with the car's mount) shows halving `dt` to 0.5 ms moves durations
@@ -472,7 +481,7 @@ pub struct World {
 /// damping matrix `D = [[d_vv, d_vw], [d_vwᵀ, d_ww]]` of the forces taken at the end of
 /// the step. Isotropic dampers are summed as moments (`Σd`, `Σd·r`, `Σd·|r|²`, `Σd·r·rᵀ`)
 /// and turned into blocks once, in [`ImplicitSystem::damping_blocks`].
-#[derive(Debug, Default)]
+#[derive(Debug, Default, Clone)]
 struct ImplicitSystem {
     force: Vector3<f64>,
     torque: Vector3<f64>,
@@ -606,6 +615,17 @@ fn solve_spd<const N: usize>(a: &mut [[f64; N]; N], b: &mut [f64; N]) -> bool {
     true
 }
 
+/// How many times at most one implicit step is solved while its friction contacts' laws
+/// are revised ([`World::revise_friction`]): the first solve and up to three revisions.
+const FRICTION_PASSES: usize = 4;
+
+/// How often at most one friction contact's law is revised in one step.
+const MAX_REVISIONS: u8 = 2;
+
+/// A slip whose trial force turned by more than about 8° in the solve is linearised
+/// again about the new velocity (the cosine of that angle).
+const SLIP_TURN_COS: f64 = 0.99;
+
 /// Which bristle a contact of the implicit step owns: a contact feature's (with its
 /// normal) or a sleeve's (with the plug's axis).
 #[derive(Debug, Clone, Copy)]
@@ -614,19 +634,104 @@ enum Bristle {
     Axial(usize, Vector3<f64>),
 }
 
-/// A friction contact of the implicit step, kept to update its bristle after the solve
-/// (vectors in the socket's frame).
+/// A friction contact of the implicit step, kept to revise its law after the solve and
+/// to update its bristle (vectors in the socket's frame).
 #[derive(Debug, Clone, Copy)]
 struct Pending {
     bristle: Bristle,
     /// From the centre of mass to where the force acts (m).
     lever: Vector3<f64>,
-    /// Predicted to stick (implicit) or slip (explicit at the cap).
-    stick: bool,
     /// Friction capacity `μ·F_n` (N).
     cap: f64,
-    /// The force applied while slipping (N, the socket's frame).
-    slip_force: Vector3<f64>,
+    /// For a shell or pin contact, what its capacity follows: the normal spring's force
+    /// at the start of the step (N), its damping `k·dt + c` (N·s/m) and `μ`; a sleeve's
+    /// grip holds a capacity that depends on its engagement alone.
+    normal: Option<(f64, f64, f64)>,
+    /// What the step's system holds for it: the law, and the explicit force it pushed
+    /// (N), both kept so that a revision can take them out again.
+    law: Friction,
+    pushed: Vector3<f64>,
+    /// How often `World::revise_friction` changed it this step.
+    revisions: u8,
+}
+
+/// The law a friction contact follows through one implicit step.
+#[derive(Debug, Clone, Copy)]
+enum Friction {
+    /// Sticking: the bristle's spring at its start-of-step deflection and, on the step's
+    /// velocity, its damping `k_b·dt + c_b` (in the tangent plane or along the pin).
+    Stick,
+    /// Slipping at the capacity, `force` along the trial force. Across that direction (in
+    /// the tangent plane) the trial force turns with the velocity: linearised about the
+    /// velocity the trial was taken at, a damping `d_across` along the unit `across`, so
+    /// that a slip turns or reverses within the step's own solve instead of pushing on
+    /// for a whole step in its old direction.
+    Slip {
+        force: Vector3<f64>,
+        across: Vector3<f64>,
+        d_across: f64,
+    },
+}
+
+/// The law a trial force calls for: stick within the capacity `cap`, otherwise slip at it
+/// along the trial, linearised about the tangential velocity `v_t` the trial was taken
+/// at. Returns the law and the explicit force it pushes (`held`, the bristle's spring at
+/// the start of the step, when it sticks).
+fn friction_law(
+    bristle: Bristle,
+    trial: Vector3<f64>,
+    cap: f64,
+    held: Vector3<f64>,
+    v_t: Vector3<f64>,
+    d_b: f64,
+) -> (Friction, Vector3<f64>) {
+    let t2 = trial.norm_squared();
+    if t2 <= cap * cap {
+        return (Friction::Stick, held);
+    }
+    let t = t2.sqrt();
+    let force = trial * (cap / t);
+    match bristle {
+        Bristle::Tangential(_, n) => {
+            // d(cap·trial/|trial|)/dv = −cap·d_b/|trial| across the trial's direction.
+            let across = n.cross(&(trial / t));
+            let d_across = cap * d_b / t;
+            let law = Friction::Slip {
+                force,
+                across,
+                d_across,
+            };
+            (law, force + across * (d_across * across.dot(&v_t)))
+        }
+        Bristle::Axial(..) => {
+            let law = Friction::Slip {
+                force,
+                across: Vector3::zeros(),
+                d_across: 0.0,
+            };
+            (law, force)
+        }
+    }
+}
+
+/// Adds a friction contact's share to (`sign` = 1) or takes it out of (−1) a system.
+fn contribute(sys: &mut ImplicitSystem, pd: &Pending, sign: f64, d_b: f64) {
+    sys.push(pd.pushed * sign, &pd.lever);
+    let d = sign * d_b;
+    match (pd.law, pd.bristle) {
+        (Friction::Stick, Bristle::Tangential(_, n)) => {
+            sys.add_damping_isotropic(d, &pd.lever);
+            sys.add_damping_along(-d, &n, &pd.lever);
+        }
+        (Friction::Stick, Bristle::Axial(_, axis)) => sys.add_damping_along(d, &axis, &pd.lever),
+        (
+            Friction::Slip {
+                across, d_across, ..
+            },
+            Bristle::Tangential(..),
+        ) => sys.add_damping_along(sign * d_across, &across, &pd.lever),
+        (Friction::Slip { .. }, Bristle::Axial(..)) => {}
+    }
 }
 
 /// The robot's motion over its current controller cycle: the TCP moves from where the
@@ -666,6 +771,14 @@ impl World {
         };
         if !(cfg.physics_dt_s > 0.0 && cfg.physics_dt_s <= max_dt_s) {
             return Err(WorldError::Config(range));
+        }
+        // The robot moves once per controller cycle and the physics steps in between: a
+        // step that does not divide the cycle would run the physics slower than the clock.
+        let per_cycle = cfg.robot.control_period_s() / cfg.physics_dt_s;
+        if (per_cycle - per_cycle.round()).abs() > 1e-6 * per_cycle {
+            return Err(WorldError::Config(
+                "physics_dt_s must divide the robot's control period (8 ms on a CB3, 2 ms on an e-Series)",
+            ));
         }
         if !(cfg.body.mass_kg > 0.0 && cfg.body.inertia_c_kg_m2.min() > 0.0) {
             return Err(WorldError::Config(
@@ -1001,49 +1114,129 @@ impl World {
         sys.add_damping_isotropic(d_linear, &sensor_lever);
         sys.d_ww +=
             Matrix3::identity() * (arm.angular_nm_rad * dt_s + arm.angular_damping_nm_s_rad);
-        let contacts_s = self.contact_system(pose_b, dt_s);
+        let mut contacts_s = self.contact_system(pose_b, dt_s);
         let socket_rot = self.inlet.pose_b.rotation.to_rotation_matrix().into_inner();
-        // Turned into the base frame once: the plug's rows and the coupled solve use it.
-        let mut contacts_b = ImplicitSystem::default();
-        contacts_b.add_rotated(&contacts_s, &socket_rot);
-        sys.add(&contacts_b);
-
-        // (M + dt·D)·u′ = M·u + dt·F, with u = (v, ω) and D the velocity-proportional
-        // part of the arm's and the contacts' forces: D is symmetric positive
-        // semi-definite, so the matrix [[P, Q], [Qᵀ, R]] is positive definite.
-        let (d_vv, d_vw, d_ww) = sys.damping_blocks();
-        let p = d_vv * dt_s + Matrix3::from_diagonal_element(m);
-        let q = d_vw * dt_s;
-        let r = d_ww * dt_s + inertia_b;
-        let linear = v * m + sys.force * dt_s;
-        let angular = inertia_b * omega + sys.torque * dt_s;
-        if let Some(mount) = self.cfg.inlet {
-            let touching = !self.contacts.is_empty() || self.last_pins_engaged > 0;
-            if touching {
-                let plug = [[p, q], [q.transpose(), r]];
-                self.solve_coupled(&mount, plug, (linear, angular), &contacts_b, dt_s);
-                self.update_bristles(dt_s);
-                self.move_body(dt_s);
-                self.move_inlet(dt_s);
-                return;
+        let coupled = match self.cfg.inlet {
+            Some(mount) => {
+                let touching = !self.contacts.is_empty() || self.last_pins_engaged > 0;
+                if !touching {
+                    self.step_inlet_alone(&mount, dt_s);
+                }
+                touching.then_some(mount)
             }
-            self.step_inlet_alone(&mount, dt_s);
+            None => None,
+        };
+        let inlet_start = (self.inlet.velocity_b, self.inlet.omega_b);
+        // Solved again while a friction contact's stick or slip, predicted from the
+        // start-of-step velocity, disagrees with the velocity the solve found
+        // (`revise_friction`): a prediction left wrong reverses slips by a whole step's
+        // impulse and chatters (docs, "Friction revised after the solve").
+        for _ in 0..FRICTION_PASSES {
+            (self.inlet.velocity_b, self.inlet.omega_b) = inlet_start;
+            // Turned into the base frame once: the plug's rows and the coupled solve use it.
+            let mut contacts_b = ImplicitSystem::default();
+            contacts_b.add_rotated(&contacts_s, &socket_rot);
+            let mut all = sys.clone();
+            all.add(&contacts_b);
+            let (d_vv, d_vw, d_ww) = all.damping_blocks();
+            let p = d_vv * dt_s + Matrix3::from_diagonal_element(m);
+            let q = d_vw * dt_s;
+            let r = d_ww * dt_s + inertia_b;
+            let linear = v * m + all.force * dt_s;
+            let angular = inertia_b * omega + all.torque * dt_s;
+            if let Some(mount) = &coupled {
+                let plug = [[p, q], [q.transpose(), r]];
+                self.solve_coupled(mount, plug, (linear, angular), &contacts_b, dt_s);
+            } else {
+                Self::solve_plug(
+                    &mut self.body,
+                    [[p, q], [q.transpose(), r]],
+                    linear,
+                    angular,
+                );
+            }
+            if !self.revise_friction(&mut contacts_s, dt_s) {
+                break;
+            }
         }
-        // [[P, Q], [Qᵀ, R]]·(v′, ω′) = (a, b) by the Schur complement: ω′ from
-        // (R − Qᵀ·P⁻¹·Q)·ω′ = b − Qᵀ·P⁻¹·a, then v′ = P⁻¹·(a − Q·ω′). Both 3×3 blocks
-        // are positive definite (the whole matrix is), so they invert on finite input.
+        self.update_bristles(dt_s);
+        self.move_body(dt_s);
+        if coupled.is_some() {
+            self.move_inlet(dt_s);
+        }
+    }
+
+    /// The plug's own implicit step: `[[P, Q], [Qᵀ, R]]·(v′, ω′) = (a, b)` by the Schur
+    /// complement: ω′ from `(R − Qᵀ·P⁻¹·Q)·ω′ = b − Qᵀ·P⁻¹·a`, then `v′ = P⁻¹·(a − Q·ω′)`.
+    /// Both 3×3 blocks are positive definite (the whole matrix is), so they invert on
+    /// finite input; on anything else the velocities stay.
+    fn solve_plug(
+        body: &mut BodyState,
+        [[p, q], [_, r]]: [[Matrix3<f64>; 2]; 2],
+        linear: Vector3<f64>,
+        angular: Vector3<f64>,
+    ) {
         if let Some(p_inv) = p.try_inverse() {
             let p_inv_q = p_inv * q;
             let schur = r - q.transpose() * p_inv_q;
             if let Some(schur_inv) = schur.try_inverse() {
                 let p_inv_a = p_inv * linear;
                 let omega_new = schur_inv * (angular - q.transpose() * p_inv_a);
-                self.body.omega_b = omega_new;
-                self.body.velocity_b = p_inv_a - p_inv_q * omega_new;
+                body.omega_b = omega_new;
+                body.velocity_b = p_inv_a - p_inv_q * omega_new;
             }
         }
-        self.update_bristles(dt_s);
-        self.move_body(dt_s);
+    }
+
+    /// Checks each friction contact's law against the end-of-step velocity just solved
+    /// for, and changes `contacts_s` (the contacts' system, socket frame) where it
+    /// disagrees: a stick whose bristle would pull harder than its capacity slips at it
+    /// instead; a slip whose end-of-step trial force is within the capacity sticks; a slip
+    /// whose trial force turned by more than [`SLIP_TURN_COS`] is linearised again about
+    /// the new velocity. The capacity is taken from the normal force solved for, not the
+    /// one predicted. True when something changed and the step must be solved again. A
+    /// contact is revised at most [`MAX_REVISIONS`] times, so one on the edge of its cone
+    /// settles.
+    fn revise_friction(&mut self, contacts_s: &mut ImplicitSystem, dt_s: f64) -> bool {
+        let k_b = self.cfg.contact.bristle_n_m;
+        let c_b = self.cfg.contact.bristle_damping_n_s_m;
+        let d_b = k_b * dt_s + c_b;
+        let (v_com, omega) = self.body_velocity_s();
+        let mut changed = false;
+        for pd in &mut self.pending {
+            if pd.revisions >= MAX_REVISIONS {
+                continue;
+            }
+            let v = v_com + omega.cross(&pd.lever);
+            // The bristle's spring at the start of the step, and the velocity it slides at.
+            let (start, v_t) = match pd.bristle {
+                Bristle::Tangential(idx, n) => (self.bristles[idx], v - n * v.dot(&n)),
+                Bristle::Axial(i, axis) => (axis * self.grip_bristles[i], axis * v.dot(&axis)),
+            };
+            if let (Some((spring_n, d_n, mu)), Bristle::Tangential(_, n)) = (pd.normal, pd.bristle)
+            {
+                pd.cap = mu * (spring_n - d_n * v.dot(&n)).max(0.0);
+            }
+            let trial = -k_b * (start + v_t * dt_s) - c_b * v_t;
+            let t2 = trial.norm_squared();
+            let consistent = match pd.law {
+                Friction::Stick => t2 <= pd.cap * pd.cap,
+                Friction::Slip { force, .. } => {
+                    t2 > pd.cap * pd.cap
+                        && (force.norm() - pd.cap).abs() <= 0.05 * pd.cap
+                        && force.dot(&trial) >= SLIP_TURN_COS * force.norm() * t2.sqrt()
+                }
+            };
+            if consistent {
+                continue;
+            }
+            contribute(contacts_s, pd, -1.0, d_b);
+            (pd.law, pd.pushed) = friction_law(pd.bristle, trial, pd.cap, -k_b * start, v_t, d_b);
+            contribute(contacts_s, pd, 1.0, d_b);
+            pd.revisions += 1;
+            changed = true;
+        }
+        changed
     }
 
     /// The implicit step of plug and inlet together, while they touch: every contact
@@ -1188,9 +1381,10 @@ impl World {
     /// the position-dependent forces (springs at their start-of-step deflection) and the
     /// velocity-proportional ones as damping blocks. The bristles of this integrator are
     /// kept in the socket's frame. Friction is predicted to stick or slip from the
-    /// start-of-step velocity: a sticking bristle is implicit (its spring `k_b` acts on
-    /// `v·dt`, a damping `k_b·dt + c_b`); a slipping one pushes `μ·F_n` explicitly, as a
-    /// capped force has no stiffness to be unstable with.
+    /// start-of-step velocity ([`friction_law`]): a sticking bristle is implicit (its
+    /// spring `k_b` acts on `v·dt`, a damping `k_b·dt + c_b`); a slipping one pushes
+    /// `μ·F_n` along its trial force, its direction linearised in the velocity. Each is
+    /// kept in `self.pending` for [`World::revise_friction`].
     fn contact_system(&mut self, pose_b: &Isometry3<f64>, dt_s: f64) -> ImplicitSystem {
         let socket_b = self.inlet.pose_b;
         let socket_from_plug: Pose<Socket, Charger> =
@@ -1232,26 +1426,21 @@ impl World {
             let v_t = v - n_s * v.dot(&n_s);
             let trial = -k_b * (*bristle + v_t * dt_s) - c_b * v_t;
             let cap = scale * mu * f_n;
-            let stick = trial.norm_squared() <= cap * cap;
-            let f_t = if stick {
-                -k_b * *bristle
-            } else {
-                trial * (cap / trial.norm())
-            };
-            sys.push(n_s * spring_n + f_t, &lever);
-            if stick {
-                sys.add_damping_isotropic(d_b, &lever);
-                sys.add_damping_along(d_n - d_b, &n_s, &lever);
-            } else {
-                sys.add_damping_along(d_n, &n_s, &lever);
-            }
-            self.pending.push(Pending {
-                bristle: Bristle::Tangential(idx, n_s),
+            let kind = Bristle::Tangential(idx, n_s);
+            let (law, pushed) = friction_law(kind, trial, cap, -k_b * *bristle, v_t, d_b);
+            sys.push(n_s * spring_n, &lever);
+            sys.add_damping_along(d_n, &n_s, &lever);
+            let pd = Pending {
+                bristle: kind,
                 lever,
-                stick,
                 cap,
-                slip_force: f_t,
-            });
+                normal: Some((spring_n, d_n, scale * mu)),
+                law,
+                pushed,
+                revisions: 0,
+            };
+            contribute(&mut sys, &pd, 1.0, d_b);
+            self.pending.push(pd);
         }
         self.rest_untouched_bristles(&touched, &contacts);
 
@@ -1269,26 +1458,22 @@ impl World {
             engaged += 1;
             let (cap, mouth_c) = (scale * g.grip_capacity_n(pin, e), pin.mouth_c());
             let lever = plug_s.transform_point(&mouth_c).coords - com;
-            let v_axial = (v_com + omega.cross(&lever)).dot(&axis_s);
-            let s = self.grip_bristles[i];
-            let trial = -k_b * (s + v_axial * dt_s) - c_b * v_axial;
-            let stick = trial.abs() <= cap;
-            let f = if stick {
-                -k_b * s
-            } else {
-                trial.signum() * cap
-            };
-            sys.push(axis_s * f, &lever);
-            if stick {
-                sys.add_damping_along(d_b, &axis_s, &lever);
-            }
-            self.pending.push(Pending {
-                bristle: Bristle::Axial(i, axis_s),
+            let v_axial = (v_com + omega.cross(&lever)).dot(&axis_s) * axis_s;
+            let held = -k_b * self.grip_bristles[i] * axis_s;
+            let trial = held - (k_b * dt_s + c_b) * v_axial;
+            let kind = Bristle::Axial(i, axis_s);
+            let (law, pushed) = friction_law(kind, trial, cap, held, v_axial, d_b);
+            let pd = Pending {
+                bristle: kind,
                 lever,
-                stick,
                 cap,
-                slip_force: axis_s * f,
-            });
+                normal: None,
+                law,
+                pushed,
+                revisions: 0,
+            };
+            contribute(&mut sys, &pd, 1.0, d_b);
+            self.pending.push(pd);
         }
         self.last_pins_engaged = engaged;
         self.last_pins_made = pins_made(&g.pins, &engaged_m);
@@ -1335,40 +1520,51 @@ impl World {
     }
 
     /// After the implicit solve: each bristle follows the end-of-step velocity (sticking)
-    /// or rests where its spring holds the slipping force.
+    /// or rests where its spring holds the slipping force at the end of the step.
     fn update_bristles(&mut self, dt_s: f64) {
         let k_b = self.cfg.contact.bristle_n_m;
         let c_b = self.cfg.contact.bristle_damping_n_s_m;
         let (v_com, omega) = self.body_velocity_s();
         for pd in &self.pending {
             let v = v_com + omega.cross(&pd.lever);
-            match pd.bristle {
-                Bristle::Tangential(idx, n) => {
+            match (pd.law, pd.bristle) {
+                (Friction::Stick, Bristle::Tangential(idx, n)) => {
                     let b = &mut self.bristles[idx];
-                    if pd.stick {
-                        let v_t = v - n * v.dot(&n);
-                        *b += v_t * dt_s;
-                        let f = -k_b * *b - c_b * v_t;
-                        let f_norm = f.norm();
-                        if f_norm > pd.cap {
-                            *b = -f * (pd.cap / f_norm) / k_b;
-                        }
-                    } else {
-                        *b = -pd.slip_force / k_b;
+                    let v_t = v - n * v.dot(&n);
+                    *b += v_t * dt_s;
+                    let f = -k_b * *b - c_b * v_t;
+                    let f_norm = f.norm();
+                    if f_norm > pd.cap {
+                        *b = -f * (pd.cap / f_norm) / k_b;
                     }
                 }
-                Bristle::Axial(i, axis) => {
+                (Friction::Stick, Bristle::Axial(i, axis)) => {
                     let s = &mut self.grip_bristles[i];
-                    if pd.stick {
-                        let v_axial = v.dot(&axis);
-                        *s += v_axial * dt_s;
-                        let f = -k_b * *s - c_b * v_axial;
-                        if f.abs() > pd.cap {
-                            *s = -f.signum() * pd.cap / k_b;
-                        }
-                    } else {
-                        *s = -pd.slip_force.dot(&axis) / k_b;
+                    let v_axial = v.dot(&axis);
+                    *s += v_axial * dt_s;
+                    let f = -k_b * *s - c_b * v_axial;
+                    if f.abs() > pd.cap {
+                        *s = -f.signum() * pd.cap / k_b;
                     }
+                }
+                (
+                    Friction::Slip {
+                        across, d_across, ..
+                    },
+                    Bristle::Tangential(idx, n),
+                ) => {
+                    // The linearised slip force at the end-of-step velocity, at the cap.
+                    let v_t = v - n * v.dot(&n);
+                    let f = pd.pushed - across * (d_across * across.dot(&v_t));
+                    let f_norm = f.norm();
+                    self.bristles[idx] = if f_norm > 0.0 {
+                        -f * (pd.cap / f_norm) / k_b
+                    } else {
+                        Vector3::zeros()
+                    };
+                }
+                (Friction::Slip { force, .. }, Bristle::Axial(i, axis)) => {
+                    self.grip_bristles[i] = -force.dot(&axis) / k_b;
                 }
             }
         }
@@ -1625,7 +1821,14 @@ impl World {
     }
 
     /// How far in front of a new socket's mouth the plug face must be to park a car (m).
-    pub const PARK_CLEARANCE_M: f64 = 0.005;
+    /// Less than the supervisor's own margin (`supervisor::run::RECOVERY_CLEARANCE_M`,
+    /// 5 mm), which it judges on its estimate of the last socket and the robot's TCP: the
+    /// new car's true mouth and the charger's true pose differ from those by the camera's
+    /// error and the arm's give. With the two margins equal, a charger a failed plug-in
+    /// left 5.3 mm in front by the supervisor's reckoning was 5.0 mm in front of the next
+    /// car's mouth, and that car was refused (`tests/station/charging.rs`, the logging
+    /// test). 2 mm still refuses a charger at or inside the mouth.
+    pub const PARK_CLEARANCE_M: f64 = 0.002;
 
     /// Scales every friction coefficient from now on (fault injection: a jammed socket).
     pub fn set_friction_scale(&mut self, scale: f64) {

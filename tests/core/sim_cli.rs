@@ -503,11 +503,16 @@ fn the_physics_step_can_be_halved_and_a_bad_one_is_refused_by_name() {
             .code(predicates::ord::lt(2));
     }
     for (args, says) in [
-        (&["--physics-step-ms", "3"][..], "(0, 2]"),
-        (&["--physics-step-ms", "0"][..], "(0, 2]"),
+        (&["--physics-step-ms", "3"][..], "must be in (0, 2]"),
+        (&["--physics-step-ms", "0"][..], "must be in (0, 2]"),
         (
             &["--explicit", "--physics-step-ms", "1.5"][..],
-            "(0, 1] with --explicit",
+            "must be in (0, 1] with --explicit",
+        ),
+        // 5⅓ steps to the CB3's 8 ms cycle: the physics would fall behind the clock.
+        (
+            &["--physics-step-ms", "1.5"][..],
+            "must divide the robot's 2 ms cycle",
         ),
     ] {
         for command in [
@@ -520,7 +525,7 @@ fn the_physics_step_can_be_halved_and_a_bad_one_is_refused_by_name() {
                 .assert()
                 .code(2)
                 .stderr(predicates::str::contains(format!(
-                    "--physics-step-ms must be in {says}"
+                    "--physics-step-ms {says}"
                 )));
         }
     }

@@ -6,6 +6,7 @@ use teslacharge::control::Mode;
 use teslacharge::control::motion::MAX_COUNTER_TURN_RAD;
 use teslacharge::evaluation::{FailureReason, RunConfig, RunResult, TraceRow, run};
 use teslacharge::frames::angles_for_tilt_deg;
+use teslacharge::sim::model::SocketModel;
 use teslacharge::sim::world::{Integrator, WorldConfig};
 
 /// `mode` on the model the simulator assumed before its identification: the physics the
@@ -143,6 +144,100 @@ fn the_implicit_step_agrees_with_the_explicit_reference() {
         let b = run(&scenario, &explicit, None).unwrap();
         assert_runs_agree(&a, &b);
     }
+}
+
+/// The socket the first identification chose (when slipping friction was pushed at
+/// `μ·F_n` in its start-of-step direction) and a plausible socket of the spread (seed 1,
+/// trial 17): on both, that friction made the 1 ms step disagree with half of it
+/// (`sim::world` docs, "Friction").
+const FIRST_IDENTIFICATION: &str = include_str!("../data/first_identification.toml");
+const SPREAD_TRIAL_17: &str = "
+arm_angular_nm_per_rad = 1431.6169190930432
+arm_linear_n_per_mm = 56.81190284875157
+chamfer_mm = 3.383455151477606
+engage_cp_mm = 21.970962843220168
+engage_pe_mm = 9.217236213671558
+engage_power_mm = 11.50566730076159
+engage_pp_mm = 13.47264791567728
+grip_power_n = 7.696823828539318
+grip_signal_n = 2.5173681666452303
+inlet_angular_nm_per_rad = 2509.303019106589
+inlet_axial_n_per_mm = 247.739965176833
+inlet_lateral_n_per_mm = 21.30159540618029
+latch_force_n = 11.343594975313511
+latch_pull_ratio = 3.5276513472452167
+latch_width_mm = 3.276318311112764
+mu_pin = 0.15883569284726917
+mu_shell = 0.3818234751639244
+nose_clearance_mm = 1.6618151832450518
+sleeve_clearance_mm = 0.24977818280771952
+sleeve_stiffness_n_per_mm = 26.744603027544557
+";
+
+fn on_model(mode: Mode, model: &str, dt_s: f64) -> RunConfig {
+    let mut cfg = RunConfig::new(mode);
+    SocketModel::from_toml(model).unwrap().apply(&mut cfg.world);
+    cfg.world.physics_dt_s = dt_s;
+    cfg
+}
+
+#[test]
+fn a_plug_pulled_at_a_tilt_wedges_at_the_step_as_at_half_of_it() {
+    // From the paper's 4°, the plug-out pulls at the plug tilted 1–2° in its pins. At
+    // half the step (and on the explicit reference at 0.2 ms) it wedges and the pull
+    // trips the torque limit; with the slip's direction explicit, the 1 ms step let it
+    // slide out at a plateau of 68 N instead.
+    let [a, b] = [1.0e-3, 0.5e-3].map(|dt| {
+        run(
+            &Scenario::default(),
+            &on_model(Mode::Paper, FIRST_IDENTIFICATION, dt),
+            None,
+        )
+        .unwrap()
+    });
+    assert_eq!(a.failure, Some(FailureReason::TorqueLimit), "{a:?}");
+    assert_eq!(b.failure, a.failure, "{b:?}");
+    let plateau = |r: &RunResult| r.plug_out.as_ref().and_then(|p| p.fz_plateau_n).unwrap();
+    assert!((plateau(&a) - plateau(&b)).abs() < 2.0, "{a:?}\n{b:?}");
+}
+
+#[test]
+fn a_slip_the_step_reverses_does_not_chatter_into_a_protective_stop() {
+    // Plug-out starts with the rim flat on the cavity floor: pushed on in its old
+    // direction, each slip reversed by the step was pushed the wrong way for a whole
+    // step, plug and inlet chattered sideways at 500 Hz and the arm's damping passed
+    // 129 N, past its protective stop. At half the step the same trial plugs out.
+    let scenario = Scenario {
+        angle_x_deg: 7.606329012099998,
+        angle_y_deg: 7.598191589824733,
+        yaw_deg: -2.5976487076020254,
+        offset_mm: [3.6320965558464557, 4.5823955936314995],
+        seed: 11400714819323198502,
+    };
+    let [a, b] = [1.0e-3, 0.5e-3].map(|dt| {
+        run(
+            &scenario,
+            &on_model(Mode::Improved, SPREAD_TRIAL_17, dt),
+            None,
+        )
+        .unwrap()
+    });
+    assert!(a.success && b.success, "{a:?}\n{b:?}");
+    let plateau = |r: &RunResult| r.plug_out.as_ref().and_then(|p| p.fz_plateau_n).unwrap();
+    assert!((plateau(&a) - plateau(&b)).abs() < 2.0, "{a:?}\n{b:?}");
+}
+
+#[test]
+fn a_physics_step_that_does_not_divide_the_robots_cycle_is_refused() {
+    // 5⅓ steps to the CB3's 8 ms cycle: the physics would fall behind the controller.
+    let mut cfg = RunConfig::new(Mode::Paper);
+    cfg.world.physics_dt_s = 1.5e-3;
+    let e = run(&Scenario::default(), &cfg, None).unwrap_err();
+    assert!(
+        e.to_string()
+            .contains("must divide the robot's control period"),
+        "{e}"
+    );
 }
 
 #[test]

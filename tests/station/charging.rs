@@ -13,7 +13,8 @@ use serde_json::Value;
 use teslacharge::bay::{CarProfile, ParkedCar, Scenario};
 use teslacharge::service::{Service, ServiceOptions};
 use teslacharge::store::{SessionId, SessionState, Store};
-use teslacharge::supervisor::station::{LiveMessage, StationLimits};
+use teslacharge::supervisor::simulated::ModelFile;
+use teslacharge::supervisor::station::{LiveMessage, StationBackend, StationLimits};
 use teslacharge::supervisor::{ChargeTarget, StationConfig, StationId};
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
 use tokio::net::TcpStream;
@@ -29,9 +30,20 @@ struct Bay {
 }
 
 async fn start(max_charge_s: f64) -> Bay {
+    start_on(max_charge_s, None).await
+}
+
+/// [`start`] with the simulated station on `model` (a model file's text).
+async fn start_on(max_charge_s: f64, model: Option<&str>) -> Bay {
     let dir = tempfile::tempdir().unwrap();
     let store = Store::open(dir.path().join("t.db")).await.unwrap();
     let mut station = StationConfig::simulated(StationId::parse("sim-1").unwrap());
+    if let (Some(text), StationBackend::Simulated { model, .. }) = (model, &mut station.backend) {
+        *model = Some(ModelFile {
+            path: "model.toml".into(),
+            text: text.into(),
+        });
+    }
     station.limits = StationLimits {
         max_charge_s,
         ..StationLimits::default()
@@ -409,11 +421,14 @@ async fn a_session_posted_just_after_a_protective_stop_waits_out_the_controller_
 /// limit, pulling the stuck plug: the arm stayed stretched, holding more than the 120 N
 /// limit on the car. After the jam cleared and the lock was acknowledged, the next car's
 /// recovery plug-out faulted on its first reading (`force_limit`), and the next car
-/// never charged. The recovery now gives way to that load first.
+/// never charged. The recovery now gives way to that load first. On the socket the
+/// campaign found it on (the first identification's): on today's default socket a jam
+/// that late seats the plug, and one earlier is let go of without the fix.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_plug_left_stuck_under_the_arm_s_pull_is_let_go_of_before_the_recovery_plug_out() {
     let _one = crate::common::one_station().await;
-    let bay = start(3600.0).await;
+    let socket = include_str!("../data/first_identification.toml");
+    let bay = start_on(3600.0, Some(socket)).await;
     let station = bay.service.supervisor().station("sim-1").unwrap().clone();
     let id = bay.submit_short().await;
     // Deep in, short of seated (34.8 mm): jammed from 30.5 mm, the plug sticks about

@@ -124,7 +124,7 @@ pub(super) struct ImprovedTuning {
     /// Plug-out: a plug held harder than `F_ref` is pulled harder, as people do, up to the
     /// strongest pull of the paper's Table I (90.1 N). The paper's force-tracking law
     /// pulls with exactly 75.6 N, the people's mean; a socket that needs more — the
-    /// identified model needs 76.3 N pulled straight — never comes out.
+    /// identified model needs 80.0 N pulled straight — never comes out.
     pub stuck_pull: StuckPull,
     /// Plug-in: a plug that stopped near full depth is pressed harder once before the
     /// phase may end, as people push harder than the robot's `F_ref` (Table I: 81.6 N on
