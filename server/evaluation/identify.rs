@@ -729,7 +729,7 @@ mod tests {
     /// 2°, holds both plateaus within 10 % of ∓75.6 N and plugs out; the socket pulls out
     /// within one σ of Table I's mean and pushes in below its strongest push. What it
     /// misses is the stricter cap on the pull (at most the robot's own 75.6 N): by 4.4 N.
-    /// From 4° the result is the step's limit: at half the step it is the same
+    /// From 4° the result does not depend on the step: at half of it the runs are the same
     /// (`docs/simulator-model.md`, "Converged in the step").
     #[test]
     fn the_default_model_reproduces_the_papers_robot_run() {

@@ -77,7 +77,9 @@
 //! on the assumed socket with the car's mount) shows halving `dt` to 0.5 ms moves durations
 //! by under 1 %, forces by under 2 N, and
 //! `the_implicit_step_agrees_with_the_explicit_reference` the same against explicit Euler
-//! at 0.2 ms. At 2 ms the plug-in plateau is 9 N off; hence 1 ms.
+//! at 0.2 ms. On the identified model the paper's runs from 4° agree at 1, 0.5 and
+//! 0.25 ms and on the explicit reference at 0.2 and 0.1 ms; at 2 ms two of three time out
+//! (`docs/simulator-model.md`, "Converged in the step"). Hence 1 ms.
 
 use nalgebra::{Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3, Vector6};
 use rand_chacha::ChaCha8Rng;
@@ -1130,7 +1132,7 @@ impl World {
         // Solved again while a friction contact's stick or slip, predicted from the
         // start-of-step velocity, disagrees with the velocity the solve found
         // (`revise_friction`): a prediction left wrong reverses slips by a whole step's
-        // impulse and chatters (docs, "Friction revised after the solve").
+        // impulse and chatters (module docs, "Friction").
         for _ in 0..FRICTION_PASSES {
             (self.inlet.velocity_b, self.inlet.omega_b) = inlet_start;
             // Turned into the base frame once: the plug's rows and the coupled solve use it.
