@@ -15,7 +15,7 @@ use teslacharge::evaluation::identify::Refinement;
 use teslacharge::evaluation::{FT_FRAME_TIME_S, PhaseReport, RunConfig, RunResult, TraceRow, run};
 use teslacharge::sim::model::SocketModel;
 use teslacharge::sim::robot::UrModel;
-use teslacharge::sim::world::{Integrator, PhysicsStep};
+use teslacharge::sim::world::{Integrator, PhysicsStep, steps_fit};
 
 /// `teslacharge sim` subcommands.
 #[derive(Debug, clap::Subcommand)]
@@ -414,8 +414,7 @@ impl PhysicsArg {
             ));
         }
         // Whole steps per controller cycle: the e-Series' 2 ms, and so the CB3's 8 ms.
-        let per_cycle = 2.0 / self.step_ms;
-        if (per_cycle - per_cycle.round()).abs() > 1e-6 * per_cycle {
+        if !steps_fit(2.0, self.step_ms) {
             return Err(format!(
                 "--physics-step-ms must divide the robot's 2 ms cycle (2, 1, 0.5, 0.4, …), got {}",
                 self.step_ms

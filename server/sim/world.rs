@@ -290,6 +290,13 @@ impl PhysicsStep {
     }
 }
 
+/// Whether a whole number of physics steps of `dt_s` make up `period_s` (to rounding).
+#[must_use]
+pub fn steps_fit(period_s: f64, dt_s: f64) -> bool {
+    let steps = period_s / dt_s;
+    (steps - steps.round()).abs() <= 1e-6 * steps
+}
+
 /// Everything fixed about a simulated station.
 #[derive(Debug, Clone)]
 pub struct WorldConfig {
@@ -776,8 +783,7 @@ impl World {
         }
         // The robot moves once per controller cycle and the physics steps in between: a
         // step that does not divide the cycle would run the physics slower than the clock.
-        let per_cycle = cfg.robot.control_period_s() / cfg.physics_dt_s;
-        if (per_cycle - per_cycle.round()).abs() > 1e-6 * per_cycle {
+        if !steps_fit(cfg.robot.control_period_s(), cfg.physics_dt_s) {
             return Err(WorldError::Config(
                 "physics_dt_s must divide the robot's control period (8 ms on a CB3, 2 ms on an e-Series)",
             ));
