@@ -154,8 +154,9 @@ pub struct Termination {
     pub clear_margin_m: Positive,
     /// Plug-out: `|F_z|` at most this (N) once clear.
     pub free_force_n: Positive,
-    /// Plug-in, improved mode: the tilt torque `|τ_x,y|` at most this (N·m), so the
-    /// compliance has finished turning the plug before the phase ends.
+    /// Plug-in, improved mode: the tilt torque `|τ_x,y|` the compliance yields to (about
+    /// the sleeves' centre of grip) at most this (N·m), so the compliance has finished
+    /// turning the plug before the phase ends.
     pub settled_tilt_torque_nm: Positive,
     /// Plug-in: the commanded insertion speed at most this (m/s), so the plug has stopped
     /// against the socket. Without it a plug-in could end while still moving: the arm's

@@ -45,7 +45,7 @@ impl PlugController {
         dt_s: f64,
     ) -> (Vector3<f64>, Vector3<f64>) {
         let cfg = &self.config;
-        let (f, torque) = (input.wrench_c.force_n, input.wrench_c.torque_nm);
+        let f = input.wrench_c.force_n;
         // Seated, the socket holds the plug as stiffly as the arm does: the same tilt
         // admittance would ring against it (module docs), so it yields more slowly;
         // and a face at full depth cannot be resting on the car beside the mouth, so
@@ -64,7 +64,8 @@ impl PlugController {
             + towards_the_hole;
         // Inside the cavity, past the mouth where a rim resting on the chamfer can turn
         // the compliance the wrong way, the wedge's torque about the face is the right
-        // way and small: turn faster there (`IMPROVED.inside_tilt`).
+        // way and small: turn faster there (`IMPROVED.inside_tilt`). Past the pins, the
+        // torque is taken about the sleeves' centre of grip (`tilt_torque_nm`).
         let tilt_gain = if seated {
             IMPROVED.seated_tilt_gain
         } else if input.depth_m > IMPROVED.inside_tilt.depth_m {
@@ -77,12 +78,32 @@ impl PlugController {
         } else {
             1.0
         };
+        let torque = self.tilt_torque_nm(input);
         let omega = Vector3::new(
             self.tilt[0].step(tilt_gain * torque.x, dt_s),
             self.tilt[1].step(tilt_gain * torque.y, dt_s),
             self.yaw.step(yaw_gain * torque.z, dt_s),
         );
         (omega, lateral)
+    }
+
+    /// The torque the tilt compliance yields to, and that must settle before plug-in ends
+    /// (N·m, charger frame): about the face centre, less — once the pins are in their
+    /// sleeves — the push's moment about the sleeves' centre of grip
+    /// (`IMPROVED.grip_centre`). The Type 2 power and PE sleeves, which grip hardest, sit
+    /// at and below the face centre (`−y_c`) and the two signal sleeves above it, so the
+    /// sleeves' resistance to the push acts below the centre, and its moment about the
+    /// centre (up to 0.3 N·m) turns a compliance centred there about `x_c` until the pins
+    /// bind in their sleeves, 2.5-5° off (`docs/measurements.md`, "The sleeves' centre of
+    /// grip"). Yielding to the torque about the grip's centre instead, the compliance
+    /// comes to rest where the pins' own moment is zero: aligned.
+    pub(super) fn tilt_torque_nm(&self, input: &ControlInput) -> Vector3<f64> {
+        let (f, torque) = (input.wrench_c.force_n, input.wrench_c.torque_nm);
+        let g = &IMPROVED.grip_centre;
+        let engaged =
+            ((input.depth_m - g.from_depth_m) / (g.full_depth_m - g.from_depth_m)).clamp(0.0, 1.0);
+        // The push F_z acting at (0, y) on the face has the moment y·F_z about x_c.
+        Vector3::new(torque.x - engaged * g.y_m * f.z, torque.y, torque.z)
     }
 
     /// The insertion speed the z law's `v_z` is allowed: slower while the tilt torque

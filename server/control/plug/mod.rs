@@ -98,9 +98,13 @@
 //! catch up before the wedge tightens. Once the nose is 5 mm past the chamfer the tilt
 //! yields twice as fast: in there the wedge's moment about the face is the right way but
 //! small, and turning out of it was most of the time from contact to seated at 10°
-//! (`tuning`, `inside_tilt`). A face that rests partly on the car's body beside
-//! the mouth slides away from its centre of pressure, towards the hole; a plug that has
-//! missed the chamfer altogether searches for it along a spiral ([`super::search`]).
+//! (`tuning`, `inside_tilt`). Once the pins are in their sleeves the torque is taken
+//! about the sleeves' centre of grip, 3.4 mm below the face centre where the Type 2
+//! power sleeves are (`tuning`, `grip_centre`): about the face centre, the sleeves' own
+//! resistance to the push turned the plug until its pins bound, 2.5-5° off. A face that
+//! rests partly on the car's body beside the mouth slides away from its centre of
+//! pressure, towards the hole; a plug that has missed the chamfer altogether searches
+//! for it along a spiral ([`super::search`]).
 //!
 //! Seating is gentle and ends aligned. Over the last 5 mm the insertion speed limit falls
 //! to 15 mm/s, so the latch is not struck at 50 mm/s (that impact alone peaked above
@@ -116,7 +120,7 @@
 //! real serial frame, `sim run --ft-latency-ms 8`). Within 1 mm of full depth the tilt
 //! therefore yields at `g` = 0.2 (fast eigenvalue ≈ 42 s⁻¹), at some cost in settling
 //! time (measurements: `docs/measurements.md`, "Seated tilt gain").
-//! And plug-in ends only once the tilt torque has fallen below 0.15 N·m
+//! And plug-in ends only once the tilt torque it yields to has fallen below 0.15 N·m
 //! ([`Termination::settled_tilt_torque_nm`]): without that the phase ended while the
 //! compliance was still turning, about 1° from aligned.
 //!
@@ -668,7 +672,7 @@ impl PlugController {
                     && (self.config.mode != Mode::Improved
                         || (self.pressed
                             && self.boost_n == 0.0
-                            && input.wrench_c.torque_nm.xy().norm()
+                            && self.tilt_torque_nm(input).xy().norm()
                                 <= t.settled_tilt_torque_nm.get()))
                     && self.last_vz_m_s.abs() <= t.seated_speed_m_s.get()
             }

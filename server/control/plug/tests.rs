@@ -20,7 +20,9 @@ fn input(f: [f64; 3], depth_m: f64) -> ControlInput {
 /// (its flange integrates the command), an arm spring between flange and plug, Coulomb
 /// resistance while the plug slides inside the socket, and a wall (the latch) at full
 /// depth. The plug is massless: it moves only when the spring beats the resistance.
-/// Plugging out, the latch holds until `latch_n` is exceeded.
+/// Plugging out, the latch holds until `latch_n` is exceeded. The resistance is the
+/// sleeves' grip, acting where the improved mode takes their centre to be
+/// (`IMPROVED.grip_centre`): its moment about the face is the one torque the toy has.
 struct ToySocket {
     flange_m: f64,
     last_v_m_s: f64,
@@ -68,6 +70,21 @@ impl ToySocket {
         // The reaction on the charger opposes the arm's push.
         -self.arm_stiffness_n_m * (self.flange_m - self.plug_m)
     }
+
+    /// The wrench on the charger for a reaction `f_z`: the sleeves carry as much of it as
+    /// they grip (the rest is the floor's or the latch's, on the axis), at their centre.
+    fn wrench(&self, f_z: f64) -> Wrench<Charger> {
+        let inside = self.plug_m > 0.0;
+        let sleeves_n = if inside {
+            f_z.clamp(-self.resistance_n, self.resistance_n)
+        } else {
+            0.0
+        };
+        wrench(
+            [0.0, 0.0, f_z],
+            [IMPROVED.grip_centre.y_m * sleeves_n, 0.0, 0.0],
+        )
+    }
 }
 
 /// Runs a phase against the toy socket; returns (done?, F_z samples, final depth).
@@ -84,7 +101,11 @@ fn run_phase(
     let mut f_z = socket.advance(0.0, dt);
     let mut forces = Vec::new();
     loop {
-        match ctl.step(&input([0.0, 0.0, f_z], socket.flange_m), dt) {
+        let measured = ControlInput {
+            wrench_c: socket.wrench(f_z),
+            depth_m: socket.flange_m,
+        };
+        match ctl.step(&measured, dt) {
             Ok(out) => {
                 forces.push(f_z);
                 if out.status == PhaseStatus::Done {
@@ -361,6 +382,46 @@ fn improved_mode_yaws_more_slowly_once_the_pins_are_in_their_sleeves() {
 }
 
 #[test]
+fn improved_mode_tilts_about_the_sleeves_centre_of_grip_once_the_pins_are_in() {
+    let mut cfg = ControllerConfig::paper(Mode::Improved);
+    cfg.search.trigger_s = Positive::new("trigger_s", 1e3).unwrap();
+    // The push at F_ref acting at the grip's centre: its moment about the face centre.
+    let g = IMPROVED.grip_centre;
+    let grip_nm = g.y_m * -75.6;
+    assert!(grip_nm > 0.2, "{grip_nm}");
+    let tilt_rate = |depth_m: f64| {
+        let mut ctl = PlugController::new(cfg, Phase::PlugIn, depth_m).unwrap();
+        let w = ControlInput {
+            wrench_c: wrench([0.0, 0.0, -75.6], [grip_nm, 0.0, 0.0]),
+            depth_m,
+        };
+        let mut out = ctl.step(&w, 0.002).unwrap();
+        for _ in 0..200 {
+            out = ctl.step(&w, 0.002).unwrap();
+        }
+        out.twist_c.angular_rad_s.x
+    };
+    let d = cfg.compliance.tilt.d.get();
+    // Before the first pin, the moment is a contact's and the plug turns with it…
+    let before = g.from_depth_m - 5e-3;
+    assert!(before < IMPROVED.inside_tilt.depth_m);
+    assert!((tilt_rate(before) - grip_nm / d).abs() < 1e-9);
+    // …half-way through the sleeves' engagement it turns half as fast (the inside gain)…
+    let half = 0.5 * (g.from_depth_m + g.full_depth_m);
+    let expected = IMPROVED.inside_tilt.gain * 0.5 * grip_nm / d;
+    assert!(
+        (tilt_rate(half) - expected).abs() < 1e-9,
+        "{}",
+        tilt_rate(half)
+    );
+    // …and with every sleeve gripping, the sleeves' own moment turns it not at all,
+    // seated too: the sleeves stay loaded when the plug stops, the floor takes the rest.
+    let gripped = g.full_depth_m + 2e-3;
+    assert!(tilt_rate(gripped).abs() < 1e-9, "{}", tilt_rate(gripped));
+    assert!(tilt_rate(cfg.params.depth_m.get()).abs() < 1e-9);
+}
+
+#[test]
 fn improved_plug_in_ends_only_once_the_tilt_torque_has_settled() {
     let cfg = ControllerConfig::paper(Mode::Improved);
     let depth = cfg.params.depth_m.get();
@@ -372,12 +433,16 @@ fn improved_plug_in_ends_only_once_the_tilt_torque_has_settled() {
     let steps = |ctl: &mut PlugController, input: &ControlInput| {
         (0..500).any(|_| ctl.step(input, 0.002).unwrap().status == PhaseStatus::Done)
     };
+    // Seated, the torque that counts is about the sleeves' centre of grip: the sleeves
+    // of an aligned plug pushed at F_ref hold it there, and the face centre reads their
+    // moment.
+    let grip_nm = IMPROVED.grip_centre.y_m * -75.6;
     // Seated at the reference force but still pressed over 0.5 N·m: keep turning.
     let mut ctl = PlugController::new(cfg, Phase::PlugIn, depth).unwrap();
-    assert!(!steps(&mut ctl, &seated([0.5, 0.0, 0.0])));
+    assert!(!steps(&mut ctl, &seated([grip_nm + 0.5, 0.0, 0.0])));
     // Below the threshold the phase ends after the hold time.
     let settled = 0.5 * cfg.termination.settled_tilt_torque_nm.get();
-    assert!(steps(&mut ctl, &seated([settled, 0.0, 0.0])));
+    assert!(steps(&mut ctl, &seated([grip_nm + settled, 0.0, 0.0])));
     // The paper's mode has no tilt compliance and does not wait for it.
     let mut paper =
         PlugController::new(ControllerConfig::paper(Mode::Paper), Phase::PlugIn, depth).unwrap();

@@ -12,6 +12,17 @@ pub(super) struct GainPast {
     pub gain: f64,
 }
 
+/// Where the sleeves' grip acts on the plug face, and over which depths it builds up.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct GripCentre {
+    /// The centre's height on the face (m, along `y_c`; negative is below the centre).
+    pub y_m: f64,
+    /// From this depth (m), where the first pin (PE) meets its sleeve…
+    pub from_depth_m: f64,
+    /// …to this (m), where every sleeve grips in full, the push is taken to act there.
+    pub full_depth_m: f64,
+}
+
 /// The tilt torque band over which insertion slows.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(super) struct TorqueBand {
@@ -103,6 +114,16 @@ pub(super) struct ImprovedTuning {
     /// few tenths of a N·m — so the tilt yields faster. Outside it stays at 1: a rim
     /// resting on the chamfer turns the compliance the wrong way.
     pub inside_tilt: GainPast,
+    /// Plug-in, once the pins are in their sleeves: the tilt compliance yields to the
+    /// torque about the sleeves' centre of grip, not the face centre
+    /// (`PlugController::tilt_torque_nm`). The Type 2 layout puts five Ø6 mm sleeves (PE,
+    /// N, L1 at the centre's height, L2 and L3 14 mm below it) under two Ø3 mm signal
+    /// sleeves (PP, CP, 13 mm above); gripping 6 N and 2 N each (the simulator's nominal
+    /// socket) their centre is (6·(−28) + 2·26)/34 = −3.4 mm. From the PE's nominal 12 mm
+    /// to 22 mm, where the CP's grip has built up. Over the model spread (1,000 trials,
+    /// seed 1) −2, −3, −3.4, −3.5 and −4 mm seated 97.2, 97.7, 97.8, 97.7 and 97.5 %,
+    /// against 94.5 % about the face centre.
+    pub grip_centre: GripCentre,
     /// 2 mm before the first pin (PE) meets its sleeve: pins in their sleeves hold the yaw
     /// stiffly (≈ 170 N·m/rad), so at full gain the yaw loop rings with the sensor's
     /// latency; at 0.3 its rate is like the seated tilt's.
@@ -146,6 +167,11 @@ pub(super) const IMPROVED: ImprovedTuning = ImprovedTuning {
     inside_tilt: GainPast {
         depth_m: 0.008,
         gain: 2.0,
+    },
+    grip_centre: GripCentre {
+        y_m: -0.0034,
+        from_depth_m: 0.012,
+        full_depth_m: 0.022,
     },
     pinned_yaw: GainPast {
         depth_m: 0.010,
