@@ -52,9 +52,7 @@ pub struct SearchParams {
 impl Default for SearchParams {
     /// Blocked for 0.15 s below 1 N·m starts it; 25 N, 1.5 mm pitch (half the chamfer),
     /// 25 mm/s, out to 8 mm (the corner of a ±5 mm square, with margin); found at +1.5 mm.
-    /// The centre-of-pressure slide starts 6 mm off the axis and reaches 30 mm/s at 14 mm
-    /// (tuned as 10 mm/s while the sideways admittance integrated the slide, which at the
-    /// CB3's 125 Hz made it 3× that; at 20 mm/s the plausible sockets seated 0.3 % fewer):
+    /// The centre-of-pressure slide starts 6 mm off the axis and reaches 10 mm/s at 14 mm:
     /// a rim resting on the chamfer on the far side of a tilted plug puts it there too, and
     /// sliding away lets the plug drop in before the tilt compliance, turning the face to
     /// lie on the chamfer, makes the tilt worse. Measured in `sim batch` over
@@ -71,7 +69,7 @@ impl Default for SearchParams {
             found_depth_m: p("found_depth_m", 0.0015),
             cop_start_m: p("cop_start_m", 0.006),
             cop_full_m: p("cop_full_m", 0.014),
-            cop_speed_m_s: p("cop_speed_m_s", 0.03),
+            cop_speed_m_s: p("cop_speed_m_s", 0.01),
         }
     }
 }

@@ -431,11 +431,11 @@ async fn a_plug_left_stuck_under_the_arm_s_pull_is_let_go_of_before_the_recovery
     let bay = start_on(3600.0, Some(socket)).await;
     let station = bay.service.supervisor().station("sim-1").unwrap().clone();
     let id = bay.submit_short().await;
-    // Deep in, short of seated (34.8 mm): jammed from 30 mm, the plug sticks short of
+    // Deep in, short of seated (34.8 mm): jammed from 29.5 mm, the plug sticks short of
     // seated, where the campaign's did and the latch holds it against the arm's pull.
     // Since the improved mode tilts about the sleeves' centre of grip, a jam from 30.5 mm
-    // seats (it did from 31 mm before); from 29.5 and 30 mm this test fails without the
-    // fix (the recovery's plug-out faults at 122-130 N), and passes with it from 29 mm.
+    // seats (it did from 31 mm before); from 29.5 mm this test fails without the fix (the
+    // recovery fails at the stuck plug), and passes with it from 29 and 29.5 mm.
     let mut live = station.subscribe();
     timeout(BOUND, async {
         loop {
@@ -443,7 +443,7 @@ async fn a_plug_left_stuck_under_the_arm_s_pull_is_let_go_of_before_the_recovery
                 Ok(LiveMessage::Sample(s))
                     if s.session_id == id
                         && s.sample.phase == SessionState::PluggingIn
-                        && s.sample.depth_m > 0.030 =>
+                        && s.sample.depth_m > 0.0295 =>
                 {
                     return;
                 }
