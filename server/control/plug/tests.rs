@@ -406,7 +406,8 @@ fn improved_mode_tilts_about_the_sleeves_centre_of_grip_once_the_pins_are_in() {
     let before = g.from_depth_m - 5e-3;
     assert!(before < IMPROVED.inside_tilt.depth_m);
     assert!((tilt_rate(before) - grip_nm / d).abs() < 1e-9);
-    // …half-way through the sleeves' engagement it turns half as fast (the inside gain)…
+    // …half-way through the sleeves' engagement half its moment is left, turned at the
+    // inside gain…
     let half = 0.5 * (g.from_depth_m + g.full_depth_m);
     let expected = IMPROVED.inside_tilt.gain * 0.5 * grip_nm / d;
     assert!(
