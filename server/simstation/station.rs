@@ -55,6 +55,10 @@ use crate::sim::ft::FtSample;
 use crate::sim::robot::{Motion, UrModel};
 use crate::sim::world::{Truth, World, WorldConfig, WorldError};
 
+/// Samples the physics may queue on the sensor line (one per controller cycle): 2 s at
+/// 500 Hz, 8 s at 125 Hz.
+const SENSOR_LINE_CAPACITY: usize = 1024;
+
 /// A current above this (A, on any phase) is a load: no power pin may break under it.
 pub const UNDER_LOAD_A: f64 = 0.5;
 
@@ -199,7 +203,14 @@ pub enum Fault {
     CpOpen(bool),
     /// The car stops asking at this state of charge (%).
     CarStopsAt(f64),
+    /// The physics thread stops this long once (at most [`MAX_PHYSICS_STALL`]), as on a
+    /// host that was busy elsewhere, then catches up: what the sensor and the robot
+    /// send after such a stall must be what a real station's would.
+    PhysicsStall(Duration),
 }
+
+/// The longest [`Fault::PhysicsStall`].
+pub const MAX_PHYSICS_STALL: Duration = Duration::from_secs(1);
 
 impl Fault {
     /// Whether this starts a fault (and so a new [`FaultTruth`]) rather than ending one.
@@ -216,7 +227,9 @@ impl Fault {
             Self::Latch(present) => !present,
             #[allow(clippy::float_cmp)] // 1.0 exactly is "as built"
             Self::FrictionScale(k) => k != 1.0,
-            Self::RtdeDrop | Self::ProtectiveStop | Self::CarStopsAt(_) => true,
+            Self::RtdeDrop | Self::ProtectiveStop | Self::CarStopsAt(_) | Self::PhysicsStall(_) => {
+                true
+            }
         }
     }
 }
@@ -379,13 +392,14 @@ impl SimStation {
             t_s: 0.0,
             raw: [0; 6],
         });
-        let (ft_tx, ft_rx) = watch::channel(first_sample);
+        let (ft_tx, ft_rx) = mpsc::channel(SENSOR_LINE_CAPACITY);
         let timing = Arc::new(TimingRecord::default());
         // Simulated time 0 on the wall clock: the physics paces its cycles from here, and
         // the sensor line sends each sample after its own time.
         let origin = tokio::time::Instant::now();
         let ft_rx = sensor_line(
             ft_rx,
+            first_sample,
             cfg.ft_line_latency,
             origin,
             Arc::clone(&timing),
@@ -647,19 +661,21 @@ impl Drop for SimStation {
 /// which started at `origin` on the wall clock and follows it: the physics computes a
 /// cycle's samples at the cycle's start (up to one controller cycle, 8 ms on a CB3,
 /// before their time), or late when its thread was, and neither moves when the sensor
-/// sent them — a real sensor is a device of its own. Zero latency is the physics' own
-/// channel. Each hand-over is recorded in `timing` ([`super::timing`]).
+/// sent them — a real sensor is a device of its own. Every cycle's sample is queued (a
+/// channel, not the newest only): after a stall the physics catches up at once, and the
+/// samples whose time plus the latency has passed leave at once, so the servers' newest
+/// is one frame old, as a real sensor's would be in the host's buffer after the host
+/// stalled. Zero latency hands each sample over as it comes. Each hand-over is
+/// recorded in `timing` ([`super::timing`]).
 fn sensor_line(
-    mut sent: watch::Receiver<FtSample>,
+    mut sent: mpsc::Receiver<FtSample>,
+    first: FtSample,
     latency: Duration,
     origin: tokio::time::Instant,
     timing: Arc<TimingRecord>,
     cancel: CancellationToken,
 ) -> watch::Receiver<FtSample> {
-    if latency.is_zero() {
-        return sent;
-    }
-    let (arrived_tx, arrived_rx) = watch::channel(*sent.borrow_and_update());
+    let (arrived_tx, arrived_rx) = watch::channel(first);
     tokio::spawn(async move {
         let mut on_line: VecDeque<(tokio::time::Instant, FtSample)> = VecDeque::new();
         let mut open = true;
@@ -668,12 +684,16 @@ fn sensor_line(
             let next_due = on_line.front().map(|(due, _)| *due);
             tokio::select! {
                 () = cancel.cancelled() => return,
-                changed = sent.changed(), if open => {
-                    if changed.is_ok() {
-                        let sample = *sent.borrow_and_update();
-                        // A time the physics could not have produced is sent at once.
-                        let taken = Duration::try_from_secs_f64(sample.t_s).unwrap_or_default();
-                        on_line.push_back((origin + taken + latency, sample));
+                received = sent.recv(), if open => {
+                    if let Some(sample) = received {
+                        let due = if latency.is_zero() {
+                            tokio::time::Instant::now()
+                        } else {
+                            // A time the physics could not have produced is sent at once.
+                            let taken = Duration::try_from_secs_f64(sample.t_s).unwrap_or_default();
+                            origin + taken + latency
+                        };
+                        on_line.push_back((due, sample));
                     } else {
                         open = false;
                     }
@@ -884,7 +904,8 @@ struct Physics {
     registers: Arc<RegisterStore>,
     kind: ControllerKind,
     snapshot_tx: watch::Sender<ControllerSnapshot>,
-    ft_tx: watch::Sender<FtSample>,
+    /// Each cycle's newest sample, to the sensor line ([`sensor_line`]).
+    ft_tx: mpsc::Sender<FtSample>,
     truth_tx: watch::Sender<Truth>,
     requests: mpsc::Receiver<ControllerRequest>,
     faults: mpsc::UnboundedReceiver<Fault>,
@@ -980,7 +1001,9 @@ impl Physics {
         samples.clear();
         self.world.advance(period_s, samples);
         if let Some(s) = samples.last() {
-            self.ft_tx.send_replace(*s);
+            // Full only if the station's thread has not run for seconds: the line then
+            // misses samples, as a serial buffer that overflowed would.
+            let _ = self.ft_tx.try_send(*s);
         }
         self.step_evse(period_s);
         outputs
@@ -1117,6 +1140,8 @@ impl Physics {
             Fault::CarNeverAsks(on) => self.evse.faults_mut().car_never_asks = on,
             Fault::CpOpen(on) => self.evse.faults_mut().car_pilot_open = on,
             Fault::CarStopsAt(soc_pct) => self.evse.car_stops_at(soc_pct),
+            // The cycles it misses are caught up by `run`.
+            Fault::PhysicsStall(pause) => std::thread::sleep(pause),
         }
     }
 }
@@ -1149,7 +1174,7 @@ impl Fault {
     pub const COMMANDS: &'static str = "`ft silent on|off`, `ft corrupt N`, `rtde drop`, \
         `protective stop`, `friction SCALE`, `latch on|off`, `cp short on|off`, \
         `evse fault on|off`, `meter lost on|off`, `car never-asks on|off`, `car stops-at PCT`, \
-        `cp open on|off`";
+        `cp open on|off`, `physics stall MS` (1 to 1000)";
 
     /// Parses one line of the control port.
     ///
@@ -1183,6 +1208,12 @@ impl Fault {
                 .ok()
                 .filter(|p| (0.0..=100.0).contains(p))
                 .map(Self::CarStopsAt),
+            ["physics", "stall", ms] => ms
+                .parse::<u64>()
+                .ok()
+                .map(Duration::from_millis)
+                .filter(|d| !d.is_zero() && *d <= MAX_PHYSICS_STALL)
+                .map(Self::PhysicsStall),
             _ => None,
         };
         fault.ok_or_else(|| FaultParseError {
@@ -1203,17 +1234,24 @@ mod tests {
     async fn the_sensor_line_sends_each_sample_one_frame_after_its_own_time_in_order() {
         let latency = Duration::from_secs_f64(FT_FRAME_TIME_S);
         let ms = Duration::from_millis;
-        let (tx, rx) = watch::channel(sample(0.0));
+        let (tx, rx) = mpsc::channel(SENSOR_LINE_CAPACITY);
         let cancel = CancellationToken::new();
         let timing = Arc::new(TimingRecord::default());
         let origin = tokio::time::Instant::now();
-        let mut arrived = sensor_line(rx, latency, origin, Arc::clone(&timing), cancel.clone());
+        let mut arrived = sensor_line(
+            rx,
+            sample(0.0),
+            latency,
+            origin,
+            Arc::clone(&timing),
+            cancel.clone(),
+        );
         // Computed ahead of its time (a cycle's samples come at the cycle's start), a
         // sample still leaves one frame after its time; two on the line both arrive, in
         // order.
-        tx.send_replace(sample(0.010));
+        tx.try_send(sample(0.010)).unwrap();
         tokio::time::sleep(ms(1)).await;
-        tx.send_replace(sample(0.011));
+        tx.try_send(sample(0.011)).unwrap();
         arrived.changed().await.unwrap();
         assert!((arrived.borrow_and_update().t_s - 0.010).abs() < 1e-12);
         let first = origin.elapsed();
@@ -1227,7 +1265,7 @@ mod tests {
         // Published late (the physics' thread was), a sample whose time plus the
         // latency has passed leaves at once: the physics' lag is not the sensor's.
         tokio::time::sleep_until(origin + ms(100)).await;
-        tx.send_replace(sample(0.060));
+        tx.try_send(sample(0.060)).unwrap();
         arrived.changed().await.unwrap();
         assert!((arrived.borrow_and_update().t_s - 0.060).abs() < 1e-12);
         assert!(origin.elapsed() < ms(101), "{:?}", origin.elapsed());
@@ -1244,13 +1282,33 @@ mod tests {
             (line.longest_late_ms - (100.0 - 60.0 - 8.333)).abs() < 0.01,
             "{line:?}"
         );
+        // A stall caught up in one burst (the CB3's cycles to 208 ms, each sample
+        // computed a cycle ahead, published at 200 ms): what is a frame old leaves at
+        // once — the servers' newest is then 8-16 ms old, as a real sensor's newest
+        // would be, waiting in the host's buffer — and the rest one frame after its time.
+        tokio::time::sleep_until(origin + ms(200)).await;
+        for t_ms in (152..=208).step_by(8) {
+            tx.try_send(sample(f64::from(t_ms) / 1e3)).unwrap();
+        }
+        tokio::time::sleep(Duration::from_micros(10)).await;
+        assert!((arrived.borrow_and_update().t_s - 0.184).abs() < 1e-12);
+        assert_eq!(timing.take().line.frames, 5);
+        // (a timer firing on the same millisecond as the line's may run before it)
+        tokio::time::sleep_until(origin + ms(202)).await;
+        assert!((arrived.borrow_and_update().t_s - 0.192).abs() < 1e-12);
+        tokio::time::sleep_until(origin + ms(210)).await;
+        assert!((arrived.borrow_and_update().t_s - 0.200).abs() < 1e-12);
         // The physics stopping closes the line once it is empty.
         drop(tx);
+        arrived.changed().await.unwrap();
+        assert!((arrived.borrow_and_update().t_s - 0.208).abs() < 1e-12);
         assert!(arrived.changed().await.is_err());
-        // Zero latency is the physics' own channel.
-        let (tx, rx) = watch::channel(sample(0.0));
-        let direct = sensor_line(rx, Duration::ZERO, origin, timing, cancel);
-        tx.send_replace(sample(0.5));
-        assert!(direct.has_changed().unwrap());
+        // Zero latency hands each sample over as it comes.
+        let (tx, rx) = mpsc::channel(SENSOR_LINE_CAPACITY);
+        let mut direct = sensor_line(rx, sample(0.0), Duration::ZERO, origin, timing, cancel);
+        tx.try_send(sample(0.5)).unwrap();
+        direct.changed().await.unwrap();
+        assert!((direct.borrow().t_s - 0.5).abs() < 1e-12);
+        assert!(origin.elapsed() < ms(220));
     }
 }

@@ -16,11 +16,18 @@ use futures_util::StreamExt as _;
 use serde_json::{Value, json};
 use teslacharge::api::{self, ApiOptions};
 use teslacharge::stats::plateau_median;
+use teslacharge::store::SessionState;
 
 use crate::common::*;
 
 /// The longest a session may take to reach a state (its physics runs in real time).
 const SESSION_WAIT: Duration = Duration::from_secs(90);
+
+/// Whether a session in the API's state `name` can go nowhere else.
+fn ended(name: &str) -> bool {
+    name.parse::<SessionState>()
+        .is_ok_and(SessionState::is_terminal)
+}
 
 impl TestApp {
     async fn session(&self, id: &str) -> Value {
@@ -43,6 +50,10 @@ impl TestApp {
             let state = s["state"].as_str().expect("state").to_owned();
             if wanted.contains(&state.as_str()) {
                 return s;
+            }
+            if ended(&state) {
+                let why = why_it_ended(&self.service, &s).await;
+                panic!("session {id} ended {why}, waiting for {wanted:?}: {s}");
             }
             assert!(
                 tokio::time::Instant::now() < deadline,
@@ -673,8 +684,15 @@ async fn the_live_stream_does_not_leak_other_apps_sessions() {
                 station_for_a = Some(app.station(&app.app1, "sim-1").await);
             }
         }
-        if m["type"] == "state" && m["session_id"] == id.as_str() && m["to"] == "completed" {
-            break;
+        if m["type"] == "state" && m["session_id"] == id.as_str() {
+            if m["to"] == "completed" {
+                break;
+            }
+            if m["to"].as_str().is_some_and(ended) {
+                let s = app.session(&id).await;
+                let why = why_it_ended(&app.service, &s).await;
+                panic!("session {id} ended {why}: {s}");
+            }
         }
     }
     assert!(

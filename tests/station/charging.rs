@@ -88,22 +88,7 @@ impl Bay {
 
     /// One line to the simulated station's control port; its answer.
     async fn control(&self, line: &str) -> String {
-        let control = timeout(BOUND, async {
-            loop {
-                if let Some(a) = self.service.simulated_addresses().first() {
-                    return a.control;
-                }
-                tokio::time::sleep(Duration::from_millis(20)).await;
-            }
-        })
-        .await
-        .expect("the simulated station starts");
-        let stream = TcpStream::connect(control).await.unwrap();
-        let (rd, mut wr) = stream.into_split();
-        wr.write_all(format!("{line}\n").as_bytes()).await.unwrap();
-        let mut answer = String::new();
-        BufReader::new(rd).read_line(&mut answer).await.unwrap();
-        answer.trim().to_owned()
+        crate::common::sim_control(&self.service, line).await
     }
 
     async fn inject(&self, line: &str) {
@@ -637,5 +622,34 @@ async fn a_stale_sensor_while_zeroing_is_tried_again_and_the_session_completes()
             .iter()
             .all(|l| l.contains("station=sim-1") && l.contains("stale")),
         "{lines:#?}"
+    );
+}
+
+/// A host busy elsewhere for a moment stops the simulated station's physics, which then
+/// catches up: the robot's states and the sensor's frames that fell due meanwhile come
+/// at once, as a real robot's and sensor's would wait in the host's buffers. Stalls
+/// shorter than the control loop's bound on a step (50 ms) cost the session nothing —
+/// neither a stale sensor (the frames due are not held back behind the newest: when
+/// they were, a 40 ms stall was one, the newest frame 43 ms old) nor the plug-in. Five
+/// 40 ms stalls, 300 ms apart, during plug-in.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn short_physics_stalls_while_plugging_in_are_caught_up_and_the_session_completes() {
+    let _one = crate::common::one_station().await;
+    let bay = start(600.0).await;
+    let id = bay.submit(demo_at(50.0), None).await;
+    bay.wait_for(&id, |s| s == SessionState::PluggingIn || s.is_terminal())
+        .await;
+    for _ in 0..5 {
+        bay.inject("physics stall 40").await;
+        tokio::time::sleep(Duration::from_millis(300)).await;
+    }
+    let state = bay.wait_for(&id, SessionState::is_terminal).await;
+    let row = bay.store.get_session(&id).await.unwrap().unwrap();
+    assert_eq!(state, SessionState::Completed, "{row:?}");
+    // The stalls happened: a physics tick took them.
+    let timing: Value = serde_json::from_str(&bay.control("timing truth").await).unwrap();
+    assert!(
+        timing["physics"]["longest_tick_ms"].as_f64().unwrap() >= 40.0,
+        "{timing}"
     );
 }

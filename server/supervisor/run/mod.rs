@@ -943,22 +943,59 @@ struct FailedAttempt<'a> {
 }
 
 /// Whether a failed plug-in may be retried: a fault of the controller's own limits (its
-/// time budget, no progress, a force or torque component), after which the arm still
-/// answers. A lost link, a stale sensor or a robot stop is not.
+/// time budget, no progress, a force or torque component), or a control step that came
+/// too late (the host was busy for a moment; the arm stopped and backs out as after any
+/// controller fault), after which the arm still answers. A lost link, a stale sensor, a
+/// robot stop or an input that makes no sense (a step that is not positive, a reading
+/// that is not finite) is not.
 fn retryable(error: &PhaseError) -> bool {
     use crate::control::plug::ControlFault as F;
-    matches!(
-        error,
+    match error {
         PhaseError::Control(
             F::PhaseTimeout { .. }
-                | F::NoProgress { .. }
-                | F::ForceLimit { .. }
-                | F::TorqueLimit { .. }
-        )
-    )
+            | F::NoProgress { .. }
+            | F::ForceLimit { .. }
+            | F::TorqueLimit { .. },
+        ) => true,
+        PhaseError::Control(F::BadStep { dt_s, max_dt_s }) => dt_s > max_dt_s,
+        _ => false,
+    }
 }
 
 /// A phase's fault as a session's end; `lock`: the plug may be in the car.
 fn fault(error: PhaseError, lock: bool) -> End {
     End::failed_with(Failure::Phase(error), lock)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::plug::ControlFault;
+
+    #[test]
+    fn a_late_control_step_is_retried_and_a_step_that_makes_no_sense_is_not() {
+        let step = |dt_s| {
+            PhaseError::Control(ControlFault::BadStep {
+                dt_s,
+                max_dt_s: 0.05,
+            })
+        };
+        assert!(retryable(&step(0.072)));
+        assert!(!retryable(&step(0.0)));
+        assert!(!retryable(&step(-0.008)));
+        let no_progress = PhaseError::Control(ControlFault::NoProgress {
+            depth_mm: 20.0,
+            window_s: 1.5,
+            min_progress_mm: 0.5,
+        });
+        assert!(retryable(&no_progress));
+        let not_finite = PhaseError::Control(ControlFault::NonFiniteInput {
+            field: "Fx",
+            value: f64::NAN,
+        });
+        assert!(!retryable(&not_finite));
+        assert!(!retryable(&PhaseError::RobotStopped(
+            "protective stop".into()
+        )));
+    }
 }

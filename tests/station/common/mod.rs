@@ -453,6 +453,48 @@ pub fn assert_plug_in_plateau_as_simulated(fz_n: f64) {
     );
 }
 
+/// One line to the service's first simulated station's control port; its answer (one
+/// line, trimmed).
+pub async fn sim_control(service: &Service, line: &str) -> String {
+    use tokio::io::{AsyncBufReadExt as _, AsyncWriteExt as _};
+    let control = tokio::time::timeout(WAIT, async {
+        loop {
+            if let Some(a) = service.simulated_addresses().first() {
+                return a.control;
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    })
+    .await
+    .expect("the simulated station starts");
+    let stream = tokio::net::TcpStream::connect(control)
+        .await
+        .expect("the control port answers");
+    let (rd, mut wr) = stream.into_split();
+    wr.write_all(format!("{line}\n").as_bytes())
+        .await
+        .expect("the control port reads");
+    let mut answer = String::new();
+    tokio::time::timeout(WAIT, tokio::io::BufReader::new(rd).read_line(&mut answer))
+        .await
+        .expect("the control port answers in time")
+        .expect("the control port writes");
+    answer.trim().to_owned()
+}
+
+/// Why a session ended where a test wanted another state: its failure, and how punctual
+/// the simulated station's threads were meanwhile (a stale sensor stream on a busy
+/// machine is the machine's, a slow tick the physics') — first, short, so a truncated
+/// test log still shows it.
+pub async fn why_it_ended(service: &Service, session: &Value) -> String {
+    let failure = &session["failure"];
+    let timing = sim_control(service, "timing truth").await;
+    format!(
+        "{} {}: {}; station timing {timing}",
+        session["state"], failure["reason"], failure["detail"]
+    )
+}
+
 /// A Python with the interop requirements, installing them if needed — once per test
 /// binary, so tests running in parallel do not build the same virtual environment twice.
 pub fn python_with_requirements() -> PathBuf {
