@@ -653,3 +653,34 @@ async fn short_physics_stalls_while_plugging_in_are_caught_up_and_the_session_co
         "{timing}"
     );
 }
+
+/// A sensor that falls silent for a moment mid-plug-in (150 ms: its stream stale) stops
+/// the arm; it speaks again, and that attempt is retried — the arm backs off once the
+/// sensor answers — rather than the session failed and the station locked. (One that
+/// stays silent still fails and locks: `failures_locks_and_acknowledgements_…`.)
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stale_spell_while_plugging_in_costs_an_attempt_not_the_session() {
+    let _one = crate::common::one_station().await;
+    let _ = crate::common::captured_logs();
+    let bay = start(600.0).await;
+    let id = bay.submit(demo_at(50.0), None).await;
+    bay.wait_for(&id, |s| s == SessionState::PluggingIn || s.is_terminal())
+        .await;
+    tokio::time::sleep(Duration::from_millis(800)).await;
+    bay.inject("ft silent on").await;
+    tokio::time::sleep(Duration::from_millis(150)).await;
+    bay.inject("ft silent off").await;
+    let state = bay.wait_for(&id, SessionState::is_terminal).await;
+    let row = bay.store.get_session(&id).await.unwrap().unwrap();
+    assert_eq!(state, SessionState::Completed, "{row:?}");
+    let result = row.result.as_ref().unwrap();
+    assert!(
+        result["plug_in"]["attempts"].as_u64().unwrap() >= 2,
+        "{result}"
+    );
+    let retried = crate::common::log_lines_with(&id.to_string())
+        .into_iter()
+        .filter(|l| l.contains("backing off to try again"))
+        .collect::<Vec<_>>();
+    assert!(retried.iter().any(|l| l.contains("stale")), "{retried:#?}");
+}

@@ -943,11 +943,12 @@ struct FailedAttempt<'a> {
 }
 
 /// Whether a failed plug-in may be retried: a fault of the controller's own limits (its
-/// time budget, no progress, a force or torque component), or a control step that came
-/// too late (the host was busy for a moment; the arm stopped and backs out as after any
-/// controller fault), after which the arm still answers. A lost link, a stale sensor, a
-/// robot stop or an input that makes no sense (a step that is not positive, a reading
-/// that is not finite) is not.
+/// time budget, no progress, a force or torque component), or a moment the station's
+/// host was busy — a control step that came too late, a sensor stream that went stale —
+/// after which the arm, stopped, still answers. The retry first waits for the sensor to
+/// speak again (as zeroing does), so a sensor that stays silent still fails the session
+/// and locks the station. A lost link, a robot stop or an input that makes no sense (a
+/// step that is not positive, a reading that is not finite) is not retried.
 fn retryable(error: &PhaseError) -> bool {
     use crate::control::plug::ControlFault as F;
     match error {
@@ -956,7 +957,8 @@ fn retryable(error: &PhaseError) -> bool {
             | F::NoProgress { .. }
             | F::ForceLimit { .. }
             | F::TorqueLimit { .. },
-        ) => true,
+        )
+        | PhaseError::Ft(FtError::Device(DeviceFault::Stale { .. })) => true,
         PhaseError::Control(F::BadStep { dt_s, max_dt_s }) => dt_s > max_dt_s,
         _ => false,
     }
@@ -973,7 +975,7 @@ mod tests {
     use crate::control::plug::ControlFault;
 
     #[test]
-    fn a_late_control_step_is_retried_and_a_step_that_makes_no_sense_is_not() {
+    fn a_late_step_or_a_stale_spell_is_retried_and_a_step_that_makes_no_sense_is_not() {
         let step = |dt_s| {
             PhaseError::Control(ControlFault::BadStep {
                 dt_s,
@@ -997,5 +999,15 @@ mod tests {
         assert!(!retryable(&PhaseError::RobotStopped(
             "protective stop".into()
         )));
+        let stale = PhaseError::Ft(FtError::Device(DeviceFault::Stale {
+            since_last_frame: Duration::from_millis(61),
+            stale_after: Duration::from_millis(30),
+        }));
+        assert!(retryable(&stale));
+        assert!(!retryable(&PhaseError::Ft(FtError::Device(
+            DeviceFault::WrongFirmware {
+                found: "XYZ".into()
+            }
+        ))));
     }
 }

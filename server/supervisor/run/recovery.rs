@@ -56,7 +56,9 @@ impl StationTask {
         self.script_running(rig, true).await?;
         // The arm is still: a stream stale for a moment (a driver that has just
         // connected, a busy machine) is waited for, as zeroing does, before it moves.
-        self.fresh_reading(rig).await.map_err(failed)?;
+        self.fresh_reading(rig, "taking the plug out of the last car")
+            .await
+            .map_err(failed)?;
         // A session that stopped against a stuck plug (a back-off that met its force
         // limit) leaves the arm pulling on it with more than the limit: the plug-out's
         // first reading would fault. The arm gives way first; at once if it holds less.
@@ -91,8 +93,9 @@ impl StationTask {
     }
 
     /// Waits for a fresh FT reading, trying again after a stale spell as zeroing does
-    /// (`ZERO_ATTEMPTS`, `ZERO_RETRY_AFTER`); for a recovery, before anything moves.
-    async fn fresh_reading(&self, rig: &Rig) -> Result<(), PhaseError> {
+    /// (`ZERO_ATTEMPTS`, `ZERO_RETRY_AFTER`), before anything moves; `before` says what
+    /// waits, for the log ("before …").
+    async fn fresh_reading(&self, rig: &Rig, before: &str) -> Result<(), PhaseError> {
         let mut attempt = 1;
         loop {
             match rig.ft.latest_within(FT_GRACE).await {
@@ -101,7 +104,7 @@ impl StationTask {
                     if attempt < ZERO_ATTEMPTS =>
                 {
                     tracing::warn!(station = %self.config.id, attempt,
-                        "before taking the plug out of the last car: {fault}; waiting");
+                        "before {before}: {fault}; waiting");
                     tokio::time::sleep(ZERO_RETRY_AFTER).await;
                     attempt += 1;
                 }
@@ -137,6 +140,10 @@ impl StationTask {
             })
         };
         self.race(ctx, controls, false, async |seq: &mut i32| {
+            // After a stale spell the sensor must speak again before the arm moves.
+            self.fresh_reading(rig, "backing off to try the plug-in again")
+                .await
+                .map_err(|e| failed("Waiting for the sensor", e))?;
             self.script_running(rig, true).await?;
             let tcp = phases
                 .tcp_now()
@@ -174,7 +181,9 @@ impl StationTask {
     /// A plug-in phase failed. After a controller fault (force, torque, time budget) the
     /// arm still answers: back out to the pre-insertion pose, watching the force; the
     /// station is locked only if that fails too. After a link, sensor or robot fault the
-    /// plug may be in the car and the arm cannot be trusted to move: lock.
+    /// plug may be in the car and the arm cannot be trusted to move: lock. (In the
+    /// improved mode, with attempts left, a stale spell is retried first, once the sensor
+    /// speaks again: `retryable`.)
     pub(super) async fn after_plug_fault(
         &self,
         rig: &Rig,
