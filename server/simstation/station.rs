@@ -1230,6 +1230,27 @@ mod tests {
         FtSample { t_s, raw: [0; 6] }
     }
 
+    #[test]
+    fn a_physics_stall_is_1_to_1000_ms_and_anything_else_names_the_line() {
+        assert_eq!(
+            Fault::parse("physics stall 40").unwrap(),
+            Fault::PhysicsStall(Duration::from_millis(40))
+        );
+        for bad in [
+            "physics stall 0",
+            "physics stall 1001",
+            "physics stall -5",
+            "physics stall",
+        ] {
+            let e = Fault::parse(bad).unwrap_err();
+            assert_eq!(e.line, bad);
+            assert!(
+                e.to_string().contains("`physics stall MS` (1 to 1000)"),
+                "{e}"
+            );
+        }
+    }
+
     #[tokio::test(start_paused = true)]
     async fn the_sensor_line_sends_each_sample_one_frame_after_its_own_time_in_order() {
         let latency = Duration::from_secs_f64(FT_FRAME_TIME_S);

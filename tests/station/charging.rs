@@ -627,11 +627,12 @@ async fn a_stale_sensor_while_zeroing_is_tried_again_and_the_session_completes()
 
 /// A host busy elsewhere for a moment stops the simulated station's physics, which then
 /// catches up: the robot's states and the sensor's frames that fell due meanwhile come
-/// at once, as a real robot's and sensor's would wait in the host's buffers. Stalls
-/// shorter than the control loop's bound on a step (50 ms) cost the session nothing —
-/// neither a stale sensor (the frames due are not held back behind the newest: when
-/// they were, a 40 ms stall was one, the newest frame 43 ms old) nor the plug-in. Five
-/// 40 ms stalls, 300 ms apart, during plug-in.
+/// at once, as a real robot's and sensor's would wait in the host's buffers. The loop,
+/// itself on time, takes the caught-up states one cycle apart, so such a stall costs the
+/// session nothing — not a stale sensor (the frames due are not held back behind the
+/// newest: when they were, a 40 ms stall was one, the newest frame 43 ms old) nor the
+/// plug-in. (A stall of the loop's own thread is another matter: its next step is late,
+/// and the attempt is retried.) Five 40 ms stalls, 300 ms apart, during plug-in.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn short_physics_stalls_while_plugging_in_are_caught_up_and_the_session_completes() {
     let _one = crate::common::one_station().await;
