@@ -203,14 +203,19 @@ pub enum Fault {
     CpOpen(bool),
     /// The car stops asking at this state of charge (%).
     CarStopsAt(f64),
-    /// The physics thread stops this long once (at most [`MAX_PHYSICS_STALL`]), as on a
+    /// The physics thread stops this long once (at most [`MAX_PAUSE`]), as on a
     /// host that was busy elsewhere, then catches up: what the sensor and the robot
     /// send after such a stall must be what a real station's would.
     PhysicsStall(Duration),
+    /// The controller sends no RTDE state for this long (at most [`MAX_PAUSE`]) while it
+    /// goes on running — the script, the arm, the sensor — as behind a congested link;
+    /// then the newest state again. The client's next state is that much later than
+    /// the one before, exactly as when the client's own host stalled.
+    RtdePause(Duration),
 }
 
-/// The longest [`Fault::PhysicsStall`].
-pub const MAX_PHYSICS_STALL: Duration = Duration::from_secs(1);
+/// The longest [`Fault::PhysicsStall`] or [`Fault::RtdePause`].
+pub const MAX_PAUSE: Duration = Duration::from_secs(1);
 
 impl Fault {
     /// Whether this starts a fault (and so a new [`FaultTruth`]) rather than ending one.
@@ -227,9 +232,11 @@ impl Fault {
             Self::Latch(present) => !present,
             #[allow(clippy::float_cmp)] // 1.0 exactly is "as built"
             Self::FrictionScale(k) => k != 1.0,
-            Self::RtdeDrop | Self::ProtectiveStop | Self::CarStopsAt(_) | Self::PhysicsStall(_) => {
-                true
-            }
+            Self::RtdeDrop
+            | Self::ProtectiveStop
+            | Self::CarStopsAt(_)
+            | Self::PhysicsStall(_)
+            | Self::RtdePause(_) => true,
         }
     }
 }
@@ -533,6 +540,7 @@ impl SimStation {
             registers,
             kind: cfg.kind,
             snapshot_tx,
+            rtde_silent_until_s: 0.0,
             ft_tx,
             truth_tx,
             requests: requests_rx,
@@ -904,6 +912,8 @@ struct Physics {
     registers: Arc<RegisterStore>,
     kind: ControllerKind,
     snapshot_tx: watch::Sender<ControllerSnapshot>,
+    /// No RTDE state is published before this simulated time ([`Fault::RtdePause`]).
+    rtde_silent_until_s: f64,
     /// Each cycle's newest sample, to the sensor line ([`sensor_line`]).
     ft_tx: mpsc::Sender<FtSample>,
     truth_tx: watch::Sender<Truth>,
@@ -955,8 +965,10 @@ impl Physics {
             for _ in 0..n {
                 let outputs = self.cycle(period_s, &mut samples);
                 cycle += 1;
-                self.snapshot_tx
-                    .send_replace(snapshot(&self.world, cycle, &outputs));
+                if self.world.time_s() >= self.rtde_silent_until_s {
+                    self.snapshot_tx
+                        .send_replace(snapshot(&self.world, cycle, &outputs));
+                }
             }
             self.truth_tx.send_replace(self.world.truth());
             self.timing.physics_tick(
@@ -1142,6 +1154,9 @@ impl Physics {
             Fault::CarStopsAt(soc_pct) => self.evse.car_stops_at(soc_pct),
             // The cycles it misses are caught up by `run`.
             Fault::PhysicsStall(pause) => std::thread::sleep(pause),
+            Fault::RtdePause(pause) => {
+                self.rtde_silent_until_s = self.world.time_s() + pause.as_secs_f64();
+            }
         }
     }
 }
@@ -1174,7 +1189,7 @@ impl Fault {
     pub const COMMANDS: &'static str = "`ft silent on|off`, `ft corrupt N`, `rtde drop`, \
         `protective stop`, `friction SCALE`, `latch on|off`, `cp short on|off`, \
         `evse fault on|off`, `meter lost on|off`, `car never-asks on|off`, `car stops-at PCT`, \
-        `cp open on|off`, `physics stall MS` (1 to 1000)";
+        `cp open on|off`, `physics stall MS`, `rtde pause MS` (MS 1 to 1000)";
 
     /// Parses one line of the control port.
     ///
@@ -1186,6 +1201,12 @@ impl Fault {
             "on" => Some(true),
             "off" => Some(false),
             _ => None,
+        };
+        let pause = |ms: &str| {
+            ms.parse::<u64>()
+                .ok()
+                .map(Duration::from_millis)
+                .filter(|d| !d.is_zero() && *d <= MAX_PAUSE)
         };
         let fault = match words.as_slice() {
             ["ft", "silent", w] => on_off(w).map(Self::FtSilent),
@@ -1208,12 +1229,8 @@ impl Fault {
                 .ok()
                 .filter(|p| (0.0..=100.0).contains(p))
                 .map(Self::CarStopsAt),
-            ["physics", "stall", ms] => ms
-                .parse::<u64>()
-                .ok()
-                .map(Duration::from_millis)
-                .filter(|d| !d.is_zero() && *d <= MAX_PHYSICS_STALL)
-                .map(Self::PhysicsStall),
+            ["physics", "stall", ms] => pause(ms).map(Self::PhysicsStall),
+            ["rtde", "pause", ms] => pause(ms).map(Self::RtdePause),
             _ => None,
         };
         fault.ok_or_else(|| FaultParseError {
@@ -1231,21 +1248,29 @@ mod tests {
     }
 
     #[test]
-    fn a_physics_stall_is_1_to_1000_ms_and_anything_else_names_the_line() {
+    fn a_physics_stall_or_an_rtde_pause_is_1_to_1000_ms_and_anything_else_names_the_line() {
         assert_eq!(
             Fault::parse("physics stall 40").unwrap(),
             Fault::PhysicsStall(Duration::from_millis(40))
+        );
+        assert_eq!(
+            Fault::parse("rtde pause 1000").unwrap(),
+            Fault::RtdePause(Duration::from_secs(1))
         );
         for bad in [
             "physics stall 0",
             "physics stall 1001",
             "physics stall -5",
             "physics stall",
+            "rtde pause 0",
+            "rtde pause 1001",
+            "rtde pause 2.5",
         ] {
             let e = Fault::parse(bad).unwrap_err();
             assert_eq!(e.line, bad);
             assert!(
-                e.to_string().contains("`physics stall MS` (1 to 1000)"),
+                e.to_string()
+                    .contains("`physics stall MS`, `rtde pause MS` (MS 1 to 1000)"),
                 "{e}"
             );
         }

@@ -27,6 +27,9 @@ pub struct LoopMetrics {
     pub missed_cycles: Family<StationLabel, Counter>,
     /// Control cycles run.
     pub cycles: Family<StationLabel, Counter>,
+    /// Moments a control loop stopped the arm and went on (a robot state that came late,
+    /// a sensor stream gone stale for a moment: `supervisor::plug::RIDE_THROUGH`).
+    pub ridden_through: Family<StationLabel, Counter>,
     /// Exact timings of every cycle and live sample, for benches; `None` (the default,
     /// and always in the service) costs the loop one branch per cycle.
     pub recorder: Option<CycleRecorder>,
@@ -45,6 +48,7 @@ impl Default for LoopMetrics {
             cycle_seconds: Family::new_with_constructor(cycle_histogram),
             missed_cycles: Family::default(),
             cycles: Family::default(),
+            ridden_through: Family::default(),
             recorder: None,
         }
     }
@@ -67,6 +71,11 @@ impl LoopMetrics {
             "teslacharge_control_cycles",
             "Control cycles run",
             self.cycles.clone(),
+        );
+        registry.register(
+            "teslacharge_control_ridden_through",
+            "Moments a control loop stopped the arm for a late robot state or a stale sensor and went on",
+            self.ridden_through.clone(),
         );
     }
 

@@ -15,7 +15,10 @@
 //! Safety first: every fault — a stale FT stream, a lost RTDE link, a protective stop, a
 //! force or torque over the limit, a phase over its time budget — first asks the script
 //! to stop (best effort: with the link gone the script's own watchdog stops the arm) and
-//! only then returns the error.
+//! only then returns the error. A moment the host or the link fell behind — a robot
+//! state later than the controller's step bound, a sensor stream found stale — is not
+//! yet a fault: the loop stops the arm, and goes on from rest once both speak again
+//! ([`RIDE_THROUGH`]).
 
 use nalgebra::Vector3;
 use thiserror::Error;
@@ -24,23 +27,36 @@ use crate::control::motion::{MoveLimits, YieldLimits, servo_step};
 use crate::control::plug::{
     ControlFault, ControlInput, ControllerConfig, Phase, PhaseStatus, PlugController,
 };
-use crate::drivers::ft::FtReading;
-use crate::drivers::ft::{FtError, FtHandle};
+use crate::drivers::ft::{DeviceFault, FtError, FtHandle, FtReading};
 use crate::drivers::ur::rtde::client::{RtdeError, RtdeHandle};
 use crate::drivers::ur::rtde::state::RobotState;
 use crate::drivers::ur::{tcp_pose_from_rtde, twist_charger_to_base};
 use crate::frames::angles_rad;
 use crate::frames::{Base, Charger, Pose, Sensor, Socket, Twist, Wrench};
 use crate::stats::plateau_median;
-use crate::store::{SessionState, TelemetrySample};
+use crate::store::{SessionId, SessionState, TelemetrySample};
 use crate::supervisor::metrics::{CycleRecord, CycleRecorder, LoopMetrics, StationLabel};
 use crate::supervisor::simulated::SimulatedBay;
 
-/// How long a stale FT reading may be waited for before it is a fault: one frame at
-/// 100 Hz (`FtHandle::latest_within`). Meanwhile the arm goes on at its last command, which
-/// the control script holds for at most its stale count: at the 50 mm/s speed limit
-/// 10 ms is 0.5 mm, on top of the driver's own 30 ms bound.
+/// How long a stale FT reading may be waited for before the loop stops the arm for it
+/// ([`RIDE_THROUGH`]): one frame at 100 Hz (`FtHandle::latest_within`). Meanwhile the arm
+/// goes on at its last command, which the control script holds for at most its stale
+/// count: at the 50 mm/s speed limit 10 ms is 0.5 mm, on top of the driver's own 30 ms
+/// bound.
 pub const FT_GRACE: std::time::Duration = std::time::Duration::from_millis(10);
+
+/// The longest moment the loop rides through rather than fails on: a robot state that
+/// comes this much later than the one before, or a sensor stream stale for this long once
+/// the arm has been stopped for it. Such a moment is the host (or the link) falling
+/// behind, not the robot or the sensor failing: the arm was stopped — by the control
+/// script's stale count, or by the loop's own stop — and the phase goes on from rest,
+/// once both speak again. Longer, or more often than [`MAX_RIDE_THROUGHS`], and the phase
+/// fails on it.
+pub const RIDE_THROUGH: std::time::Duration = std::time::Duration::from_millis(250);
+
+/// How many moments [`RIDE_THROUGH`] one phase may take: a host that keeps falling behind
+/// cannot run the loop.
+pub const MAX_RIDE_THROUGHS: u32 = 5;
 
 /// What the station knows about where things are.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -226,6 +242,8 @@ pub struct PhaseLoop<'a> {
     /// Where the plug really is, if the station knows it (a simulated one): each sample
     /// then carries the true angle error beside the one against the estimate.
     pub truth: Option<KnownTruth<'a>>,
+    /// The session whose motion this is, for the loop's log lines.
+    pub session: Option<SessionId>,
 }
 
 /// A simulated bay's physics, read for the charger's true pose in the true socket.
@@ -307,6 +325,9 @@ struct Cycle<'s> {
     tcp: Pose<Base, Charger>,
     dt_s: f64,
     elapsed_s: f64,
+    /// The loop stopped the arm before this cycle, riding through a late state or a
+    /// stale sensor ([`RIDE_THROUGH`]): the arm starts from rest.
+    from_rest: bool,
 }
 
 impl PhaseLoop<'_> {
@@ -330,7 +351,11 @@ impl PhaseLoop<'_> {
         let mut fz = Vec::new();
         let mut peak_force_n = 0.0_f64;
         let mut cycles = 0;
-        self.cycles(sequence, |c: Cycle<'_>| {
+        let max_step_s = config.limits.max_dt_s.get();
+        self.cycles(sequence, Some(max_step_s), |c: Cycle<'_>| {
+            if c.from_rest {
+                ctl.halted();
+            }
             let wrench_c = geometry
                 .charger_from_sensor
                 .transform_wrench(&c.reading.zeroed);
@@ -387,7 +412,7 @@ impl PhaseLoop<'_> {
         mut on_cycle: impl FnMut(&TelemetrySample),
     ) -> Result<(), PhaseError> {
         let geometry = self.geometry;
-        self.cycles(sequence, |c: Cycle<'_>| {
+        self.cycles(sequence, None, |c: Cycle<'_>| {
             let wrench_c = geometry
                 .charger_from_sensor
                 .transform_wrench(&c.reading.zeroed);
@@ -442,7 +467,7 @@ impl PhaseLoop<'_> {
     ) -> Result<(), PhaseError> {
         let geometry = self.geometry;
         let mut ceiling_n: Option<f64> = None;
-        self.cycles(sequence, |c: Cycle<'_>| {
+        self.cycles(sequence, None, |c: Cycle<'_>| {
             let wrench_c = geometry
                 .charger_from_sensor
                 .transform_wrench(&c.reading.zeroed);
@@ -477,13 +502,16 @@ impl PhaseLoop<'_> {
         .await
     }
 
-    /// The loop both share: one step per new robot state, stop first on any error.
+    /// The loop they share: one step per new robot state, stop first on any error.
+    /// `max_step_s` is the step's own bound, if it has one (the controller's): a state
+    /// later than that, up to [`RIDE_THROUGH`], is ridden through.
     async fn cycles<T>(
         &self,
         sequence: &mut i32,
+        max_step_s: Option<f64>,
         step: impl FnMut(Cycle<'_>) -> Result<Step<T>, PhaseError>,
     ) -> Result<T, PhaseError> {
-        let result = self.cycle_loop(sequence, step).await;
+        let result = self.cycle_loop(sequence, max_step_s, step).await;
         if result.is_err() {
             // Stop first, explain second. A dead link cannot carry this; the script's
             // watchdog then stops the arm within its own bound.
@@ -499,6 +527,7 @@ impl PhaseLoop<'_> {
     async fn cycle_loop<T>(
         &self,
         sequence: &mut i32,
+        max_step_s: Option<f64>,
         mut step: impl FnMut(Cycle<'_>) -> Result<Step<T>, PhaseError>,
     ) -> Result<T, PhaseError> {
         let (rtde, ft, options) = (self.rtde, self.ft, &self.options);
@@ -512,6 +541,8 @@ impl PhaseLoop<'_> {
         let mut last_t = t0;
         let recorder = self.metrics.and_then(|(m, _)| m.recorder.as_ref());
         let run = recorder.map_or(0, CycleRecorder::begin_run);
+        let mut ridden = 0_u32;
+        let mut from_rest = false;
         loop {
             if states.changed().await.is_err() {
                 return Err(rtde.fault().map_or_else(
@@ -531,7 +562,38 @@ impl PhaseLoop<'_> {
                 continue; // a repeated package: nothing new to act on
             }
             last_t = state.controller_time_s;
-            let reading = ft.latest_within(FT_GRACE).await?;
+            let late = max_step_s.is_some_and(|max| dt_s > max)
+                && dt_s <= RIDE_THROUGH.as_secs_f64()
+                && ridden < MAX_RIDE_THROUGHS;
+            if late {
+                // The arm has gone on at the last command for at most the script's stale
+                // count, then stopped: a step this long is past the controller's bound.
+                // Stop, and step from the next state, from rest.
+                ridden += 1;
+                from_rest = true;
+                self.ride_through(
+                    sequence,
+                    &format!("a robot state {:.0} ms late", dt_s * 1e3),
+                )
+                .await?;
+                continue;
+            }
+            let reading = match ft.latest_within(FT_GRACE).await {
+                Err(FtError::Device(stale @ DeviceFault::Stale { .. }))
+                    if ridden < MAX_RIDE_THROUGHS =>
+                {
+                    // The arm goes on at the last command meanwhile: stop it first, then
+                    // wait for the sensor; the state in hand is old by then.
+                    ridden += 1;
+                    from_rest = true;
+                    self.ride_through(sequence, &format!("the sensor: {stale}"))
+                        .await?;
+                    ft.latest_within(RIDE_THROUGH).await?;
+                    last_t = states.borrow_and_update().controller_time_s;
+                    continue;
+                }
+                other => other?,
+            };
             let tcp = tcp_pose(&state)?;
             let cycle = Cycle {
                 state: &state,
@@ -539,6 +601,7 @@ impl PhaseLoop<'_> {
                 tcp,
                 dt_s,
                 elapsed_s: state.controller_time_s - t0,
+                from_rest: std::mem::take(&mut from_rest),
             };
             *sequence = sequence.wrapping_add(1);
             match step(cycle)? {
@@ -579,5 +642,25 @@ impl PhaseLoop<'_> {
                 }
             }
         }
+    }
+
+    /// Stops the arm for a moment the loop rides through ([`RIDE_THROUGH`]), counts it
+    /// and says so.
+    async fn ride_through(&self, sequence: &mut i32, what: &str) -> Result<(), PhaseError> {
+        *sequence = sequence.wrapping_add(1);
+        self.rtde
+            .send_stop(*sequence, self.options.stop_decel_m_s2)
+            .await?;
+        if let Some((metrics, label)) = self.metrics {
+            metrics.ridden_through.get_or_create(label).inc();
+        }
+        let session = self.session.map(|id| id.to_string()).unwrap_or_default();
+        tracing::warn!(
+            session = %session,
+            "{}: the arm stopped for {what}; going on from rest once the robot and the \
+             sensor speak again",
+            self.stamp.phase
+        );
+        Ok(())
     }
 }

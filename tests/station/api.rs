@@ -1339,6 +1339,7 @@ async fn probes_and_metrics() {
     for name in [
         "teslacharge_control_cycle_seconds",
         "teslacharge_missed_cycles",
+        "teslacharge_control_ridden_through",
         "teslacharge_telemetry_samples_written_total",
         "teslacharge_telemetry_samples_dropped_total",
         "teslacharge_websocket_clients",

@@ -655,10 +655,45 @@ async fn short_physics_stalls_while_plugging_in_are_caught_up_and_the_session_co
     );
 }
 
-/// A sensor that falls silent for a moment mid-plug-in (150 ms: its stream stale) stops
-/// the arm; it speaks again, and that attempt is retried — the arm backs off once the
-/// sensor answers — rather than the session failed and the station locked. (One that
-/// stays silent still fails and locks: `failures_locks_and_acknowledgements_…`.)
+/// What the control loops said of the moments they rode through, for session `id`.
+fn ridden_through(id: &SessionId) -> Vec<String> {
+    crate::common::log_lines_with(&id.to_string())
+        .into_iter()
+        .filter(|l| l.contains("the arm stopped for"))
+        .collect()
+}
+
+/// A sensor that falls silent for a moment mid-plug-in (100 ms: its stream stale) is
+/// ridden through: the loop stops the arm, waits for the sensor, and goes on from rest —
+/// the same attempt, not a retry, and not the session failed and the station locked.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_moment_of_sensor_silence_while_plugging_in_is_ridden_through() {
+    let _one = crate::common::one_station().await;
+    let _ = crate::common::captured_logs();
+    let bay = start(600.0).await;
+    let id = bay.submit(demo_at(50.0), None).await;
+    bay.wait_for(&id, |s| s == SessionState::PluggingIn || s.is_terminal())
+        .await;
+    tokio::time::sleep(Duration::from_millis(800)).await;
+    bay.inject("ft silent on").await;
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    bay.inject("ft silent off").await;
+    let state = bay.wait_for(&id, SessionState::is_terminal).await;
+    let row = bay.store.get_session(&id).await.unwrap().unwrap();
+    assert_eq!(state, SessionState::Completed, "{row:?}");
+    let lines = ridden_through(&id);
+    assert!(
+        lines
+            .iter()
+            .any(|l| l.contains("plugging_in") && l.contains("stale")),
+        "{lines:#?}"
+    );
+}
+
+/// A sensor silent for longer than the loop rides through (400 ms) stops the attempt; it
+/// speaks again, and that attempt is retried — the arm backs off once the sensor answers
+/// — rather than the session failed and the station locked. (One that stays silent still
+/// fails and locks: `failures_locks_and_acknowledgements_…`.)
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_stale_spell_while_plugging_in_costs_an_attempt_not_the_session() {
     let _one = crate::common::one_station().await;
@@ -669,7 +704,7 @@ async fn a_stale_spell_while_plugging_in_costs_an_attempt_not_the_session() {
         .await;
     tokio::time::sleep(Duration::from_millis(800)).await;
     bay.inject("ft silent on").await;
-    tokio::time::sleep(Duration::from_millis(150)).await;
+    tokio::time::sleep(Duration::from_millis(400)).await;
     bay.inject("ft silent off").await;
     let state = bay.wait_for(&id, SessionState::is_terminal).await;
     let row = bay.store.get_session(&id).await.unwrap().unwrap();
@@ -684,4 +719,31 @@ async fn a_stale_spell_while_plugging_in_costs_an_attempt_not_the_session() {
         .filter(|l| l.contains("backing off to try again"))
         .collect::<Vec<_>>();
     assert!(retried.iter().any(|l| l.contains("stale")), "{retried:#?}");
+}
+
+/// The robot's states stop for longer than the controller's step bound while the plug
+/// comes out (70 ms, as behind a congested link or a host that stalled; the control
+/// script's watchdog would stop the program at 100 ms): the loop's next state comes that
+/// much later than the one before. The loop stops the arm and goes on from rest; the
+/// plug-out does not fail and the station is not locked with the plug in the car.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_late_robot_state_while_plugging_out_is_ridden_through() {
+    let _one = crate::common::one_station().await;
+    let _ = crate::common::captured_logs();
+    let bay = start(600.0).await;
+    let id = bay.submit(demo_at(50.0), None).await;
+    bay.wait_for(&id, |s| s == SessionState::PluggingOut || s.is_terminal())
+        .await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    bay.inject("rtde pause 70").await;
+    let state = bay.wait_for(&id, SessionState::is_terminal).await;
+    let row = bay.store.get_session(&id).await.unwrap().unwrap();
+    assert_eq!(state, SessionState::Completed, "{row:?}");
+    let lines = ridden_through(&id);
+    assert!(
+        lines
+            .iter()
+            .any(|l| l.contains("plugging_out") && l.contains("ms late")),
+        "{lines:#?}"
+    );
 }

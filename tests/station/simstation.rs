@@ -125,6 +125,7 @@ impl Connected {
                 t0_s: 0.0,
             },
             truth: None,
+            session: None,
         }
     }
 

@@ -337,6 +337,23 @@ impl PlugController {
         }
     }
 
+    /// The arm was stopped outside the controller's own steps — the loop rode through a
+    /// robot state that came late or a sensor stream that went stale, and stopped the arm
+    /// meanwhile: the models and the acceleration limits start again from rest, as the arm
+    /// does, rather than from a speed the arm no longer has.
+    pub fn halted(&mut self) {
+        self.rot_x.set_velocity(0.0);
+        self.rot_y.set_velocity(0.0);
+        self.z.set_velocity(0.0);
+        for d in self.lateral.iter_mut().chain(&mut self.tilt) {
+            d.set_velocity(0.0);
+        }
+        self.yaw.set_velocity(0.0);
+        self.last_omega_rad_s = Vector3::zeros();
+        self.last_vz_m_s = 0.0;
+        self.last_lateral_m_s = Vector3::zeros();
+    }
+
     /// One control cycle of length `dt_s` (s).
     ///
     /// # Errors
@@ -429,14 +446,9 @@ impl PlugController {
             self.done = true;
         }
         let (twist_c, status) = if self.done {
-            // Stopped: the models must start from rest if anything steps them again.
-            self.rot_x.set_velocity(0.0);
-            self.rot_y.set_velocity(0.0);
-            self.z.set_velocity(0.0);
-            for d in self.lateral.iter_mut().chain(&mut self.tilt) {
-                d.set_velocity(0.0);
-            }
-            self.yaw.set_velocity(0.0);
+            // Stopped: the models must start from rest if anything steps them again (the
+            // last command, zero, is set below).
+            self.halted();
             (Twist::zero(), PhaseStatus::Done)
         } else {
             // The paper's three components act about the pivot; at the plug face the

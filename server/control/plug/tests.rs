@@ -289,6 +289,31 @@ fn a_faulted_step_leaves_the_state_alone() {
 }
 
 #[test]
+fn after_a_halt_the_command_ramps_up_again_from_rest() {
+    // In free air plugging in, every mode drives the plug forward at the speed limit.
+    for mode in [Mode::Paper, Mode::Improved] {
+        let cfg = ControllerConfig::paper(mode);
+        let dt = 0.008;
+        let max_step = cfg.limits.max_linear_accel_m_s2.get() * dt;
+        let mut ctl = PlugController::new(cfg, Phase::PlugIn, -0.008).unwrap();
+        let free = input([0.0; 3], -0.008);
+        let mut v = 0.0;
+        for _ in 0..10 {
+            v = ctl.step(&free, dt).unwrap().twist_c.linear_m_s.z;
+        }
+        assert!(v > 2.0 * max_step, "{mode:?}: {v}");
+        // The loop stopped the arm: the next command starts from rest, one step of the
+        // acceleration limit, not from the speed before.
+        ctl.halted();
+        let after = ctl.step(&free, dt).unwrap().twist_c.linear_m_s.z;
+        assert!(
+            after > 0.0 && after <= max_step * (1.0 + 1e-9),
+            "{mode:?}: {after}"
+        );
+    }
+}
+
+#[test]
 fn phase_times_out() {
     let mut cfg = ControllerConfig::paper(Mode::Paper);
     cfg.limits.phase_timeout_s = Positive::new("t", 0.1).unwrap();

@@ -178,8 +178,11 @@ pub(crate) fn spawn(
         live: live.clone(),
         status_tx: Arc::clone(&status_tx),
     };
+    let label = LoopMetrics::label(config.id.as_str());
+    // A rare event's counter reads 0 from the start rather than appearing with its first.
+    let _ = metrics.ridden_through.get_or_create(&label);
     let task = StationTask {
-        label: LoopMetrics::label(config.id.as_str()),
+        label,
         config,
         store,
         telemetry,
@@ -865,13 +868,14 @@ impl StationTask {
         Ok(config)
     }
 
-    /// The control loops of one session over `estimate`, their telemetry clock starting
-    /// at `t0_s` (controller time).
+    /// The control loops of session `session` over `estimate`, their telemetry clock
+    /// starting at `t0_s` (controller time).
     fn phases<'a>(
         &'a self,
         rig: &'a Rig,
         estimate: Pose<Base, Socket>,
         t0_s: f64,
+        session: SessionId,
     ) -> PhaseLoop<'a> {
         PhaseLoop {
             rtde: &rig.rtde,
@@ -889,6 +893,7 @@ impl StationTask {
                 t0_s,
             },
             truth: self.sim.as_deref().map(KnownTruth),
+            session: Some(session),
         }
     }
 

@@ -25,12 +25,14 @@ impl StationTask {
     pub(super) async fn clear_of(
         &self,
         rig: &Rig,
+        session: SessionId,
         previous: &Pose<Base, Socket>,
         config: ControllerConfig,
         sequence: &mut i32,
     ) -> Result<(), End> {
-        // Not a session's motion: its cycles are not published, so the clock is moot.
-        let phases = self.phases(rig, *previous, 0.0);
+        // Not the session's own motion (the last car's plug, before this one's): its cycles
+        // are not published, so the clock is moot.
+        let phases = self.phases(rig, *previous, 0.0, session);
         let tcp = crate::drivers::ur::tcp_pose_from_rtde(&rig.rtde.latest().tcp_pose_base)
             .ok_or_else(|| End::failed(Failure::BadRobotState))?;
         if phases.geometry.depth_m(&tcp) < -RECOVERY_CLEARANCE_M {

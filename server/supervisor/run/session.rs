@@ -32,7 +32,7 @@ impl StationTask {
         };
         let estimate = order.socket_estimate;
         let t0_s = rig.rtde.latest().controller_time_s;
-        let phases = this.phases(rig, estimate, t0_s);
+        let phases = this.phases(rig, estimate, t0_s, ctx.id);
         let id = ctx.id;
         let publish = |sample: &TelemetrySample| this.publish(id, sample);
 
@@ -305,7 +305,7 @@ impl StationTask {
             .await
             .map_err(|e| robot("Starting the control script", RobotStepError::Script(e)))?;
         if let Some(previous) = previous {
-            self.clear_of(rig, previous, config, sequence).await?;
+            self.clear_of(rig, id, previous, config, sequence).await?;
         }
         // Nothing charges until the plug is seated and the EVSE sees the car.
         rig.evse
