@@ -372,7 +372,8 @@ pub struct PhysicsArg {
     #[arg(long = "physics-step-ms", default_value_t = 1.0)]
     pub step_ms: f64,
     /// Integrate with explicit (symplectic) Euler, the reference the default linearly
-    /// implicit step is checked against; it needs a step of 0.2 ms or less to be stable.
+    /// implicit step is checked against; it needs a step of 0.2 ms or less to be stable, and
+    /// 0.1 ms to be converged where a seated plug's sideways contact chatters at 0.2 ms.
     #[arg(long)]
     pub explicit: bool,
 }

@@ -51,8 +51,15 @@ pub struct SearchParams {
 
 impl Default for SearchParams {
     /// Blocked for 0.15 s below 1 N·m starts it; 25 N, 1.5 mm pitch (half the chamfer),
-    /// 25 mm/s, out to 8 mm (the corner of a ±5 mm square, with margin); found at +1.5 mm.
-    /// The centre-of-pressure slide starts 6 mm off the axis and reaches 10 mm/s at 14 mm:
+    /// 50 mm/s, out to 8 mm (the corner of a ±5 mm square, with margin); found at +1.5 mm.
+    /// 50 mm/s is the sideways speed limit, where the spiral ran at the CB3's 125 Hz while
+    /// the sideways admittance integrated it (tuned as 25 mm/s through that): the
+    /// spiral-only search of a socket beyond the chamfer (`sim_run`'s
+    /// `improved_mode_finds_a_socket_beyond_the_chamfer`) seats at 50 mm/s, but at 45 and
+    /// 25 mm/s the plug tips over at the mouth (16°, 21°) — not yet understood.
+    /// The centre-of-pressure slide starts 6 mm off the axis and reaches 30 mm/s at 14 mm
+    /// (tuned as 10 mm/s while the sideways admittance integrated the slide, which at the
+    /// CB3's 125 Hz made it 3× that; at 20 mm/s the plausible sockets seated 0.3 % fewer):
     /// a rim resting on the chamfer on the far side of a tilted plug puts it there too, and
     /// sliding away lets the plug drop in before the tilt compliance, turning the face to
     /// lie on the chamfer, makes the tilt worse. Measured in `sim batch` over
@@ -64,12 +71,12 @@ impl Default for SearchParams {
             max_tilt_torque_nm: p("max_tilt_torque_nm", 1.0),
             push_n: p("push_n", 25.0),
             pitch_m: p("pitch_m", 0.0015),
-            speed_m_s: p("speed_m_s", 0.025),
+            speed_m_s: p("speed_m_s", 0.05),
             max_radius_m: p("max_radius_m", 0.008),
             found_depth_m: p("found_depth_m", 0.0015),
             cop_start_m: p("cop_start_m", 0.006),
             cop_full_m: p("cop_full_m", 0.014),
-            cop_speed_m_s: p("cop_speed_m_s", 0.01),
+            cop_speed_m_s: p("cop_speed_m_s", 0.03),
         }
     }
 }
@@ -200,7 +207,7 @@ mod tests {
             let out = s.step(&p, true, 0.0, dt);
             assert_eq!(out.push_n, Some(25.0));
             let v = out.velocity_c_m_s.norm();
-            assert!((v - 0.025).abs() < 1e-9, "speed {v}");
+            assert!((v - p.speed_m_s.get()).abs() < 1e-9, "speed {v}");
             pos += out.velocity_c_m_s * dt;
             let angle = pos.y.atan2(pos.x);
             if last_angle < 0.0 && angle >= 0.0 {

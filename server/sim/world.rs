@@ -40,8 +40,11 @@
 //! the pins. Explicit (symplectic) Euler is stable only while `ω·dt < 2` for the fastest
 //! mode and `c·dt/m < 2` for the summed damping: with 40-odd dampers and bristles on the
 //! roll axis (0.7 g·m² of inertia, so about 0.8 kg at the rim) the second bound is about
-//! 0.4 ms, and at 0.4 ms every trial does fail. The explicit integrator is kept as [`Integrator::SemiImplicitEuler`] at 0.2 ms,
-//! the reference the implicit one is checked against.
+//! 0.4 ms, and at 0.4 ms every trial does fail. The explicit integrator is kept as
+//! [`Integrator::SemiImplicitEuler`], the reference the implicit one is checked against,
+//! at 0.1 ms: at 0.2 ms it is stable, but a seated plug's sideways contact chatters
+//! (±0.1 mm under the improved mode's admittance) and ends a plug-in 0.16 s later than
+//! at 0.1 ms, where it agrees with the implicit step at 1, 0.5 and 0.2 ms to the cycle.
 //!
 //! **The step.** Write the body's velocity `u = (v, ω)` (centre of mass, base frame) and
 //! its mass matrix `M = diag(m·I, R·I_c·Rᵀ)`. Each stiff element — a contact's normal
@@ -77,7 +80,7 @@
 //! on the assumed socket with the car's mount) shows halving `dt` to 0.5 ms moves durations
 //! by under 1 %, forces by under 2 N, and
 //! `the_implicit_step_agrees_with_the_explicit_reference` the same against explicit Euler
-//! at 0.2 ms. On the identified model the paper's runs from 4° agree at 1, 0.5 and
+//! at 0.1 ms. On the identified model the paper's runs from 4° agree at 1, 0.5 and
 //! 0.25 ms and on the explicit reference at 0.2 and 0.1 ms; at 2 ms two of three time out
 //! (`docs/simulator-model.md`, "Converged in the step"). Hence 1 ms.
 

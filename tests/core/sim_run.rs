@@ -129,8 +129,10 @@ fn halving_the_physics_step_changes_little() {
 
 #[test]
 fn the_implicit_step_agrees_with_the_explicit_reference() {
-    // The linearly implicit step at 1 ms against explicit Euler at 0.2 ms, where the
-    // latter is stable (sim::world docs): the same physics, not a different model.
+    // The linearly implicit step at 1 ms against explicit Euler at 0.1 ms, where the
+    // latter is converged (sim::world docs; at 0.2 ms, stable, a seated plug's sideways
+    // contact chatters and the improved plug-in ends 0.16 s later): the same physics,
+    // not a different model.
     for (mode, scenario) in [
         (Mode::Paper, aligned()),
         (Mode::Improved, Scenario::default()),
@@ -139,7 +141,7 @@ fn the_implicit_step_agrees_with_the_explicit_reference() {
         assert_eq!(implicit.world.integrator, Integrator::LinearlyImplicitEuler);
         let mut explicit = with_the_mount(mode);
         explicit.world.integrator = Integrator::SemiImplicitEuler;
-        explicit.world.physics_dt_s = 2.0e-4;
+        explicit.world.physics_dt_s = 1.0e-4;
         let a = run(&scenario, &implicit, None).unwrap();
         let b = run(&scenario, &explicit, None).unwrap();
         assert_runs_agree(&a, &b);

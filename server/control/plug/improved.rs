@@ -36,8 +36,9 @@ impl PlugController {
     }
 
     /// The compliance at the plug face: slide along the force (plus the search's motion
-    /// and, off the seat, the slide towards the hole), tilt and yaw along the torque
-    /// about the face. Returns the angular and linear velocity wanted (rad/s, m/s).
+    /// and, off the seat, the slide towards the hole and the sweep off the cavity's wall),
+    /// tilt and yaw along the torque about the face. Returns the angular and linear
+    /// velocity wanted (rad/s, m/s).
     pub(super) fn comply_at_face(
         &mut self,
         input: &ControlInput,
@@ -56,12 +57,21 @@ impl PlugController {
         } else {
             cfg.search.towards_the_hole(&input.wrench_c)
         };
+        let off_the_wall = if self.phase == Phase::PlugIn
+            && !seated
+            && (IMPROVED.wall_centring.from_depth_m..IMPROVED.wall_centring.to_depth_m)
+                .contains(&input.depth_m)
+        {
+            self.wall_centring.step(&f, dt_s)
+        } else {
+            Vector3::zeros()
+        };
+        self.lateral_feed_m_s = search.velocity_c_m_s + towards_the_hole + off_the_wall;
         let lateral = Vector3::new(
             self.lateral[0].step(f.x, dt_s),
             self.lateral[1].step(f.y, dt_s),
             0.0,
-        ) + search.velocity_c_m_s
-            + towards_the_hole;
+        ) + self.lateral_feed_m_s;
         // Inside the cavity, past the mouth where a rim resting on the chamfer can turn
         // the compliance the wrong way, the wedge's torque about the face is the right
         // way and small: turn faster there (`IMPROVED.inside_tilt`). Past the pins, the
@@ -150,18 +160,59 @@ impl PlugController {
         lateral_c: Vector3<f64>,
         dt_s: f64,
     ) -> (f64, f64) {
-        // Known flaw, kept until its retuning lands: `lateral_c` includes the search's and
-        // the slide's velocities, which the next step adds again on top of the state set
-        // here, so the admittance integrates them (3× at 125 Hz; at 500 Hz up to the
-        // sideways speed limit): the spiral runs at 50 mm/s, not its 25. The search's and
-        // the slide's tuning was measured through it (`docs/measurements.md`, "The
-        // sideways admittance integrates what is added to it").
-        self.lateral[0].set_velocity(lateral_c.x);
-        self.lateral[1].set_velocity(lateral_c.y);
+        // The admittance's own share: the search's, the slide's and the sweep's
+        // velocities are added to its output each step, and taken back into its state
+        // they would be added again — a feed-forward integrated by the admittance, 3× at
+        // 125 Hz and more at 500 Hz.
+        let own = lateral_c - self.lateral_feed_m_s;
+        self.lateral[0].set_velocity(own.x);
+        self.lateral[1].set_velocity(own.y);
         self.tilt[0].set_velocity(omega_c.x);
         self.tilt[1].set_velocity(omega_c.y);
         self.yaw.set_velocity(omega_c.z);
         self.turned_rad += 0.5 * (self.last_omega_rad_s + omega_c) * dt_s;
         (self.turned_rad.x, self.turned_rad.y)
+    }
+}
+
+/// The sweep off the cavity's wall (`IMPROVED.wall_centring`): armed by the wall's push,
+/// made once, when the push has let go.
+#[derive(Debug, Clone, Copy, Default)]
+pub(super) struct WallCentring {
+    /// The direction of the last wall push felt (charger frame, unit, in the face's plane).
+    towards_centre_c: Option<Vector3<f64>>,
+    /// While moving: the direction and the travel left (m).
+    moving: Option<(Vector3<f64>, f64)>,
+    done: bool,
+}
+
+impl WallCentring {
+    /// One step with the force on the charger `force_c_n` (N): the sideways velocity the
+    /// sweep asks for (m/s, charger frame), zero when it is not sweeping.
+    pub(super) fn step(&mut self, force_c_n: &Vector3<f64>, dt_s: f64) -> Vector3<f64> {
+        let c = &IMPROVED.wall_centring;
+        if let Some((dir, left_m)) = &mut self.moving {
+            // The last step takes only what is left, so the move is exactly its travel.
+            let step_m = left_m.min(c.speed_m_s * dt_s);
+            *left_m -= step_m;
+            let v = *dir * (step_m / dt_s);
+            if *left_m <= 0.0 {
+                self.moving = None;
+                self.done = true;
+            }
+            return v;
+        }
+        if !self.done {
+            let push = Vector3::new(force_c_n.x, force_c_n.y, 0.0);
+            let magnitude = push.norm();
+            if magnitude > c.wall_force_n {
+                self.towards_centre_c = Some(push / magnitude);
+            } else if magnitude < c.released_force_n {
+                if let Some(dir) = self.towards_centre_c {
+                    self.moving = Some((dir, c.travel_m));
+                }
+            }
+        }
+        Vector3::zeros()
     }
 }

@@ -101,7 +101,13 @@
 //! (`tuning`, `inside_tilt`). Once the pins are in their sleeves the torque is taken
 //! about the sleeves' centre of grip, 3.4 mm below the face centre where the Type 2
 //! power sleeves are (`tuning`, `grip_centre`): about the face centre, the sleeves' own
-//! resistance to the push turned the plug until its pins bound, 2.5-5° off. A face that
+//! resistance to the push turned the plug until its pins bound, 2.5-5° off. In the
+//! cavity, a nose the wall has pushed sideways, and which the compliance has slid back
+//! to rest on that wall, sweeps on 4 mm the way the wall pushed it, once (`tuning`,
+//! `wall_centring`): a compliance that only yields to force leaves the nose on the wall,
+//! and in a loose inlet that is further off than the pins can be caught from; the sweep
+//! takes them over their sleeves. The sweep, the spiral and the slide are velocities
+//! added to the sideways admittance's, never taken into its state. A face that
 //! rests partly on the car's body beside the mouth slides away from its centre of
 //! pressure, towards the hole; a plug that has missed the chamfer altogether searches
 //! for it along a spiral ([`super::search`]).
@@ -155,6 +161,7 @@ pub use config::{
     ControllerConfig, DEFAULT_PIVOT_M, Limits, Mode, Phase, RotationSigns, Sign, Termination,
 };
 pub use fault::{ControlFault, WrenchAxis};
+use improved::WallCentring;
 use tuning::IMPROVED;
 
 use super::integrator::{MassDamper, SecondOrder};
@@ -269,6 +276,11 @@ pub struct PlugController {
     /// whether it is done (the end condition waits for it).
     pressed_for_s: f64,
     pressed: bool,
+    /// Improved mode, plug-in: the sweep off the cavity's wall.
+    wall_centring: WallCentring,
+    /// Improved mode: this step's sideways velocities added to the admittance's own
+    /// (search, slide, sweep; m/s, charger frame), which the anti-windup leaves out.
+    lateral_feed_m_s: Vector3<f64>,
 }
 
 impl PlugController {
@@ -310,6 +322,8 @@ impl PlugController {
             boost_n: 0.0,
             pressed_for_s: 0.0,
             pressed: false,
+            wall_centring: WallCentring::default(),
+            lateral_feed_m_s: Vector3::zeros(),
             last_vz_m_s: 0.0,
             last_lateral_m_s: Vector3::zeros(),
         })

@@ -406,6 +406,87 @@ fn improved_mode_yaws_more_slowly_once_the_pins_are_in_their_sleeves() {
     assert!((yaw_rate(pinned) - IMPROVED.pinned_yaw.gain * full).abs() < 1e-9);
 }
 
+/// The search's, the slide's and the sweep's velocities are added to the sideways
+/// admittance's output; the anti-windup must not take them into the admittance's state,
+/// where each step would add them again (the spiral then ran 3× its speed at 125 Hz,
+/// and at the sideways speed limit at 500 Hz).
+#[test]
+fn the_spiral_search_moves_at_its_own_speed_at_either_control_rate() {
+    let mut cfg = ControllerConfig::paper(Mode::Improved);
+    // Below the sideways speed limit (the default spiral runs at it), where a spiral
+    // integrated by the admittance would run faster.
+    cfg.search.speed_m_s = Positive::new("speed_m_s", 0.02).unwrap();
+    let s = cfg.search;
+    // Spiralling outwards, before it reaches its largest radius (the path there is
+    // π r² / pitch long), and within the no-progress window (3 s), which would end the
+    // attempt.
+    let outwards_s =
+        std::f64::consts::PI * s.max_radius_m.get().powi(2) / s.pitch_m.get() / s.speed_m_s.get();
+    let run_s = (s.trigger_s.get() + 0.9 * outwards_s).min(2.9);
+    for dt in [0.008, 0.002] {
+        #[allow(clippy::cast_possible_truncation, clippy::cast_sign_loss)]
+        let steps = (run_s / dt) as usize;
+        let mut ctl = PlugController::new(cfg, Phase::PlugIn, 0.0).unwrap();
+        // Blocked at the mouth: the reference force, no sideways force, no torque.
+        let blocked = input([0.0, 0.0, ctl.f_ref_z_n()], 0.0);
+        let mut speeds = Vec::new();
+        for _ in 0..steps {
+            let out = ctl.step(&blocked, dt).unwrap();
+            if out.terms.searching {
+                speeds.push(out.twist_c.linear_m_s.xy().norm());
+            }
+        }
+        let last = &speeds[speeds.len() / 2..];
+        assert!(!last.is_empty(), "the search started at {dt} s");
+        let v = cfg.search.speed_m_s.get();
+        assert!(
+            last.iter().all(|s| (s - v).abs() < 0.01 * v),
+            "at {dt} s: {:?}",
+            &last[..5]
+        );
+    }
+}
+
+#[test]
+fn improved_mode_sweeps_off_the_cavity_wall_once_its_push_has_let_go() {
+    let mut cfg = ControllerConfig::paper(Mode::Improved);
+    cfg.search.trigger_s = Positive::new("trigger_s", 1e3).unwrap();
+    let c = IMPROVED.wall_centring;
+    let dt = 0.002;
+    // The sideways travel (m, along the push) of a plug-in held at `depth_m` whose nose
+    // the wall pushes along −y, twice, each push let go of.
+    let travel = |phase: Phase, depth_m: f64| {
+        let mut ctl = PlugController::new(cfg, phase, depth_m).unwrap();
+        let f_z = ctl.f_ref_z_n();
+        let (mut along, mut across) = (0.0, 0.0);
+        for _ in 0..2 {
+            for (push_n, steps) in [(2.0 * c.wall_force_n, 25), (0.0, 250)] {
+                for _ in 0..steps {
+                    let out = ctl.step(&input([0.0, -push_n, f_z], depth_m), dt).unwrap();
+                    along -= out.twist_c.linear_m_s.y * dt;
+                    across += out.twist_c.linear_m_s.x.abs() * dt;
+                }
+            }
+        }
+        assert!(across < 1e-12, "{across}");
+        along
+    };
+    // At the mouth the pushes only slide the nose with the compliance…
+    let compliance_m = travel(Phase::PlugIn, c.from_depth_m - 2e-3);
+    assert!(compliance_m > 0.0);
+    // …in the cavity it sweeps on by the travel, once however often the wall pushes (to
+    // within what the acceleration limit's ramps at its start and end add or take)…
+    let in_cavity_m = travel(Phase::PlugIn, c.from_depth_m + 3e-3);
+    assert!(
+        (in_cavity_m - compliance_m - c.travel_m).abs() < 0.02 * c.travel_m,
+        "{in_cavity_m} against {compliance_m}"
+    );
+    // …and never when seated or plugging out.
+    let depth = cfg.params.depth_m.get();
+    assert!((travel(Phase::PlugIn, depth) - compliance_m).abs() < 1e-9);
+    assert!((travel(Phase::PlugOut, c.from_depth_m + 3e-3) - compliance_m).abs() < 1e-9);
+}
+
 #[test]
 fn improved_mode_tilts_about_the_sleeves_centre_of_grip_once_the_pins_are_in() {
     let mut cfg = ControllerConfig::paper(Mode::Improved);

@@ -23,6 +23,26 @@ pub(super) struct GripCentre {
     pub full_depth_m: f64,
 }
 
+/// A sweep off the cavity's wall, across its centre, once the wall has let go of the nose.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct CentringMove {
+    /// Deeper than this (m), past the entrance chamfer, and shallower than `to_depth_m`,
+    /// where the pins of a plug that got that far are in their sleeves, a sideways push is
+    /// the cavity's wall's…
+    pub from_depth_m: f64,
+    /// See `from_depth_m` (m).
+    pub to_depth_m: f64,
+    /// …when above this (N); it points to the cavity's centre.
+    pub wall_force_n: f64,
+    /// Once the push has fallen below this (N) — the compliance has slid the nose back to
+    /// rest on the wall, unloaded — the plug sweeps on, the way the wall pushed it…
+    pub released_force_n: f64,
+    /// …by this much (m)…
+    pub travel_m: f64,
+    /// …at this speed (m/s), once per attempt.
+    pub speed_m_s: f64,
+}
+
 /// The tilt torque band over which insertion slows.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(super) struct TorqueBand {
@@ -124,6 +144,19 @@ pub(super) struct ImprovedTuning {
     /// seed 1) −2, −3, −3.4, −3.5 and −4 mm seated 97.2, 97.7, 97.8, 97.7 and 97.5 %,
     /// against 94.5 % about the face centre.
     pub grip_centre: GripCentre,
+    /// Plug-in, in the cavity before the pins: a compliance that only yields to force
+    /// leaves the nose resting on the cavity's wall, as far off the centre as the nose's
+    /// clearance lets it — in a loose inlet more than a pin can be caught from (its
+    /// sleeve's clearance, the tip's rounding and the sleeve's chamfer: about 1.7 mm in
+    /// the simulator's socket), so the pins stub on the face between their sleeves. One
+    /// sweep of 4 mm on from the wall, twice the loosest plausible clearance (2 mm), passes
+    /// the pins over their sleeves whatever the clearance, and ends on the opposite wall,
+    /// pressed for at most 0.2 s with the sideways damping's 2 000 N·s/m × 20 mm/s = 40 N.
+    /// Over the model spread (1,000 trials, seeds 1-3) the improved mode went from 97.8,
+    /// 98.8 and 97.3 % to 98.8, 99.9 and 99.0 %; 2 mm at 10 mm/s and 3 mm at 5 mm/s did
+    /// about half as well, and sweeping only once the insertion had also stalled seated
+    /// fewer (`docs/measurements.md`, "Off the cavity's wall").
+    pub wall_centring: CentringMove,
     /// 2 mm before the first pin (PE) meets its sleeve: pins in their sleeves hold the yaw
     /// stiffly (≈ 170 N·m/rad), so at full gain the yaw loop rings with the sensor's
     /// latency; at 0.3 its rate is like the seated tilt's.
@@ -172,6 +205,14 @@ pub(super) const IMPROVED: ImprovedTuning = ImprovedTuning {
         y_m: -0.0034,
         from_depth_m: 0.012,
         full_depth_m: 0.022,
+    },
+    wall_centring: CentringMove {
+        from_depth_m: 0.005,
+        to_depth_m: 0.020,
+        wall_force_n: 5.0,
+        released_force_n: 1.5,
+        travel_m: 0.004,
+        speed_m_s: 0.02,
     },
     pinned_yaw: GainPast {
         depth_m: 0.010,
