@@ -191,6 +191,7 @@ impl PhaseError {
             Self::Control(F::TorqueLimit { .. }) => "torque_limit",
             Self::Control(F::PhaseTimeout { .. }) => "phase_timeout",
             Self::Control(F::NoProgress { .. }) => "no_progress",
+            Self::Control(F::TurnedAway { .. }) => "turned_away",
             Self::Control(_) => "controller_fault",
             Self::RobotStopped(_) => "robot_stopped",
             Self::BadPose(_) => "bad_robot_state",
@@ -573,7 +574,7 @@ impl PhaseLoop<'_> {
                 from_rest = true;
                 self.ride_through(
                     sequence,
-                    &format!("a robot state {:.0} ms late", dt_s * 1e3),
+                    &format!("a {:.0} ms gap in the robot's states", dt_s * 1e3),
                 )
                 .await?;
                 continue;

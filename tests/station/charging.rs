@@ -12,7 +12,7 @@ use std::time::Duration;
 use serde_json::Value;
 use teslacharge::bay::{CarProfile, ParkedCar, Scenario};
 use teslacharge::service::{Service, ServiceOptions};
-use teslacharge::store::{SessionId, SessionState, Store};
+use teslacharge::store::{SessionId, SessionRow, SessionState, Store};
 use teslacharge::supervisor::simulated::ModelFile;
 use teslacharge::supervisor::station::{LiveMessage, StationBackend, StationLimits};
 use teslacharge::supervisor::{ChargeTarget, StationConfig, StationId};
@@ -663,25 +663,42 @@ fn ridden_through(id: &SessionId) -> Vec<String> {
         .collect()
 }
 
+/// A session on a demo car, disturbed `after` into `phase` by the control port's `lines`,
+/// each followed by its pause (ms): it must complete. Its row.
+async fn completes_through(
+    phase: SessionState,
+    after: Duration,
+    lines: &[(&str, u64)],
+) -> SessionRow {
+    let _ = crate::common::captured_logs();
+    let bay = start(600.0).await;
+    let id = bay.submit(demo_at(50.0), None).await;
+    bay.wait_for(&id, |s| s == phase || s.is_terminal()).await;
+    tokio::time::sleep(after).await;
+    for &(line, pause_ms) in lines {
+        bay.inject(line).await;
+        tokio::time::sleep(Duration::from_millis(pause_ms)).await;
+    }
+    let state = bay.wait_for(&id, SessionState::is_terminal).await;
+    let row = bay.store.get_session(&id).await.unwrap().unwrap();
+    assert_eq!(state, SessionState::Completed, "{row:?}");
+    row
+}
+
 /// A sensor that falls silent for a moment mid-plug-in (100 ms: its stream stale) is
 /// ridden through: the loop stops the arm, waits for the sensor, and goes on from rest —
 /// the same attempt, not a retry, and not the session failed and the station locked.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_moment_of_sensor_silence_while_plugging_in_is_ridden_through() {
     let _one = crate::common::one_station().await;
-    let _ = crate::common::captured_logs();
-    let bay = start(600.0).await;
-    let id = bay.submit(demo_at(50.0), None).await;
-    bay.wait_for(&id, |s| s == SessionState::PluggingIn || s.is_terminal())
-        .await;
-    tokio::time::sleep(Duration::from_millis(800)).await;
-    bay.inject("ft silent on").await;
-    tokio::time::sleep(Duration::from_millis(100)).await;
-    bay.inject("ft silent off").await;
-    let state = bay.wait_for(&id, SessionState::is_terminal).await;
-    let row = bay.store.get_session(&id).await.unwrap().unwrap();
-    assert_eq!(state, SessionState::Completed, "{row:?}");
-    let lines = ridden_through(&id);
+    let silence = [("ft silent on", 100), ("ft silent off", 0)];
+    let row = completes_through(
+        SessionState::PluggingIn,
+        Duration::from_millis(800),
+        &silence,
+    )
+    .await;
+    let lines = ridden_through(&row.id);
     assert!(
         lines
             .iter()
@@ -697,24 +714,19 @@ async fn a_moment_of_sensor_silence_while_plugging_in_is_ridden_through() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_stale_spell_while_plugging_in_costs_an_attempt_not_the_session() {
     let _one = crate::common::one_station().await;
-    let _ = crate::common::captured_logs();
-    let bay = start(600.0).await;
-    let id = bay.submit(demo_at(50.0), None).await;
-    bay.wait_for(&id, |s| s == SessionState::PluggingIn || s.is_terminal())
-        .await;
-    tokio::time::sleep(Duration::from_millis(800)).await;
-    bay.inject("ft silent on").await;
-    tokio::time::sleep(Duration::from_millis(400)).await;
-    bay.inject("ft silent off").await;
-    let state = bay.wait_for(&id, SessionState::is_terminal).await;
-    let row = bay.store.get_session(&id).await.unwrap().unwrap();
-    assert_eq!(state, SessionState::Completed, "{row:?}");
+    let silence = [("ft silent on", 400), ("ft silent off", 0)];
+    let row = completes_through(
+        SessionState::PluggingIn,
+        Duration::from_millis(800),
+        &silence,
+    )
+    .await;
     let result = row.result.as_ref().unwrap();
     assert!(
         result["plug_in"]["attempts"].as_u64().unwrap() >= 2,
         "{result}"
     );
-    let retried = crate::common::log_lines_with(&id.to_string())
+    let retried = crate::common::log_lines_with(&row.id.to_string())
         .into_iter()
         .filter(|l| l.contains("backing off to try again"))
         .collect::<Vec<_>>();
@@ -729,21 +741,18 @@ async fn a_stale_spell_while_plugging_in_costs_an_attempt_not_the_session() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_late_robot_state_while_plugging_out_is_ridden_through() {
     let _one = crate::common::one_station().await;
-    let _ = crate::common::captured_logs();
-    let bay = start(600.0).await;
-    let id = bay.submit(demo_at(50.0), None).await;
-    bay.wait_for(&id, |s| s == SessionState::PluggingOut || s.is_terminal())
-        .await;
-    tokio::time::sleep(Duration::from_millis(300)).await;
-    bay.inject("rtde pause 70").await;
-    let state = bay.wait_for(&id, SessionState::is_terminal).await;
-    let row = bay.store.get_session(&id).await.unwrap().unwrap();
-    assert_eq!(state, SessionState::Completed, "{row:?}");
-    let lines = ridden_through(&id);
+    let pause = [("rtde pause 70", 0)];
+    let row = completes_through(
+        SessionState::PluggingOut,
+        Duration::from_millis(300),
+        &pause,
+    )
+    .await;
+    let lines = ridden_through(&row.id);
     assert!(
         lines
             .iter()
-            .any(|l| l.contains("plugging_out") && l.contains("ms late")),
+            .any(|l| l.contains("plugging_out") && l.contains("ms gap")),
         "{lines:#?}"
     );
 }
