@@ -81,6 +81,8 @@ pub enum FailureReason {
     PhaseTimeout,
     /// Improved mode: plug-in stopped going deeper short of full depth (a wedge).
     NoProgress,
+    /// Improved mode: plug-in turned the plug further than the camera can be off by.
+    TurnedAway,
     /// The robot's own protective stop.
     ProtectiveStop,
     /// The controller thought the plug was in, but it is not seated.
@@ -102,6 +104,7 @@ impl FailureReason {
             ControlFault::TorqueLimit { .. } => Self::TorqueLimit,
             ControlFault::PhaseTimeout { .. } => Self::PhaseTimeout,
             ControlFault::NoProgress { .. } => Self::NoProgress,
+            ControlFault::TurnedAway { .. } => Self::TurnedAway,
             ControlFault::NonFiniteInput { .. } | ControlFault::BadStep { .. } => {
                 Self::InvalidInput
             }
@@ -116,6 +119,7 @@ impl FailureReason {
             Self::TorqueLimit => "torque_limit",
             Self::PhaseTimeout => "phase_timeout",
             Self::NoProgress => "no_progress",
+            Self::TurnedAway => "turned_away",
             Self::ProtectiveStop => "protective_stop",
             Self::NotSeated => "not_seated",
             Self::NotClear => "not_clear",
@@ -452,6 +456,7 @@ impl Station<'_> {
                 Some((
                     FailureReason::PhaseTimeout
                         | FailureReason::NoProgress
+                        | FailureReason::TurnedAway
                         | FailureReason::NotSeated
                         | FailureReason::ForceLimit
                         | FailureReason::TorqueLimit,

@@ -405,9 +405,11 @@ fn improved_mode_finds_a_socket_beyond_the_chamfer() {
         let r = with(cop, spiral);
         assert!(r.success, "cop {cop}, spiral {spiral}: {r:?}");
     }
-    // Without either, the plug stays on the car's body, and the attempt gives up there.
+    // Without either, the plug stays on the car's body, its face turning to lie on it,
+    // and the attempt gives up there once it has turned further than the camera can be
+    // off.
     let r = with(false, false);
-    assert_eq!(r.failure, Some(FailureReason::NoProgress), "{r:?}");
+    assert_eq!(r.failure, Some(FailureReason::TurnedAway), "{r:?}");
 }
 
 #[test]

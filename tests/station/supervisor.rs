@@ -374,9 +374,9 @@ async fn a_failed_plug_in_backs_off_and_tries_again_from_the_estimate_then_past_
     let session = svc.store.get_session(&id).await.unwrap().unwrap();
     // Each attempt slides the face a little on the car's paint and the retry keeps that,
     // so a later attempt may find the mouth (on this machine the third usually did); if
-    // none does, the session fails on the last attempt's own limit — its time budget or
-    // no progress, or a force or torque limit (the station runs in real time, so runs
-    // differ) — with the arm backed out.
+    // none does, the session fails on the last attempt's own limit — its time budget, no
+    // progress or a turn away from the socket, or a force or torque limit (the station
+    // runs in real time, so runs differ) — with the arm backed out.
     let attempts = match session.state {
         SessionState::Completed => {
             let result = session.result.as_ref().unwrap();
@@ -385,7 +385,10 @@ async fn a_failed_plug_in_backs_off_and_tries_again_from_the_estimate_then_past_
         SessionState::Failed => {
             let reason = session.failure_reason.as_deref();
             assert!(
-                matches!(reason, Some("phase_timeout" | "no_progress")),
+                matches!(
+                    reason,
+                    Some("phase_timeout" | "no_progress" | "turned_away")
+                ),
                 "{reason:?}: {:?}",
                 session.failure_detail
             );

@@ -87,6 +87,22 @@ pub enum ControlFault {
         /// The depth it must gain within the window (mm).
         min_progress_mm: f64,
     },
+    /// Improved mode, plug-in, short of the cavity: the compliance has turned the plug
+    /// further from where the attempt started than any tilt the camera can be off by —
+    /// a rim on the chamfer's far edge turning it the wrong way. Ends the attempt at once,
+    /// so that the retry (back off, turn back past the start) comes early.
+    #[error(
+        "plug_in turned the plug {turned_deg:.1}° (more than {limit_deg:.0}°) from where it \
+         started, {depth_mm:.1} mm deep: away from the socket"
+    )]
+    TurnedAway {
+        /// How far it had turned (°, the tilt's magnitude).
+        turned_deg: f64,
+        /// The most it may turn (°).
+        limit_deg: f64,
+        /// The measured depth when it gave up (mm).
+        depth_mm: f64,
+    },
     /// An input that is NaN or infinite.
     #[error("input {field} is not finite: {value}")]
     NonFiniteInput {
@@ -114,6 +130,7 @@ impl ControlFault {
             Self::TorqueLimit { .. } => "torque_limit",
             Self::PhaseTimeout { .. } => "phase_timeout",
             Self::NoProgress { .. } => "no_progress",
+            Self::TurnedAway { .. } => "turned_away",
             Self::NonFiniteInput { .. } => "invalid_input",
             Self::BadStep { .. } => "control_stalled",
         }

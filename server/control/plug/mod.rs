@@ -565,6 +565,20 @@ impl PlugController {
                 min_progress_mm: min_progress_m * 1e3,
             });
         }
+        let away = IMPROVED.turned_away;
+        let turned_rad = self.turned_rad.xy().norm();
+        if self.config.mode == Mode::Improved
+            && self.phase == Phase::PlugIn
+            && !self.done
+            && input.depth_m < away.below_depth_m
+            && turned_rad > away.max_turn_rad
+        {
+            return Err(ControlFault::TurnedAway {
+                turned_deg: turned_rad.to_degrees(),
+                limit_deg: away.max_turn_rad.to_degrees(),
+                depth_mm: input.depth_m * 1e3,
+            });
+        }
         let budget_s = limits.phase_timeout_s.get();
         if !self.done && self.elapsed_s + dt_s > budget_s {
             return Err(ControlFault::PhaseTimeout {

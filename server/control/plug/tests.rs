@@ -381,6 +381,47 @@ fn improved_mode_yields_to_forces_and_torques_about_the_face() {
     assert!(v.z.abs() < 1e-9);
 }
 
+/// A steady torque on a plug held at `depth_m` turns it; how the plug-in gives up, if it
+/// does.
+fn turned_away_at(depth_m: f64) -> Option<ControlFault> {
+    let mut cfg = ControllerConfig::paper(Mode::Improved);
+    cfg.search.trigger_s = Positive::new("trigger_s", 1e3).unwrap();
+    let mut ctl = PlugController::new(cfg, Phase::PlugIn, depth_m).unwrap();
+    let w = ControlInput {
+        wrench_c: wrench([0.0, 0.0, ctl.f_ref_z_n()], [0.5, 0.0, 0.0]),
+        depth_m,
+    };
+    // 2.9 s at 2 ms: within the no-progress window (3 s); the tilt's speed limit
+    // while pressing (0.1 rad/s) turns it 15° in 2.6 s.
+    for _ in 0..1450 {
+        if let Err(e) = ctl.step(&w, 0.002) {
+            return Some(e);
+        }
+    }
+    None
+}
+
+#[test]
+fn an_improved_plug_in_that_turns_further_than_the_camera_can_be_off_gives_up() {
+    match turned_away_at(0.004) {
+        Some(ControlFault::TurnedAway {
+            turned_deg,
+            limit_deg,
+            depth_mm,
+        }) => {
+            assert!((limit_deg - 15.0).abs() < 1e-9);
+            assert!(
+                turned_deg > limit_deg && turned_deg < limit_deg + 0.1,
+                "{turned_deg}"
+            );
+            assert!((depth_mm - 4.0).abs() < 1e-9);
+        }
+        other => panic!("{other:?}"),
+    }
+    // In the cavity the same turn is the pins' and sleeves' business, not a wrong turn.
+    assert!(turned_away_at(0.025).is_none());
+}
+
 #[test]
 fn improved_mode_yaws_more_slowly_once_the_pins_are_in_their_sleeves() {
     let mut cfg = ControllerConfig::paper(Mode::Improved);

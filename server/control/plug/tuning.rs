@@ -79,6 +79,15 @@ pub(super) struct NoProgress {
     pub min_gain_m: f64,
 }
 
+/// When an attempt that has turned away from the socket gives up.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct TurnedAway {
+    /// A tilt turned further than this from the attempt's start (rad)…
+    pub max_turn_rad: f64,
+    /// …while the measured depth is still below this (m)…
+    pub below_depth_m: f64,
+}
+
 /// How a plug that does not come out is pulled harder.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(super) struct StuckPull {
@@ -175,6 +184,16 @@ pub(super) struct ImprovedTuning {
     /// window is longer than a wedge that is still creeping out takes to gain a
     /// millimetre, and than the spiral search needs to reach the chamfer from 5 mm off.
     pub no_progress: NoProgress,
+    /// Plug-in: a tilt turned more than 15° from the attempt's start — past the largest
+    /// the camera can be off by, 10° about each axis (14.1° together) — cannot be a turn
+    /// towards the socket: a rim resting on the chamfer's far edge turns the compliance
+    /// the wrong way (from 8° to 30° in 2.5 s, 4 mm off: `docs/simulator-model.md`,
+    /// "contact→seated"). Below 20 mm of measured depth, the cavity before the pins (at
+    /// the mouth the measured depth reads up to 9 mm more than the true one when the
+    /// estimate is 4 mm and 8° off). Giving up there instead of on no progress took the
+    /// full envelope's contact→seated p95 on the identified model from 10.5 to 7.5 s,
+    /// the spread's success unchanged; at 12°, 7.0 s and 0.2 % fewer seated.
+    pub turned_away: TurnedAway,
     /// Plug-out: a plug held harder than `F_ref` is pulled harder, as people do, up to the
     /// strongest pull of the paper's Table I (90.1 N). The paper's force-tracking law
     /// pulls with exactly 75.6 N, the people's mean; a socket that needs more — the
@@ -233,6 +252,10 @@ pub(super) const IMPROVED: ImprovedTuning = ImprovedTuning {
     no_progress: NoProgress {
         window_s: 3.0,
         min_gain_m: 0.001,
+    },
+    turned_away: TurnedAway {
+        max_turn_rad: 15.0 * std::f64::consts::PI / 180.0,
+        below_depth_m: 0.020,
     },
     stuck_pull: StuckPull {
         after_s: 0.3,

@@ -37,7 +37,8 @@
 //! if that fails is the station locked.
 //!
 //! In the improved mode a plug-in that fails on the controller's own limits (including
-//! an attempt that has stopped going deeper, `no_progress`) is first retried, up to
+//! an attempt that has stopped going deeper, `no_progress`, or turned away from the
+//! socket, `turned_away`) is first retried, up to
 //! [`super::station::StationLimits::plug_in_retries`] times, the way `sim batch`
 //! measures it: straight back out along the charger's axis to the standoff, turn back
 //! to the camera's orientation (on a later retry, as far past it as the failed attempt
@@ -960,6 +961,7 @@ fn retryable(error: &PhaseError) -> bool {
         PhaseError::Control(
             F::PhaseTimeout { .. }
             | F::NoProgress { .. }
+            | F::TurnedAway { .. }
             | F::ForceLimit { .. }
             | F::TorqueLimit { .. },
         )
