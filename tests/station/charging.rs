@@ -632,21 +632,13 @@ async fn a_stale_sensor_while_zeroing_is_tried_again_and_the_session_completes()
 /// session nothing — not a stale sensor (the frames due are not held back behind the
 /// newest: when they were, a 40 ms stall was one, the newest frame 43 ms old) nor the
 /// plug-in. (A stall of the loop's own thread is another matter: its next step is late,
-/// and the attempt is retried.) Five 40 ms stalls, 300 ms apart, during plug-in.
+/// and the loop rides through it: `a_late_robot_state_while_plugging_out_…`.) Five 40 ms
+/// stalls, 300 ms apart, during plug-in.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn short_physics_stalls_while_plugging_in_are_caught_up_and_the_session_completes() {
     let _one = crate::common::one_station().await;
-    let bay = start(600.0).await;
-    let id = bay.submit(demo_at(50.0), None).await;
-    bay.wait_for(&id, |s| s == SessionState::PluggingIn || s.is_terminal())
-        .await;
-    for _ in 0..5 {
-        bay.inject("physics stall 40").await;
-        tokio::time::sleep(Duration::from_millis(300)).await;
-    }
-    let state = bay.wait_for(&id, SessionState::is_terminal).await;
-    let row = bay.store.get_session(&id).await.unwrap().unwrap();
-    assert_eq!(state, SessionState::Completed, "{row:?}");
+    let stalls = [("physics stall 40", 300); 5];
+    let (bay, _) = completes_through(SessionState::PluggingIn, Duration::ZERO, &stalls).await;
     // The stalls happened: a physics tick took them.
     let timing: Value = serde_json::from_str(&bay.control("timing truth").await).unwrap();
     assert!(
@@ -664,12 +656,12 @@ fn ridden_through(id: &SessionId) -> Vec<String> {
 }
 
 /// A session on a demo car, disturbed `after` into `phase` by the control port's `lines`,
-/// each followed by its pause (ms): it must complete. Its row.
+/// each followed by its pause (ms): it must complete. The bay, and the session's row.
 async fn completes_through(
     phase: SessionState,
     after: Duration,
     lines: &[(&str, u64)],
-) -> SessionRow {
+) -> (Bay, SessionRow) {
     let _ = crate::common::captured_logs();
     let bay = start(600.0).await;
     let id = bay.submit(demo_at(50.0), None).await;
@@ -682,7 +674,7 @@ async fn completes_through(
     let state = bay.wait_for(&id, SessionState::is_terminal).await;
     let row = bay.store.get_session(&id).await.unwrap().unwrap();
     assert_eq!(state, SessionState::Completed, "{row:?}");
-    row
+    (bay, row)
 }
 
 /// A sensor that falls silent for a moment mid-plug-in (100 ms: its stream stale) is
@@ -692,7 +684,7 @@ async fn completes_through(
 async fn a_moment_of_sensor_silence_while_plugging_in_is_ridden_through() {
     let _one = crate::common::one_station().await;
     let silence = [("ft silent on", 100), ("ft silent off", 0)];
-    let row = completes_through(
+    let (_bay, row) = completes_through(
         SessionState::PluggingIn,
         Duration::from_millis(800),
         &silence,
@@ -715,7 +707,7 @@ async fn a_moment_of_sensor_silence_while_plugging_in_is_ridden_through() {
 async fn a_stale_spell_while_plugging_in_costs_an_attempt_not_the_session() {
     let _one = crate::common::one_station().await;
     let silence = [("ft silent on", 400), ("ft silent off", 0)];
-    let row = completes_through(
+    let (_bay, row) = completes_through(
         SessionState::PluggingIn,
         Duration::from_millis(800),
         &silence,
@@ -742,7 +734,7 @@ async fn a_stale_spell_while_plugging_in_costs_an_attempt_not_the_session() {
 async fn a_late_robot_state_while_plugging_out_is_ridden_through() {
     let _one = crate::common::one_station().await;
     let pause = [("rtde pause 70", 0)];
-    let row = completes_through(
+    let (_bay, row) = completes_through(
         SessionState::PluggingOut,
         Duration::from_millis(300),
         &pause,

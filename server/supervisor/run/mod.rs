@@ -949,9 +949,10 @@ struct FailedAttempt<'a> {
 }
 
 /// Whether a failed plug-in may be retried: a fault of the controller's own limits (its
-/// time budget, no progress, a force or torque component), or a moment the station's
-/// host was busy — a control step that came too late, a sensor stream that went stale —
-/// after which the arm, stopped, still answers. The retry first waits for the sensor to
+/// time budget, no progress, a turn away from the socket, a force or torque component),
+/// or a moment the station's host was busy for longer than the loop rides through
+/// (`super::plug::RIDE_THROUGH`) — a control step that came too late, a sensor stream
+/// that went stale — after which the arm, stopped, still answers. The retry first waits for the sensor to
 /// speak again (as zeroing does), so a sensor that stays silent still fails the session
 /// and locks the station. A lost link, a robot stop or an input that makes no sense (a
 /// step that is not positive, a reading that is not finite) is not retried.
