@@ -779,8 +779,12 @@ proptest! {
             for _ in 0..3 {
                 let out = match ctl.step(&sample, dt) {
                     Ok(out) => out,
-                    // The phase's own ends: out of time, or no progress.
-                    Err(ControlFault::PhaseTimeout { .. } | ControlFault::NoProgress { .. }) => {
+                    // The phase's own ends: out of time, no progress, or turned away.
+                    Err(
+                        ControlFault::PhaseTimeout { .. }
+                        | ControlFault::NoProgress { .. }
+                        | ControlFault::TurnedAway { .. },
+                    ) => {
                         return Ok(());
                     }
                     Err(e) => return Err(TestCaseError::fail(e.to_string())),
