@@ -6,9 +6,9 @@
 //! same loop (force check, stale data, protective stop). Each cycle commands
 //! `v = clamp(k·e_p)`, `ω = clamp(k·e_R)`, with `e_p` the position error and `e_R` the
 //! rotation vector of `R_target·R_tcpᵀ`, both in the base frame. The error then decays as
-//! `e^{−k t}` until the speed cap takes over far away; with `k = 4 s⁻¹` and the robot's
-//! 8 ms (CB3) of command latency, `k·τ ≈ 0.03`: far from the gain at which a delayed
-//! proportional loop oscillates (`k·τ = π/2`).
+//! `e^{−k t}` until the speed cap takes over far away; with `k = 10 s⁻¹` and the robot's
+//! 8–16 ms (CB3) of command latency, `k·τ ≤ 0.16`: far from the gain at which a delayed
+//! proportional loop overshoots (`k·τ = 1/e`) or oscillates (`k·τ = π/2`).
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
@@ -30,11 +30,15 @@ pub struct MoveLimits {
 }
 
 impl Default for MoveLimits {
-    /// 4 s⁻¹, 100 mm/s and 0.3 rad/s (slow enough for a person beside the car to step
-    /// away), arrived within 0.2 mm and 0.05°.
+    /// 10 s⁻¹, 100 mm/s and 0.3 rad/s (slow enough for a person beside the car to step
+    /// away), arrived within 0.2 mm and 0.05°. The gain sets only how fast a move settles
+    /// once inside the caps (its last 10 mm and 1.7°): a retry's back-off and
+    /// re-approach, two such tails, took 4 s at 4 s⁻¹ (contact→seated p95 over the full
+    /// envelope 7.5 s on the identified model, 1 000 trials) and 2.6 s at 10 s⁻¹ (6.3 s;
+    /// 6.0 s at 20 s⁻¹, where `k·τ` nears the overshoot), measured with `sim batch`.
     fn default() -> Self {
         Self {
-            gain_per_s: 4.0,
+            gain_per_s: 10.0,
             max_linear_m_s: 0.1,
             max_angular_rad_s: 0.3,
             arrive_position_m: 0.2e-3,
@@ -302,9 +306,15 @@ mod tests {
     #[test]
     fn the_rotation_command_turns_towards_the_target_about_the_shortest_axis() {
         let l = MoveLimits::default();
-        let s = servo_step(&pose(0.0, 0.0, 0.0, 0.1), &pose(0.0, 0.0, 0.0, 0.15), &l);
+        // An error of half what the cap allows at this gain: proportional, not capped.
+        let error_rad = 0.5 * l.max_angular_rad_s / l.gain_per_s;
+        let s = servo_step(
+            &pose(0.0, 0.0, 0.0, 0.1),
+            &pose(0.0, 0.0, 0.0, 0.1 + error_rad),
+            &l,
+        );
         let w = s.twist_b.angular_rad_s;
-        assert!((w.z - 0.05 * l.gain_per_s).abs() < 1e-9, "{w:?}");
+        assert!((w.z - error_rad * l.gain_per_s).abs() < 1e-9, "{w:?}");
         assert!(w.x.abs() < 1e-12 && w.y.abs() < 1e-12);
     }
 
