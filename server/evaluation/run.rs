@@ -371,10 +371,17 @@ impl Station<'_> {
         depth_m >= g.depth_m - self.cfg.seated_tolerance_m && truth.pins_engaged == g.pins.len()
     }
 
-    /// Stops the arm and lets it come to rest: the first reaction to any fault.
+    /// Stops the arm and goes on once it is at rest (at most 0.3 s): the first reaction to
+    /// any fault, and the end of every free-space move. The station does the same — its
+    /// next command follows the `stopl` — so a retry's back-off and re-approach cost a
+    /// car here what they cost it there (a fixed 0.3 s settle after the failure and after
+    /// each of the two moves had added 0.9 s to every retry).
     fn stop(&mut self) {
         self.world.stop_robot();
-        self.advance(0.3);
+        let deadline_s = self.world.time_s() + 0.3;
+        while !self.world.robot().is_at_rest() && self.world.time_s() < deadline_s {
+            self.advance(self.dt_control_s);
+        }
     }
 
     /// Backs the plug straight out along its own axis to [`back_off_pose`], keeping the
