@@ -182,11 +182,13 @@ mod tests {
         std::thread::sleep(Duration::from_millis(5));
         watch.handed_over(&record, 0.02, Instant::now(), Duration::from_millis(2));
         // A gap the thread spends busy: its running time covers most of it.
+        let steal_before_ms = machine_steal_ms();
         let busy_until = Instant::now() + Duration::from_millis(30);
         while Instant::now() < busy_until {
             std::hint::spin_loop();
         }
         watch.handed_over(&record, 0.03, Instant::now(), Duration::ZERO);
+        let stolen_ms = machine_steal_ms() - steal_before_ms;
         let line = record.take().line;
         assert_eq!(line.frames, 3);
         assert!(line.longest_gap_ms >= 30.0, "{line:?}");
@@ -195,8 +197,34 @@ mod tests {
         if let (Some(running), Some(runnable)) = (line.gap_running_ms, line.gap_runnable_ms) {
             // Spinning, the thread ran or waited for a core the whole gap, never slept;
             // the kernel adds a running slice to its count at its next scheduler tick
-            // (4 ms at 250 Hz), so the count may lag by up to two of them.
-            assert!(running + runnable >= line.longest_gap_ms - 8.0, "{line:?}");
+            // (4 ms at 250 Hz), so the count may lag by up to two of them. Time the
+            // hypervisor held the virtual CPU (steal) is neither: the guest's clock for
+            // its tasks stops then. On a busy shared host that was 17 ms of a 31 ms gap
+            // (13 ms running, 0 runnable); steal is counted in 10 ms ticks, so one more.
+            let steal_ms = if stolen_ms > 0.0 {
+                stolen_ms + 10.0
+            } else {
+                0.0
+            };
+            assert!(
+                running + runnable + steal_ms >= line.longest_gap_ms - 8.0,
+                "{line:?}, {stolen_ms} ms stolen"
+            );
         }
+    }
+
+    /// The machine's steal time so far, over all its CPUs (ms): `/proc/stat`'s `cpu`
+    /// line, eighth value, in `USER_HZ` (100 Hz) ticks; 0 where it cannot be read.
+    fn machine_steal_ms() -> f64 {
+        let ticks = std::fs::read_to_string("/proc/stat")
+            .ok()
+            .and_then(|stat| {
+                let line = stat.lines().find(|l| l.starts_with("cpu "))?.to_owned();
+                line.split_whitespace().nth(8)?.parse::<u64>().ok()
+            })
+            .unwrap_or(0);
+        #[allow(clippy::cast_precision_loss)] // exact below 2^53 ticks
+        let ticks = ticks as f64;
+        ticks * 10.0
     }
 }
