@@ -33,9 +33,11 @@ impl Default for MoveLimits {
     /// 10 s⁻¹, 100 mm/s and 0.3 rad/s (slow enough for a person beside the car to step
     /// away), arrived within 0.2 mm and 0.05°. The gain sets only how fast a move settles
     /// once inside the caps (its last 10 mm and 1.7°): a retry's back-off and
-    /// re-approach, two such tails, took 4 s at 4 s⁻¹ (contact→seated p95 over the full
-    /// envelope 7.5 s on the identified model, 1 000 trials) and 2.6 s at 10 s⁻¹ (6.3 s;
-    /// 6.0 s at 20 s⁻¹, where `k·τ` nears the overshoot), measured with `sim batch`.
+    /// re-approach, two such tails, kept a car 4.0 s between attempts at 4 s⁻¹ and 2.6 s
+    /// at 10 s⁻¹ in `sim batch` (contact→seated p95 over the full envelope on the
+    /// identified model 7.5 and 6.3 s; 6.0 s at 20 s⁻¹, where `k·τ` nears the overshoot;
+    /// all with a 0.3 s settle after each move that the evaluation no longer makes, which
+    /// leaves 1.8 s and 5.5 s).
     fn default() -> Self {
         Self {
             gain_per_s: 10.0,

@@ -219,7 +219,7 @@ mod tests {
         let ticks = std::fs::read_to_string("/proc/stat")
             .ok()
             .and_then(|stat| {
-                let line = stat.lines().find(|l| l.starts_with("cpu "))?.to_owned();
+                let line = stat.lines().find(|l| l.starts_with("cpu "))?;
                 line.split_whitespace().nth(8)?.parse::<u64>().ok()
             })
             .unwrap_or(0);
